@@ -1,0 +1,20 @@
+//! The SPMeT cell model: parameters, correlations, discretisation and the batched stepper.
+//!
+//! Sign convention: every public API takes and reports currents **positive when charging**
+//! (`charge_current_a`, `Outputs::current_a`). The equations of `shared/reference/spmet.md`
+//! use the opposite, electrochemists' convention; [`spmet`] converts once, at its edge.
+
+pub mod ageing;
+pub mod batch;
+pub mod correlations;
+pub mod electrolyte;
+pub mod outputs;
+pub mod params;
+pub mod particle;
+pub mod spmet;
+
+pub use ageing::{Ageing, CellConfig};
+pub use batch::Batch;
+pub use outputs::{Fault, Outputs};
+pub use params::ParameterSet;
+pub use spmet::{Grid, Model, Scratch};

@@ -1,0 +1,208 @@
+//! Solid diffusion in a spherical particle: finite differences in space, exact in time.
+//!
+//! The radius is split into `nr` intervals; the `nr - 1` interior nodes are the states. The
+//! centre and surface nodes follow from second-order one-sided differences of the boundary
+//! conditions `dc/dr(0) = 0` and `D dc/dr(R) = -j`. Eliminating them gives
+//! `dc/dt = (D / h^2) A0 c + b j` with a tridiagonal `A0` that depends on the grid only.
+//!
+//! `A0` is similar to a symmetric matrix (its off-diagonal pairs have positive products), so
+//! it has real eigenvalues and a full set of eigenvectors. We keep the state in modal
+//! coordinates `z = V^-1 c`: for a current and temperature held over a sub-step every mode
+//! is then integrated *exactly* (`z_k <- e^(mu dt) z_k + g_k j (e^(mu dt) - 1) / mu`), so the
+//! stiff fast modes set no step-size limit and cost one `exp_m1` each.
+//!
+//! Mode 0 is the null mode (a uniform profile). We scale it so that `z_0` *is* the
+//! volume-average (bulk) concentration of the discrete model: the left null vector of `A0`
+//! is a conserved lithium inventory, and because the scheme is exact on the quadratic
+//! profile of a constant flux, `d z_0 / dt = -3 j / R` holds exactly. Coulomb counting and
+//! lithium conservation therefore hold to round-off.
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+
+/// Spectral form of the discretised diffusion operator of one particle.
+#[derive(Debug, Clone)]
+pub struct ParticleOperator {
+    /// Node spacing, m.
+    pub spacing_m: f64,
+    /// Eigenvalues of the dimensionless operator `A0` (<= 0, mode 0 is exactly 0).
+    lambda: Vec<f64>,
+    /// Modal forcing per unit pore-wall flux, (mol/m^3/s) / (mol/m^2/s).
+    forcing: Vec<f64>,
+    /// Row that maps modes to the surface concentration (flux term excluded).
+    surface_row: Vec<f64>,
+    /// Modes -> interior nodal concentrations.
+    to_nodes: DMatrix<f64>,
+    /// Interior nodal concentrations -> modes.
+    to_modes: DMatrix<f64>,
+}
+
+impl ParticleOperator {
+    /// Builds the operator for a particle of `radius_m` split into `intervals` (>= 4).
+    pub fn new(radius_m: f64, intervals: usize) -> Self {
+        assert!(
+            intervals >= 4,
+            "a particle needs at least 4 radial intervals"
+        );
+        let n = intervals - 1; // interior nodes r_i = i h, i = 1..=n
+        let h = radius_m / intervals as f64;
+        // Row i (node i+1): (1 - 1/k) c_{k-1} - 2 c_k + (1 + 1/k) c_{k+1}, k = i + 1.
+        let mut sub = vec![0.0; n - 1]; // A0[i+1][i]
+        let mut sup = vec![0.0; n - 1]; // A0[i][i+1]
+        let mut diag = vec![-2.0; n];
+        for i in 0..n {
+            let k = (i + 1) as f64;
+            if i + 1 < n {
+                sup[i] = 1.0 + 1.0 / k;
+            }
+            if i > 0 {
+                sub[i - 1] = 1.0 - 1.0 / k;
+            }
+        }
+        // Centre: c_0 = (4 c_1 - c_2) / 3 enters row 0 with weight (1 - 1/1) = 0: nothing to do.
+        // Surface: c_N = (4 c_{N-1} - c_{N-2}) / 3 - 2 h j / (3 D), weight (1 + 1/n) in row n-1.
+        let w = 1.0 + 1.0 / n as f64;
+        diag[n - 1] += w * 4.0 / 3.0;
+        sub[n - 2] -= w / 3.0;
+        let mut b = vec![0.0; n];
+        // (D/h^2) * w * (-2 h j / (3 D)) = -(2 w / (3 h)) j: independent of D.
+        b[n - 1] = -2.0 * w / (3.0 * h);
+
+        // Diagonal similarity S making S A0 S^-1 symmetric.
+        let mut s = vec![1.0; n];
+        for i in 0..n - 1 {
+            s[i + 1] = s[i] * (sup[i] / sub[i]).sqrt();
+        }
+        let mut sym = DMatrix::<f64>::zeros(n, n);
+        for i in 0..n {
+            sym[(i, i)] = diag[i];
+            if i + 1 < n {
+                let off = (sup[i] * sub[i]).sqrt();
+                sym[(i, i + 1)] = off;
+                sym[(i + 1, i)] = off;
+            }
+        }
+        let eig = SymmetricEigen::new(sym);
+        // Order modes by decay rate, the null mode first.
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let mut lambda = Vec::with_capacity(n);
+        let mut to_nodes = DMatrix::<f64>::zeros(n, n);
+        for (m, &k) in order.iter().enumerate() {
+            lambda.push(eig.eigenvalues[k]);
+            for i in 0..n {
+                to_nodes[(i, m)] = eig.eigenvectors[(i, k)] / s[i];
+            }
+        }
+        lambda[0] = 0.0; // the uniform profile is an exact null vector
+                         // Scale the null mode's column to all ones, so z_0 is the bulk concentration.
+        let scale = to_nodes[(0, 0)];
+        for i in 0..n {
+            to_nodes[(i, 0)] /= scale;
+        }
+        let to_modes = to_nodes
+            .clone()
+            .try_inverse()
+            .expect("eigenvector basis is invertible");
+        let forcing = (&to_modes * DVector::from_vec(b)).iter().copied().collect();
+        let surface_row = (0..n)
+            .map(|m| (4.0 * to_nodes[(n - 1, m)] - to_nodes[(n - 2, m)]) / 3.0)
+            .collect();
+        Self {
+            spacing_m: h,
+            lambda,
+            forcing,
+            surface_row,
+            to_nodes,
+            to_modes,
+        }
+    }
+
+    /// Number of states (interior nodes).
+    pub fn len(&self) -> usize {
+        self.lambda.len()
+    }
+
+    /// Always false: a particle has at least three states.
+    pub fn is_empty(&self) -> bool {
+        self.lambda.is_empty()
+    }
+
+    /// Modal state of a uniform profile at `c_mol_m3`.
+    pub fn uniform(&self, c_mol_m3: f64, modes: &mut [f64]) {
+        modes.fill(0.0);
+        modes[0] = c_mol_m3;
+    }
+
+    /// Advances the modes exactly over `dt_s` at diffusivity `d_m2_s` and flux `j_mol_m2_s`.
+    #[inline]
+    pub fn advance(&self, modes: &mut [f64], d_m2_s: f64, j_mol_m2_s: f64, dt_s: f64) {
+        let rate = d_m2_s / (self.spacing_m * self.spacing_m);
+        modes[0] += self.forcing[0] * j_mol_m2_s * dt_s;
+        for k in 1..modes.len() {
+            let mu = rate * self.lambda[k];
+            let em1 = (mu * dt_s).exp_m1();
+            modes[k] += em1 * modes[k] + self.forcing[k] * j_mol_m2_s * em1 / mu;
+        }
+    }
+
+    /// Bulk (volume-average) concentration, mol/m^3.
+    #[inline]
+    pub fn bulk(&self, modes: &[f64]) -> f64 {
+        modes[0]
+    }
+
+    /// Surface concentration at diffusivity `d_m2_s` and flux `j_mol_m2_s`, mol/m^3.
+    #[inline]
+    pub fn surface(&self, modes: &[f64], d_m2_s: f64, j_mol_m2_s: f64) -> f64 {
+        let s: f64 = self.surface_row.iter().zip(modes).map(|(a, z)| a * z).sum();
+        s - 2.0 * self.spacing_m * j_mol_m2_s / (3.0 * d_m2_s)
+    }
+
+    /// Interior nodal concentrations from modes, mol/m^3.
+    pub fn nodes(&self, modes: &[f64], out: &mut [f64]) {
+        let c = &self.to_nodes * DVector::from_column_slice(modes);
+        out.copy_from_slice(c.as_slice());
+    }
+
+    /// Modes from interior nodal concentrations.
+    pub fn modes_from_nodes(&self, nodes: &[f64], out: &mut [f64]) {
+        let z = &self.to_modes * DVector::from_column_slice(nodes);
+        out.copy_from_slice(z.as_slice());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bulk_rate_is_exact_coulomb_counting() {
+        // d(bulk)/dt = -3 j / R for the continuous sphere; the scheme reproduces it exactly.
+        let r = 4.75e-6;
+        let op = ParticleOperator::new(r, 20);
+        assert!(
+            (op.forcing[0] - (-3.0 / r)).abs() < 1e-9 * 3.0 / r,
+            "{}",
+            op.forcing[0]
+        );
+    }
+
+    #[test]
+    fn modes_round_trip_and_decay() {
+        let op = ParticleOperator::new(8.75e-6, 20);
+        let nodes: Vec<f64> = (0..op.len()).map(|i| 20000.0 + 100.0 * i as f64).collect();
+        let mut z = vec![0.0; op.len()];
+        op.modes_from_nodes(&nodes, &mut z);
+        let mut back = vec![0.0; op.len()];
+        op.nodes(&z, &mut back);
+        for (a, b) in nodes.iter().zip(&back) {
+            assert!((a - b).abs() < 1e-8, "{a} vs {b}");
+        }
+        assert!(op.lambda[1..].iter().all(|&l| l < 0.0));
+        // At rest a non-uniform profile relaxes to its own bulk value.
+        let bulk = op.bulk(&z);
+        op.advance(&mut z, 2.24e-14, 0.0, 1e5);
+        op.nodes(&z, &mut back);
+        assert!(back.iter().all(|c| (c - bulk).abs() < 1e-6));
+    }
+}

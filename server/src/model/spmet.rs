@@ -1,0 +1,568 @@
+//! The SPMeT cell: state layout, initial conditions, terminal voltage and the time stepper.
+//!
+//! Sign convention: inside this module the current `i_a` follows the electrochemists'
+//! convention of `shared/reference/spmet.md`, **positive = discharge**. Every public
+//! function takes `charge_current_a`, **positive = charging**, and converts once, in
+//! [`Model::step`] and [`Model::evaluate`].
+
+use super::ageing::{Ageing, CellConfig};
+use super::electrolyte::ElectrolyteOperator;
+use super::outputs::{Fault, Outputs};
+use super::params::{ParameterSet, FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R};
+use super::particle::ParticleOperator;
+
+/// Temperatures outside this range fault the cell: the correlations are not meant for them.
+pub const TEMP_RANGE_K: (f64, f64) = (200.0, 400.0);
+
+/// Spatial resolution of the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Grid {
+    /// Radial intervals in an anode particle.
+    pub particle_n: usize,
+    /// Radial intervals in a cathode particle.
+    pub particle_p: usize,
+    /// Electrolyte intervals in anode, separator and cathode.
+    pub electrolyte: [usize; 3],
+}
+
+impl Default for Grid {
+    /// The paper's 61-state grid: 20 radial intervals, 10 | 5 | 10 across the cell.
+    fn default() -> Self {
+        Self {
+            particle_n: 20,
+            particle_p: 20,
+            electrolyte: [10, 5, 10],
+        }
+    }
+}
+
+impl Grid {
+    /// Checks the grid can be built, naming the field that cannot.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, n) in [
+            ("particle_n", self.particle_n),
+            ("particle_p", self.particle_p),
+        ] {
+            if !(4..=200).contains(&n) {
+                return Err(format!("grid.{name} must lie in [4, 200], got {n}"));
+            }
+        }
+        if self.electrolyte.iter().any(|n| !(3..=200).contains(n)) {
+            return Err(format!(
+                "grid.electrolyte intervals must each lie in [3, 200], got {:?}",
+                self.electrolyte
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Default upper bound on the internal sub-step, s (see the convergence table in README).
+pub const DEFAULT_MAX_SUBSTEP_S: f64 = 10.0;
+
+/// Reusable working memory for stepping one cell.
+#[derive(Debug, Clone)]
+pub struct Scratch {
+    full_ce: Vec<f64>,
+    diffusivity: Vec<f64>,
+    band: Vec<f64>,
+    backup: Vec<f64>,
+}
+
+/// Constants of one cell that follow from its parameter set and its ageing.
+#[derive(Debug, Clone, Copy)]
+struct CellConstants {
+    a_n: f64,
+    a_p: f64,
+    film_n: f64,
+    film_p: f64,
+    d_scale: f64,
+    heat_factor: f64,
+    ambient_k: f64,
+}
+
+/// An SPMeT model: a parameter set on a grid. Immutable; shared by every cell of a batch.
+#[derive(Debug, Clone)]
+pub struct Model {
+    params: ParameterSet,
+    grid: Grid,
+    anode: ParticleOperator,
+    cathode: ParticleOperator,
+    electrolyte: ElectrolyteOperator,
+    max_substep_s: f64,
+}
+
+impl Model {
+    /// Builds the model of `params` on `grid`.
+    pub fn new(params: ParameterSet, grid: Grid) -> Result<Self, String> {
+        grid.validate()?;
+        let anode = ParticleOperator::new(params.anode.particle_radius_m, grid.particle_n);
+        let cathode = ParticleOperator::new(params.cathode.particle_radius_m, grid.particle_p);
+        let electrolyte = ElectrolyteOperator::new(
+            grid.electrolyte,
+            [
+                params.anode.thickness_m,
+                params.separator.thickness_m,
+                params.cathode.thickness_m,
+            ],
+            [
+                params.anode.electrolyte_fraction,
+                params.separator.electrolyte_fraction,
+                params.cathode.electrolyte_fraction,
+            ],
+            params.electrolyte.bruggeman,
+        );
+        Ok(Self {
+            params,
+            grid,
+            anode,
+            cathode,
+            electrolyte,
+            max_substep_s: DEFAULT_MAX_SUBSTEP_S,
+        })
+    }
+
+    /// The paper's cell on the default 61-state grid.
+    pub fn nmc_pouch() -> Self {
+        Self::new(ParameterSet::nmc_pouch(), Grid::default()).expect("default grid is valid")
+    }
+
+    /// Sets the largest internal sub-step, s.
+    pub fn with_max_substep_s(mut self, max_substep_s: f64) -> Self {
+        assert!(max_substep_s > 0.0 && max_substep_s.is_finite());
+        self.max_substep_s = max_substep_s;
+        self
+    }
+
+    /// The parameter set.
+    pub fn params(&self) -> &ParameterSet {
+        &self.params
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> Grid {
+        self.grid
+    }
+
+    /// Number of states of one cell (61 on the default grid).
+    pub fn state_len(&self) -> usize {
+        self.anode.len() + self.cathode.len() + self.electrolyte.len() + 1
+    }
+
+    /// The current this parameter set calls 1C, A.
+    pub fn one_c_a(&self) -> f64 {
+        self.params.cell.one_c_current_a
+    }
+
+    /// Working memory for [`Model::step`].
+    pub fn scratch(&self) -> Scratch {
+        let full = self.electrolyte.full_len();
+        Scratch {
+            full_ce: vec![0.0; full],
+            diffusivity: vec![0.0; full],
+            band: vec![0.0; self.electrolyte.len() * 7],
+            backup: vec![0.0; self.state_len()],
+        }
+    }
+
+    fn split<'a>(&self, s: &'a [f64]) -> (&'a [f64], &'a [f64], &'a [f64], f64) {
+        let (zn, rest) = s.split_at(self.anode.len());
+        let (zp, rest) = rest.split_at(self.cathode.len());
+        let (ce, t) = rest.split_at(self.electrolyte.len());
+        (zn, zp, ce, t[0])
+    }
+
+    fn split_mut<'a>(
+        &self,
+        s: &'a mut [f64],
+    ) -> (&'a mut [f64], &'a mut [f64], &'a mut [f64], &'a mut f64) {
+        let (zn, rest) = s.split_at_mut(self.anode.len());
+        let (zp, rest) = rest.split_at_mut(self.cathode.len());
+        let (ce, t) = rest.split_at_mut(self.electrolyte.len());
+        (zn, zp, ce, &mut t[0])
+    }
+
+    fn constants(&self, cfg: &CellConfig) -> CellConstants {
+        let p = &self.params;
+        let ag = &cfg.ageing;
+        CellConstants {
+            a_n: p.anode.specific_area_1_m() * (1.0 - ag.active_material_loss_n),
+            a_p: p.cathode.specific_area_1_m() * (1.0 - ag.active_material_loss_p),
+            film_n: p.anode.film_resistance_ohm_m2 + ag.film_resistance_n_ohm_m2,
+            film_p: p.cathode.film_resistance_ohm_m2 + ag.film_resistance_p_ohm_m2,
+            d_scale: ag.diffusivity_scale,
+            heat_factor: ag.heat_generation_factor,
+            ambient_k: cfg.ambient_temp_k,
+        }
+    }
+
+    /// Anode stoichiometry at a state of charge.
+    pub fn theta_n_at_soc(&self, soc: f64) -> f64 {
+        let a = &self.params.anode;
+        a.stoich_soc0 + soc * (a.stoich_soc1 - a.stoich_soc0)
+    }
+
+    /// Uniform cathode stoichiometry that conserves lithium given the anode's.
+    fn theta_p_for(&self, theta_n: f64, ageing: &Ageing) -> f64 {
+        let p = &self.params;
+        let area = p.cell.area_m2;
+        let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
+        let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
+        let n_li = p.cell.lithium_inventory_mol * (1.0 - ageing.lithium_inventory_loss);
+        let li_n = eps_n * p.anode.thickness_m * area * theta_n * p.anode.max_concentration_mol_m3;
+        (n_li - li_n) / (eps_p * p.cathode.thickness_m * area * p.cathode.max_concentration_mol_m3)
+    }
+
+    /// Open-circuit voltage of a relaxed cell at a state of charge, V.
+    pub fn ocv_at_soc(&self, soc: f64, ageing: &Ageing) -> f64 {
+        let th_n = self.theta_n_at_soc(soc);
+        let th_p = self.theta_p_for(th_n, ageing);
+        self.params.cathode.ocp.potential_v(th_p) - self.params.anode.ocp.potential_v(th_n)
+    }
+
+    /// State of charge whose relaxed OCV is `ocv_v`, by bisection over [0, 1].
+    pub fn soc_at_ocv(&self, ocv_v: f64, ageing: &Ageing) -> Result<f64, String> {
+        let (lo_v, hi_v) = (self.ocv_at_soc(0.0, ageing), self.ocv_at_soc(1.0, ageing));
+        if !(ocv_v >= lo_v && ocv_v <= hi_v) {
+            return Err(format!(
+                "open-circuit voltage {ocv_v} V is outside [{lo_v:.4}, {hi_v:.4}] V"
+            ));
+        }
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if self.ocv_at_soc(mid, ageing) < ocv_v {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Ok(0.5 * (lo + hi))
+    }
+
+    /// A relaxed cell at `soc` and `temp_k`: uniform particles, uniform electrolyte.
+    pub fn initial_state(
+        &self,
+        soc: f64,
+        temp_k: f64,
+        cfg: &CellConfig,
+    ) -> Result<Vec<f64>, String> {
+        if !(soc.is_finite() && (0.0..=1.0).contains(&soc)) {
+            return Err(format!("initial SOC must lie in [0, 1], got {soc}"));
+        }
+        if !(temp_k.is_finite() && temp_k >= TEMP_RANGE_K.0 && temp_k <= TEMP_RANGE_K.1) {
+            return Err(format!(
+                "initial temperature must lie in [{}, {}] K, got {temp_k}",
+                TEMP_RANGE_K.0, TEMP_RANGE_K.1
+            ));
+        }
+        cfg.ageing.validate()?;
+        let th_n = self.theta_n_at_soc(soc);
+        let th_p = self.theta_p_for(th_n, &cfg.ageing);
+        if !(th_p > 0.0 && th_p < 1.0) {
+            return Err(format!(
+                "lithium inventory puts the cathode stoichiometry at {th_p:.4}, outside (0, 1)"
+            ));
+        }
+        let mut state = vec![0.0; self.state_len()];
+        let (zn, zp, ce, t) = self.split_mut(&mut state);
+        self.anode
+            .uniform(th_n * self.params.anode.max_concentration_mol_m3, zn);
+        self.cathode
+            .uniform(th_p * self.params.cathode.max_concentration_mol_m3, zp);
+        ce.fill(self.params.electrolyte.initial_concentration_mol_m3);
+        *t = temp_k;
+        Ok(state)
+    }
+
+    /// Total lithium in both solids, mol (conserved by the scheme to round-off).
+    pub fn solid_lithium_mol(&self, state: &[f64], ageing: &Ageing) -> f64 {
+        let p = &self.params;
+        let (zn, zp, _, _) = self.split(state);
+        let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
+        let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
+        p.cell.area_m2
+            * (eps_n * p.anode.thickness_m * self.anode.bulk(zn)
+                + eps_p * p.cathode.thickness_m * self.cathode.bulk(zp))
+    }
+
+    /// The state as physical quantities: solid nodal concentrations (anode, cathode),
+    /// electrolyte interior nodes, temperature; the same length as the state.
+    pub fn physical_state(&self, state: &[f64], out: &mut [f64]) {
+        let (zn, zp, ce, t) = self.split(state);
+        let (nn, np) = (self.anode.len(), self.cathode.len());
+        self.anode.nodes(zn, &mut out[..nn]);
+        self.cathode.nodes(zp, &mut out[nn..nn + np]);
+        out[nn + np..nn + np + ce.len()].copy_from_slice(ce);
+        out[nn + np + ce.len()] = t;
+    }
+
+    fn arrhenius(&self, activation_j_mol: f64, temp_k: f64) -> f64 {
+        (activation_j_mol / R * (1.0 / self.params.cell.reference_temp_k - 1.0 / temp_k)).exp()
+    }
+
+    fn solid_diffusivities(&self, k: &CellConstants, temp_k: f64) -> (f64, f64) {
+        let p = &self.params;
+        (
+            k.d_scale
+                * p.anode.diffusivity_ref_m2_s
+                * self.arrhenius(p.anode.diffusivity_activation_j_mol, temp_k),
+            k.d_scale
+                * p.cathode.diffusivity_ref_m2_s
+                * self.arrhenius(p.cathode.diffusivity_activation_j_mol, temp_k),
+        )
+    }
+
+    /// Pore-wall molar fluxes (anode, cathode), mol/(m^2 s), for the echem current `i_a`.
+    fn fluxes(&self, k: &CellConstants, i_a: f64) -> (f64, f64) {
+        let p = &self.params;
+        let area = p.cell.area_m2;
+        (
+            i_a / (F * k.a_n * area * p.anode.thickness_m),
+            -i_a / (F * k.a_p * area * p.cathode.thickness_m),
+        )
+    }
+
+    /// Outputs of a cell in `state` carrying `charge_current_a` (positive = charging).
+    pub fn evaluate(
+        &self,
+        state: &[f64],
+        cfg: &CellConfig,
+        charge_current_a: f64,
+        scratch: &mut Scratch,
+    ) -> Outputs {
+        let k = self.constants(cfg);
+        self.outputs(state, &k, -charge_current_a, scratch)
+    }
+
+    fn outputs(
+        &self,
+        state: &[f64],
+        k: &CellConstants,
+        i_a: f64,
+        scratch: &mut Scratch,
+    ) -> Outputs {
+        let p = &self.params;
+        let (zn, zp, ce, temp_k) = self.split(state);
+        let area = p.cell.area_m2;
+        let el = &p.electrolyte;
+        let (ln, ls, lp) = (
+            p.anode.thickness_m,
+            p.separator.thickness_m,
+            p.cathode.thickness_m,
+        );
+        let (dn, dp) = self.solid_diffusivities(k, temp_k);
+        let (jn, jp) = self.fluxes(k, i_a);
+        let (cmax_n, cmax_p) = (
+            p.anode.max_concentration_mol_m3,
+            p.cathode.max_concentration_mol_m3,
+        );
+        let css_n = self.anode.surface(zn, dn, jn);
+        let css_p = self.cathode.surface(zp, dp, jp);
+        let (th_ss_n, th_ss_p) = (css_n / cmax_n, css_p / cmax_p);
+        let (th_b_n, th_b_p) = (self.anode.bulk(zn) / cmax_n, self.cathode.bulk(zp) / cmax_p);
+
+        self.electrolyte.full_profile(ce, &mut scratch.full_ce);
+        let avg = self.electrolyte.region_averages(&scratch.full_ce);
+        let bnd = self.electrolyte.boundary_values(ce);
+
+        let alpha = p.cell.charge_transfer_coefficient;
+        let rt_f = R * temp_k / F;
+        let exchange = |kref: f64, e_act: f64, ce_avg: f64, css: f64, cmax: f64| {
+            let x = ce_avg * (cmax - css) * css;
+            let pow = if alpha == 0.5 {
+                x.sqrt()
+            } else {
+                x.powf(alpha)
+            };
+            kref * self.arrhenius(e_act, temp_k) * pow
+        };
+        let i0_n = exchange(
+            p.anode.rate_constant_ref,
+            p.anode.rate_activation_j_mol,
+            avg[0],
+            css_n,
+            cmax_n,
+        );
+        let i0_p = exchange(
+            p.cathode.rate_constant_ref,
+            p.cathode.rate_activation_j_mol,
+            avg[2],
+            css_p,
+            cmax_p,
+        );
+        let eta_n = rt_f / alpha * (i_a / (2.0 * k.a_n * area * ln * i0_n)).asinh();
+        let eta_p = rt_f / alpha * (-i_a / (2.0 * k.a_p * area * lp * i0_p)).asinh();
+
+        let t_plus = el.transference_number;
+        let t_ref = p.cell.reference_temp_k;
+        let kappa_arr = self.arrhenius(el.conductivity_activation_j_mol, temp_k);
+        let bf = self.electrolyte.bruggeman_factor;
+        let kappa_eff = [0, 1, 2]
+            .map(|r| el.conductivity.eval(avg[r], temp_k, t_plus, t_ref) * kappa_arr * bf[r]);
+        let r_el = ln / (2.0 * kappa_eff[0]) + ls / kappa_eff[1] + lp / (2.0 * kappa_eff[2]);
+        let tdf = [0, 1, 2].map(|r| el.thermodynamic_factor.eval(avg[r], temp_k, t_plus, t_ref));
+        let conc_factor = 2.0 * rt_f * (1.0 - t_plus);
+        let conc = conc_factor
+            * (tdf[0] * (bnd[1] / bnd[0]).ln()
+                + tdf[1] * (bnd[2] / bnd[1]).ln()
+                + tdf[2] * (bnd[3] / bnd[2]).ln());
+
+        let u_n_ss = p.anode.ocp.potential_v(th_ss_n);
+        let film_drop_n = k.film_n / (k.a_n * ln * area) * i_a;
+        let film_drop = film_drop_n + k.film_p / (k.a_p * lp * area) * i_a;
+        let voltage = eta_p - eta_n + p.cathode.ocp.potential_v(th_ss_p)
+            - u_n_ss
+            - film_drop
+            - r_el * i_a / area
+            + conc;
+        let ocv = p.cathode.ocp.potential_v(th_b_p) - p.anode.ocp.potential_v(th_b_n);
+        let heat = k.heat_factor * (i_a * (voltage - ocv)).abs();
+
+        // phi_s - phi_e at the anode|separator side. The SPMeT reaction overpotential refers to
+        // the anode's mean electrolyte potential; with a uniform reaction the ionic current
+        // grows linearly across the anode, so phi_e(L_n) - mean = -I L_n / (3 A kappa_eff,n)
+        // plus the diffusion potential between the anode's mean and its separator side.
+        let phi_e_rise =
+            -i_a * ln / (3.0 * area * kappa_eff[0]) + conc_factor * tdf[0] * (bnd[1] / avg[0]).ln();
+        let plating = u_n_ss + eta_n + film_drop_n - phi_e_rise;
+
+        let a = &p.anode;
+        Outputs {
+            current_a: -i_a,
+            voltage_v: voltage,
+            temp_k,
+            soc: (th_b_n - a.stoich_soc0) / (a.stoich_soc1 - a.stoich_soc0),
+            theta_bulk_n: th_b_n,
+            theta_bulk_p: th_b_p,
+            theta_surf_n: th_ss_n,
+            theta_surf_p: th_ss_p,
+            ocv_v: ocv,
+            eta_n_v: eta_n,
+            eta_p_v: eta_p,
+            heat_w: heat,
+            ce_anode_collector_mol_m3: bnd[0],
+            ce_anode_separator_mol_m3: bnd[1],
+            ce_separator_cathode_mol_m3: bnd[2],
+            ce_cathode_collector_mol_m3: bnd[3],
+            plating_overpotential_v: plating,
+        }
+    }
+
+    /// Advances one cell by `dt_s` at a constant `charge_current_a` (positive = charging).
+    ///
+    /// Splits the step into equal sub-steps of at most the model's maximum. Per sub-step the
+    /// particles advance exactly (modal), the electrolyte by TR-BDF2, and the
+    /// temperature by an implicit-in-cooling Euler step driven by the heat of the updated
+    /// electrochemical state. On a fault the state is left as it was before the step.
+    pub fn step(
+        &self,
+        state: &mut [f64],
+        cfg: &CellConfig,
+        charge_current_a: f64,
+        dt_s: f64,
+        scratch: &mut Scratch,
+    ) -> Result<Outputs, Fault> {
+        let k = self.constants(cfg);
+        let i_a = -charge_current_a;
+        let p = &self.params;
+        let substeps = (dt_s / self.max_substep_s).ceil().max(1.0);
+        let h = dt_s / substeps;
+        let (jn, jp) = self.fluxes(&k, i_a);
+        let el = &p.electrolyte;
+        let t_plus = el.transference_number;
+        let area = p.cell.area_m2;
+        // (1 - t+) a j per region: the electrode's reaction feeds its electrolyte.
+        let source = [
+            (1.0 - t_plus) * i_a / (F * area * p.anode.thickness_m),
+            0.0,
+            -(1.0 - t_plus) * i_a / (F * area * p.cathode.thickness_m),
+        ];
+        let heat_capacity = p.cell.mass_kg * p.cell.heat_capacity_j_kg_k;
+        let r_th = p.cell.thermal_resistance_k_w;
+        let t_ref = p.cell.reference_temp_k;
+        scratch.backup.copy_from_slice(state);
+        let mut out = Outputs::default();
+        for _ in 0..substeps as usize {
+            let temp_k = state[state.len() - 1];
+            let (dn, dp) = self.solid_diffusivities(&k, temp_k);
+            {
+                let (zn, zp, ce, _) = self.split_mut(state);
+                self.anode.advance(zn, dn, jn, h);
+                self.cathode.advance(zp, dp, jp, h);
+                self.electrolyte.full_profile(ce, &mut scratch.full_ce);
+                let d_arr = self.arrhenius(el.diffusivity_activation_j_mol, temp_k);
+                for (d, &c) in scratch.diffusivity.iter_mut().zip(&scratch.full_ce) {
+                    *d = el.diffusivity.eval(c.max(1e-3), temp_k, t_plus, t_ref) * d_arr;
+                }
+                self.electrolyte.implicit_step(
+                    ce,
+                    &scratch.diffusivity,
+                    source,
+                    h,
+                    &mut scratch.band,
+                );
+            }
+            out = self.outputs(state, &k, i_a, scratch);
+            let t = state.len() - 1;
+            state[t] = (temp_k + h / heat_capacity * (out.heat_w + k.ambient_k / r_th))
+                / (1.0 + h / (heat_capacity * r_th));
+            if let Err(f) = self.check(state, &out) {
+                state.copy_from_slice(&scratch.backup);
+                return Err(f);
+            }
+        }
+        if substeps > 0.0 {
+            out = self.outputs(state, &k, i_a, scratch);
+        }
+        if let Err(f) = self.check(state, &out) {
+            state.copy_from_slice(&scratch.backup);
+            return Err(f);
+        }
+        Ok(out)
+    }
+
+    fn check(&self, state: &[f64], o: &Outputs) -> Result<(), Fault> {
+        for (electrode, which, value) in [
+            ("anode", "surface", o.theta_surf_n),
+            ("cathode", "surface", o.theta_surf_p),
+            ("anode", "bulk", o.theta_bulk_n),
+            ("cathode", "bulk", o.theta_bulk_p),
+        ] {
+            if !(value > 0.0 && value < 1.0) {
+                return Err(Fault::Stoichiometry {
+                    electrode,
+                    which,
+                    value,
+                });
+            }
+        }
+        let (_, _, ce, temp_k) = self.split(state);
+        let bnd = self.electrolyte.boundary_values(ce);
+        let min_ce = ce.iter().chain(&bnd).copied().fold(f64::INFINITY, f64::min);
+        if !(min_ce > 0.0) {
+            return Err(Fault::ElectrolyteDepleted {
+                value_mol_m3: min_ce,
+            });
+        }
+        if !(temp_k >= TEMP_RANGE_K.0 && temp_k <= TEMP_RANGE_K.1) {
+            return Err(Fault::Temperature {
+                temp_k,
+                min_k: TEMP_RANGE_K.0,
+                max_k: TEMP_RANGE_K.1,
+            });
+        }
+        for (quantity, v) in [
+            ("voltage", o.voltage_v),
+            ("heat generation", o.heat_w),
+            ("anode overpotential", o.eta_n_v),
+            ("cathode overpotential", o.eta_p_v),
+            ("plating overpotential", o.plating_overpotential_v),
+        ] {
+            if !v.is_finite() {
+                return Err(Fault::NotFinite { quantity });
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,1 +1,65 @@
-fn main() {}
+//! Cell-stepping throughput: `Batch::step` (parallel, rayon) against the same cells stepped
+//! one after another on one thread (the baseline, measured in the same run).
+//!
+//! Throughput is reported as elements/s where one element is one simulated cell-second,
+//! i.e. criterion's "elem/s" reads as cell-s/s.
+
+use battery_sim::model::{Batch, CellConfig, Model};
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use std::sync::Arc;
+
+fn batch_of(model: &Arc<Model>, cells: usize) -> Batch {
+    let mut b = Batch::new(model.clone());
+    for i in 0..cells {
+        b.push(
+            0.3 + 0.4 * (i as f64 / cells as f64),
+            298.15,
+            CellConfig::fresh(298.15),
+        )
+        .unwrap();
+    }
+    b
+}
+
+fn bench_step(c: &mut Criterion) {
+    let model = Arc::new(Model::nmc_pouch());
+    let one_c = model.one_c_a();
+    let mut group = c.benchmark_group("step");
+    group.sample_size(20);
+    for &dt_s in &[1.0, 30.0] {
+        for &cells in &[1usize, 64, 1024, 4096] {
+            group.throughput(Throughput::Elements((cells as f64 * dt_s) as u64));
+            // Alternate charge and discharge so that cells stay in range however long it runs.
+            let up = vec![one_c; cells];
+            let down = vec![-one_c; cells];
+            let mut batch = batch_of(&model, cells);
+            let mut flip = false;
+            group.bench_function(BenchmarkId::new(format!("batch_dt{dt_s}s"), cells), |b| {
+                b.iter(|| {
+                    flip = !flip;
+                    batch.step(if flip { &up } else { &down }, dt_s);
+                })
+            });
+            assert!(batch.faults().iter().all(Option::is_none));
+            if cells >= 1024 {
+                let cfg = CellConfig::fresh(298.15);
+                let mut states: Vec<Vec<f64>> =
+                    (0..cells).map(|i| batch.state(i).to_vec()).collect();
+                let mut scratch = model.scratch();
+                group.bench_function(BenchmarkId::new(format!("serial_dt{dt_s}s"), cells), |b| {
+                    b.iter(|| {
+                        flip = !flip;
+                        let current = if flip { one_c } else { -one_c };
+                        for s in states.iter_mut() {
+                            model.step(s, &cfg, current, dt_s, &mut scratch).unwrap();
+                        }
+                    })
+                });
+            }
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_step);
+criterion_main!(benches);

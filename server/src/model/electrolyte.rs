@@ -47,6 +47,10 @@ pub struct ElectrolyteOperator {
     row_region: Vec<Region>,
     /// Per interior row: where its two face fluxes land in the band, boundaries eliminated.
     stencil: Vec<RowStencil>,
+    /// Pore volume per plate area that each interior node carries, m.
+    salt_weights: Vec<f64>,
+    /// Groups of faces (index f = between full nodes f and f+1) that share one diffusivity.
+    face_groups: [std::ops::Range<usize>; 4],
 }
 
 /// How one interior row of `K` depends on its two face diffusivities.
@@ -63,7 +67,7 @@ struct RowStencil {
 }
 
 impl ElectrolyteOperator {
-    /// Builds the operator; each region needs at least 3 intervals.
+    /// Builds the operator; each region needs at least 4 intervals (face groups stay apart).
     pub fn new(
         intervals: [usize; 3],
         thickness_m: [f64; 3],
@@ -139,8 +143,19 @@ impl ElectrolyteOperator {
             interior_of,
             row_region,
             stencil: Vec::new(),
+            salt_weights: Vec::new(),
+            face_groups: [0..2, b1 - 2..b1 + 2, b2 - 2..b2 + 2, last - 2..last],
         };
         op.stencil = op.build_stencil();
+        op.salt_weights = (1..last)
+            .filter(|i| !boundary_nodes.contains(i))
+            .map(|i| {
+                let r = op.node_region[i] as usize;
+                let next_to_boundary =
+                    boundary_nodes.contains(&(i - 1)) || boundary_nodes.contains(&(i + 1));
+                op.porosity[r] * op.spacing_m[r] * if next_to_boundary { 1.5 } else { 1.0 }
+            })
+            .collect();
         op
     }
 
@@ -226,25 +241,38 @@ impl ElectrolyteOperator {
     /// Trapezoidal average concentration of each region, from the full profile.
     #[inline]
     pub fn region_averages(&self, full: &[f64]) -> [f64; 3] {
-        let mut avg = [0.0; 3];
-        for r in 0..3 {
+        [0, 1, 2].map(|r| {
             let (a, b) = (self.boundary_nodes[r], self.boundary_nodes[r + 1]);
             let inner: f64 = full[a + 1..b].iter().sum();
-            avg[r] = (inner + 0.5 * (full[a] + full[b])) / (b - a) as f64;
-        }
-        avg
+            (inner + 0.5 * (full[a] + full[b])) / (b - a) as f64
+        })
+    }
+
+    /// Salt per unit plate area, mol/m^2: `sum w_i c_i`, the inventory the scheme conserves.
+    ///
+    /// `w_i` is the pore volume node `i` stands for: `eps h`, and `1.5 eps h` next to a
+    /// boundary node, whose one-sided closure hands the node half of its neighbour's cell.
+    /// With the face diffusivities tied as in [`Self::implicit_step`] this sum changes only by
+    /// the reaction sources, which cancel between the electrodes: it is constant to round-off.
+    pub fn salt_per_area(&self, interior: &[f64]) -> f64 {
+        interior
+            .iter()
+            .zip(&self.salt_weights)
+            .map(|(w, c)| w * c)
+            .sum()
     }
 
     /// One TR-BDF2 sub-step of `dt_s` with the diffusivity frozen at its start.
     ///
     /// TR-BDF2 (trapezoid to `gamma dt`, then BDF2) is second order and L-stable; with
     /// `gamma = 2 - sqrt 2` both stages share the matrix `I - d K`, factored once.
-    /// `diffusivity_m2_s` holds the salt diffusivity at every full-grid node; `source` is
+    /// `diffusivity_m2_s` holds the salt diffusivity at every full-grid node (overwritten
+    /// with face values); `source` is
     /// `(1 - t+) a j` per region; `work` is scratch of at least `len() * 7` values.
     pub fn implicit_step(
         &self,
         interior: &mut [f64],
-        diffusivity_m2_s: &[f64],
+        diffusivity_m2_s: &mut [f64],
         source: [f64; 3],
         dt_s: f64,
         work: &mut [f64],
@@ -288,12 +316,25 @@ impl ElectrolyteOperator {
     }
 
     /// Writes the operator `K` (dc/dt = K c + s/eps) in band form, boundaries eliminated.
-    fn assemble(&self, diffusivity_m2_s: &[f64], band: &mut [f64]) {
+    ///
+    /// Overwrites `diffusivity_m2_s` (node values) with face values: face `f` lies between
+    /// nodes `f` and `f + 1` and takes their mean, except that the faces around each boundary
+    /// node share their group's mean. The one-sided closures balance the fluxes of such a
+    /// group only when its faces carry one diffusivity; with independent values the scheme
+    /// leaked 9 % of the salt over a 1C charge, in which D varies twofold across the cell.
+    fn assemble(&self, diffusivity_m2_s: &mut [f64], band: &mut [f64]) {
+        let faces = self.full_len() - 1;
+        for f in 0..faces {
+            diffusivity_m2_s[f] = 0.5 * (diffusivity_m2_s[f] + diffusivity_m2_s[f + 1]);
+        }
+        for group in &self.face_groups {
+            let mean = diffusivity_m2_s[group.clone()].iter().sum::<f64>() / group.len() as f64;
+            diffusivity_m2_s[group.clone()].fill(mean);
+        }
         band.fill(0.0);
         for (st, out) in self.stencil.iter().zip(band.chunks_exact_mut(WIDTH)) {
-            let d = &diffusivity_m2_s[st.full - 1..st.full + 2];
-            let d_left = 0.5 * (d[0] + d[1]) * st.scale;
-            let d_right = 0.5 * (d[2] + d[1]) * st.scale;
+            let d_left = diffusivity_m2_s[st.full - 1] * st.scale;
+            let d_right = diffusivity_m2_s[st.full] * st.scale;
             for &(off, w) in &st.left {
                 out[off] += d_left * w;
             }
@@ -363,12 +404,43 @@ mod tests {
     }
 
     #[test]
+    fn salt_weights_sum_to_the_pore_volume() {
+        let g = grid();
+        let total: f64 = g.salt_per_area(&[1.0; 22]);
+        let pore = 0.24 * 84.0e-6 + 0.41 * 15.4e-6 + 0.23 * 77.5e-6;
+        assert!((total - pore).abs() < 1e-12 * pore);
+    }
+
+    #[test]
+    fn salt_is_conserved_with_a_varying_diffusivity() {
+        // Opposite sources in the electrodes and a diffusivity that varies node to node: the
+        // inventory must not move beyond round-off (the untied scheme moved it by 1e-3 here).
+        let g = grid();
+        let mut c: Vec<f64> = (0..22).map(|i| 600.0 + 50.0 * i as f64).collect();
+        let before = g.salt_per_area(&c);
+        let mut work = vec![0.0; 22 * 7];
+        for step in 0..200 {
+            let mut d: Vec<f64> = (0..g.full_len())
+                .map(|i| 1e-10 * (1.0 + ((i * 7 + step) % 5) as f64))
+                .collect();
+            g.implicit_step(
+                &mut c,
+                &mut d,
+                [0.05, 0.0, -0.05 * 84.0 / 77.5],
+                5.0,
+                &mut work,
+            );
+        }
+        assert!(((g.salt_per_area(&c) - before) / before).abs() < 1e-12);
+    }
+
+    #[test]
     fn uniform_profile_stays_uniform_without_source() {
         let g = grid();
         let mut c = vec![1000.0; 22];
-        let d = vec![3e-10; g.full_len()];
+        let mut d = vec![3e-10; g.full_len()];
         let mut work = vec![0.0; 22 * 7];
-        g.implicit_step(&mut c, &d, [0.0; 3], 10.0, &mut work);
+        g.implicit_step(&mut c, &mut d, [0.0; 3], 10.0, &mut work);
         assert!(c.iter().all(|v| (v - 1000.0).abs() < 1e-9));
     }
 

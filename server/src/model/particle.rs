@@ -138,10 +138,14 @@ impl ParticleOperator {
     pub fn advance(&self, modes: &mut [f64], d_m2_s: f64, j_mol_m2_s: f64, dt_s: f64) {
         let rate = d_m2_s / (self.spacing_m * self.spacing_m);
         modes[0] += self.forcing[0] * j_mol_m2_s * dt_s;
-        for k in 1..modes.len() {
-            let mu = rate * self.lambda[k];
+        let rest = modes[1..]
+            .iter_mut()
+            .zip(&self.lambda[1..])
+            .zip(&self.forcing[1..]);
+        for ((z, &lambda), &g) in rest {
+            let mu = rate * lambda;
             let em1 = (mu * dt_s).exp_m1();
-            modes[k] += em1 * modes[k] + self.forcing[k] * j_mol_m2_s * em1 / mu;
+            *z += em1 * *z + g * j_mol_m2_s * em1 / mu;
         }
     }
 

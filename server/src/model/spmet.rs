@@ -47,9 +47,9 @@ impl Grid {
                 return Err(format!("grid.{name} must lie in [4, 200], got {n}"));
             }
         }
-        if self.electrolyte.iter().any(|n| !(3..=200).contains(n)) {
+        if self.electrolyte.iter().any(|n| !(4..=200).contains(n)) {
             return Err(format!(
-                "grid.electrolyte intervals must each lie in [3, 200], got {:?}",
+                "grid.electrolyte intervals must each lie in [4, 200], got {:?}",
                 self.electrolyte
             ));
         }
@@ -497,7 +497,7 @@ impl Model {
                 }
                 self.electrolyte.implicit_step(
                     ce,
-                    &scratch.diffusivity,
+                    &mut scratch.diffusivity,
                     source,
                     h,
                     &mut scratch.band,
@@ -540,7 +540,7 @@ impl Model {
         let (_, _, ce, temp_k) = self.split(state);
         let bnd = self.electrolyte.boundary_values(ce);
         let min_ce = ce.iter().chain(&bnd).copied().fold(f64::INFINITY, f64::min);
-        if !(min_ce > 0.0) {
+        if min_ce.is_nan() || min_ce <= 0.0 {
             return Err(Fault::ElectrolyteDepleted {
                 value_mol_m3: min_ce,
             });

@@ -1,1 +1,7 @@
-//! Offline simulation protocols.
+//! Offline simulation: charging protocols on one cell, trajectories as CSV and plots.
+
+pub mod csv_io;
+pub mod plot;
+pub mod protocols;
+
+pub use protocols::{Limits, Protocol, Runner, Sample, StopReason, Trajectory};

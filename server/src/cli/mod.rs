@@ -1,0 +1,3 @@
+//! Command-line front ends; each subcommand parses its flags and hands over to the library.
+
+pub mod simulate;

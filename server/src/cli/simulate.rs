@@ -1,0 +1,154 @@
+//! `battery-sim simulate`: one cell, one protocol, no network.
+
+use anyhow::{bail, Context, Result};
+use battery_sim::model::{Ageing, CellConfig, Grid, Model, ParameterSet};
+use battery_sim::simulate::{csv_io, plot, Limits, Protocol, Runner};
+use clap::{Args, ValueEnum};
+use std::path::PathBuf;
+
+/// Which protocol to play.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ProtocolArg {
+    /// Constant current until the voltage limit or the SOC target.
+    Cc,
+    /// Constant current, then constant voltage at the limit until the SOC target.
+    Cccv,
+    /// Model-based minimum-time reference: the largest current that keeps V and T within limits.
+    Governor,
+    /// Play the time/current CSV given by --profile.
+    Profile,
+}
+
+/// Flags of `battery-sim simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Charging protocol.
+    #[arg(long, value_enum)]
+    pub protocol: ProtocolArg,
+    /// Charging current as a C-rate (the protocol's maximum for cccv and governor).
+    #[arg(long, default_value_t = 1.0)]
+    pub c_rate: f64,
+    /// Initial state of charge (anode stoichiometry window).
+    #[arg(long, default_value_t = 0.3)]
+    pub soc0: f64,
+    /// Initial temperature, K.
+    #[arg(long, default_value_t = 298.15)]
+    pub t0_k: f64,
+    /// Ambient temperature, K.
+    #[arg(long, default_value_t = 298.15)]
+    pub ambient_k: f64,
+    /// Terminal-voltage limit, V.
+    #[arg(long, default_value_t = 4.2)]
+    pub v_max: f64,
+    /// Temperature limit, K (47 °C).
+    #[arg(long, default_value_t = 320.15)]
+    pub t_max_k: f64,
+    /// SOC at which the charge is complete.
+    #[arg(long, default_value_t = 0.8)]
+    pub soc_target: f64,
+    /// Control (and recording) step, s; the current is constant within a step.
+    #[arg(long, default_value_t = 1.0)]
+    pub dt: f64,
+    /// Stop after this much simulated time, s.
+    #[arg(long, default_value_t = 14400.0)]
+    pub max_time_s: f64,
+    /// Current profile for --protocol profile: CSV with columns t_s,current_a (A, charging > 0).
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// Parameter set as a TOML file (default: the built-in nmc-pouch).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Extra anode film resistance (ageing), Ohm m^2.
+    #[arg(long, default_value_t = 0.0)]
+    pub film_resistance_ohm_m2: f64,
+    /// Heat-generation factor (ageing), 1 = nominal.
+    #[arg(long, default_value_t = 1.0)]
+    pub heat_factor: f64,
+    /// Largest internal sub-step of the solver, s.
+    #[arg(long, default_value_t = battery_sim::model::spmet::DEFAULT_MAX_SUBSTEP_S)]
+    pub max_substep_s: f64,
+    /// Also write the 61 physical states (solid nodes, electrolyte nodes, T) per row.
+    #[arg(long)]
+    pub states: bool,
+    /// Output CSV: t_s,current_a,voltage_v,temp_k,soc, then the other outputs.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also draw current, voltage, temperature and SOC against time into this PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+fn check(name: &str, v: f64, ok: bool) -> Result<()> {
+    if !v.is_finite() || !ok {
+        bail!("--{name} {v} is out of range");
+    }
+    Ok(())
+}
+
+/// Runs the simulation and prints its one-line summary.
+pub fn run(a: SimulateArgs) -> Result<()> {
+    check("c-rate", a.c_rate, a.c_rate >= 0.0 && a.c_rate <= 10.0)?;
+    check("dt", a.dt, a.dt > 0.0 && a.dt <= 3600.0)?;
+    check("max-time-s", a.max_time_s, a.max_time_s > 0.0)?;
+    check("max-substep-s", a.max_substep_s, a.max_substep_s > 0.0)?;
+    check(
+        "soc-target",
+        a.soc_target,
+        (0.0..=1.0).contains(&a.soc_target),
+    )?;
+    let params = match &a.params {
+        Some(p) => ParameterSet::from_file(p)?,
+        None => ParameterSet::nmc_pouch(),
+    };
+    let model = Model::new(params, Grid::default())
+        .map_err(anyhow::Error::msg)?
+        .with_max_substep_s(a.max_substep_s);
+    let ageing = Ageing {
+        film_resistance_n_ohm_m2: a.film_resistance_ohm_m2,
+        heat_generation_factor: a.heat_factor,
+        ..Ageing::default()
+    };
+    ageing.validate().map_err(anyhow::Error::msg)?;
+    let cfg = CellConfig {
+        ageing,
+        ambient_temp_k: a.ambient_k,
+    };
+    let protocol = match a.protocol {
+        ProtocolArg::Cc => Protocol::ConstantCurrent,
+        ProtocolArg::Cccv => Protocol::ConstantCurrentConstantVoltage,
+        ProtocolArg::Governor => Protocol::Governor,
+        ProtocolArg::Profile => {
+            let path = a
+                .profile
+                .as_ref()
+                .context("--protocol profile needs --profile FILE")?;
+            Protocol::Profile(csv_io::read_profile(path)?)
+        }
+    };
+    let limits = Limits {
+        max_current_a: a.c_rate * model.one_c_a(),
+        v_max: a.v_max,
+        t_max_k: a.t_max_k,
+        soc_target: a.soc_target,
+    };
+    let runner = Runner::new(&model, cfg, a.soc0, a.t0_k).map_err(anyhow::Error::msg)?;
+    let traj = runner.run(&protocol, limits, a.dt, a.max_time_s, a.states);
+    csv_io::write_trajectory(&traj, &a.out)?;
+    if let Some(png) = &a.plot {
+        let title = format!(
+            "{:?} charge, {} C max, SOC {} -> {}",
+            a.protocol, a.c_rate, a.soc0, a.soc_target
+        );
+        plot::trajectories_png(
+            png,
+            &title,
+            &[plot::Series {
+                label: "cell",
+                samples: &traj.samples,
+            }],
+            Some(limits),
+        )?;
+    }
+    println!("{}", traj.summary());
+    Ok(())
+}

@@ -1,0 +1,142 @@
+//! PNG plots of trajectories: current, voltage, temperature and SOC against time.
+
+use super::protocols::{Limits, Sample};
+use anyhow::{anyhow, Context, Result};
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::OnceLock;
+
+/// Where Debian (`fonts-dejavu-core`) and other distributions keep a plain sans font.
+const FONT_PATHS: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
+
+/// Registers a system TrueType font with plotters once; plotters draws no text without one.
+pub fn ensure_font() -> Result<()> {
+    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    FONT.get_or_init(|| {
+        let bytes = FONT_PATHS
+            .iter()
+            .find_map(|p| std::fs::read(p).ok())
+            .ok_or_else(|| {
+                format!(
+                    "no font found at {}; install fonts-dejavu-core",
+                    FONT_PATHS.join(" or ")
+                )
+            })?;
+        let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        plotters::style::register_font("sans-serif", FontStyle::Normal, leaked)
+            .map_err(|_| "font file could not be parsed".to_string())
+    })
+    .clone()
+    .map_err(|e| anyhow!(e))
+}
+
+/// One labelled trajectory to draw.
+pub struct Series<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Its samples.
+    pub samples: &'a [Sample],
+}
+
+const COLORS: [RGBColor; 5] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+];
+
+/// Draws the four panels of every series into a PNG, with the limits as dashed lines.
+pub fn trajectories_png(
+    path: &Path,
+    title: &str,
+    series: &[Series<'_>],
+    limits: Option<Limits>,
+) -> Result<()> {
+    ensure_font()?;
+    let root = BitMapBackend::new(path, (1200, 1000)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 26))?;
+    let panels = root.split_evenly((4, 1));
+    let t_end = series
+        .iter()
+        .filter_map(|s| s.samples.last())
+        .map(|s| s.t_s / 60.0)
+        .fold(1.0, f64::max);
+    type Pick = fn(&Sample) -> f64;
+    let quantities: [(&str, Pick, Option<f64>); 4] = [
+        ("current (A)", |s| s.outputs.current_a, None),
+        (
+            "voltage (V)",
+            |s| s.outputs.voltage_v,
+            limits.map(|l| l.v_max),
+        ),
+        (
+            "temperature (K)",
+            |s| s.outputs.temp_k,
+            limits.map(|l| l.t_max_k),
+        ),
+        ("SOC (-)", |s| s.outputs.soc, limits.map(|l| l.soc_target)),
+    ];
+    for (k, (panel, (name, pick, limit))) in panels.iter().zip(quantities).enumerate() {
+        let values = series.iter().flat_map(|s| s.samples.iter().map(pick));
+        let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+        if let Some(l) = limit {
+            lo = lo.min(l);
+            hi = hi.max(l);
+        }
+        if !(lo.is_finite() && hi.is_finite()) {
+            (lo, hi) = (0.0, 1.0);
+        }
+        let pad = ((hi - lo) * 0.08).max(1e-3);
+        let mut chart = ChartBuilder::on(panel)
+            .margin(8)
+            .x_label_area_size(if k == 3 { 40 } else { 20 })
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(name).label_style(("sans-serif", 15));
+        if k == 3 {
+            mesh.x_desc("time (min)");
+        }
+        mesh.draw()?;
+        if let Some(l) = limit {
+            chart.draw_series(DashedLineSeries::new(
+                [(0.0, l), (t_end, l)],
+                8,
+                5,
+                BLACK.mix(0.6).stroke_width(1),
+            ))?;
+        }
+        for (i, s) in series.iter().enumerate() {
+            let color = COLORS[i % COLORS.len()];
+            let line = LineSeries::new(
+                s.samples.iter().map(|x| (x.t_s / 60.0, pick(x))),
+                color.stroke_width(2),
+            );
+            let drawn = chart.draw_series(line)?;
+            if k == 0 {
+                drawn.label(s.label).legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            }
+        }
+        if k == 0 && series.len() > 1 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 15))
+                .draw()?;
+        }
+    }
+    root.present()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

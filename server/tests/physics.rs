@@ -1,0 +1,476 @@
+//! Physical invariants of the SPMeT model and its agreement with the reference trajectory.
+
+use battery_sim::model::{Ageing, Batch, CellConfig, Fault, Grid, Model, Outputs};
+use battery_sim::simulate::{Limits, Protocol, Runner, StopReason};
+use std::sync::Arc;
+
+const T_AMB_K: f64 = 298.15;
+
+fn fresh() -> CellConfig {
+    CellConfig::fresh(T_AMB_K)
+}
+
+/// Charges from `soc0` at `current_a` for `seconds` with control step `dt_s`; the voltages.
+fn charge(model: &Model, current_a: f64, seconds: f64, dt_s: f64) -> Vec<f64> {
+    let cfg = fresh();
+    let mut s = model.initial_state(0.3, T_AMB_K, &cfg).unwrap();
+    let mut scratch = model.scratch();
+    let steps = (seconds / dt_s).round() as usize;
+    (0..steps)
+        .map(|_| {
+            model
+                .step(&mut s, &cfg, current_a, dt_s, &mut scratch)
+                .unwrap()
+                .voltage_v
+        })
+        .collect()
+}
+
+#[test]
+fn default_grid_has_61_states() {
+    assert_eq!(Model::nmc_pouch().state_len(), 61);
+}
+
+#[test]
+fn rest_voltage_at_soc_03_is_about_3600_mv() {
+    // spmet.md: "At SOC 0.3 the rest voltage is about 3.600 V"; a relaxed cell at zero current
+    // has no overpotential, no concentration gradient and no ohmic drop, so V = OCV exactly.
+    let m = Model::nmc_pouch();
+    let cfg = fresh();
+    let s = m.initial_state(0.3, T_AMB_K, &cfg).unwrap();
+    let o = m.evaluate(&s, &cfg, 0.0, &mut m.scratch());
+    assert!((o.voltage_v - 3.600).abs() < 2e-3, "{}", o.voltage_v);
+    assert!((o.voltage_v - o.ocv_v).abs() < 1e-12);
+    assert!((o.voltage_v - m.ocv_at_soc(0.3, &Ageing::default())).abs() < 1e-12);
+}
+
+#[test]
+fn lithium_is_conserved_over_an_hour_of_cycling() {
+    // The bulk mode is the discrete lithium inventory and both fluxes enter it with exactly
+    // opposite weights, so only round-off (about 1e-16 per step over 3600 steps) remains;
+    // 1e-9 relative leaves five orders of margin and still catches any real leak (a 1 %
+    // error in the flux weights would show as about 1e-3).
+    let m = Model::nmc_pouch();
+    let cfg = fresh();
+    let mut s = m.initial_state(0.4, T_AMB_K, &cfg).unwrap();
+    let before = m.solid_lithium_mol(&s, &cfg.ageing);
+    let mut scratch = m.scratch();
+    for k in 0..3600 {
+        let current = if (k / 300) % 2 == 0 {
+            1.5 * m.one_c_a()
+        } else {
+            -m.one_c_a()
+        };
+        m.step(&mut s, &cfg, current, 1.0, &mut scratch).unwrap();
+    }
+    let after = m.solid_lithium_mol(&s, &cfg.ageing);
+    assert!(
+        ((after - before) / before).abs() < 1e-9,
+        "{before} -> {after}"
+    );
+}
+
+#[test]
+fn soc_change_matches_coulomb_counting() {
+    // SOC comes from the bulk anode concentration, whose discrete rate is exactly -3 j / R;
+    // the only error is round-off, far below 1e-4 (the spec's bound) over a 30-minute
+    // charge with control steps of varying length.
+    let m = Model::nmc_pouch();
+    let cfg = fresh();
+    let mut s = m.initial_state(0.3, T_AMB_K, &cfg).unwrap();
+    let mut scratch = m.scratch();
+    let mut charge_ah = 0.0;
+    let mut t = 0.0;
+    let mut last = Outputs::default();
+    while t < 1800.0 {
+        let dt = if t < 600.0 { 1.0 } else { 30.0 };
+        let current = m.one_c_a() * (0.5 + (t / 1800.0));
+        last = m.step(&mut s, &cfg, current, dt, &mut scratch).unwrap();
+        charge_ah += current * dt / 3600.0;
+        t += dt;
+    }
+    let capacity_ah = m.params().anode_window_capacity_ah();
+    let expected = 0.3 + charge_ah / capacity_ah;
+    assert!(
+        (last.soc - expected).abs() < 1e-4,
+        "soc {} expected {expected}",
+        last.soc
+    );
+}
+
+#[test]
+fn after_a_charge_the_cell_relaxes_to_its_ocv_and_ambient() {
+    let m = Model::nmc_pouch();
+    let cfg = fresh();
+    let mut s = m.initial_state(0.3, T_AMB_K, &cfg).unwrap();
+    let mut scratch = m.scratch();
+    for _ in 0..60 {
+        m.step(&mut s, &cfg, 1.5 * m.one_c_a(), 10.0, &mut scratch)
+            .unwrap();
+    }
+    // Three hours at rest: the slowest diffusion mode (electrolyte, a few hundred seconds)
+    // and the thermal time constant (423 s) have decayed by more than e^-20. What remains of
+    // V - OCV is below a microvolt, so 10 uV is a tight bound; T - T_amb falls from about
+    // 8 K to below 1e-6 K.
+    let mut o = Outputs::default();
+    for _ in 0..1080 {
+        o = m.step(&mut s, &cfg, 0.0, 10.0, &mut scratch).unwrap();
+    }
+    assert!(
+        (o.voltage_v - o.ocv_v).abs() < 1e-5,
+        "V {} OCV {}",
+        o.voltage_v,
+        o.ocv_v
+    );
+    assert!((o.temp_k - T_AMB_K).abs() < 1e-4, "T {}", o.temp_k);
+}
+
+#[test]
+fn temperature_decays_with_time_constant_m_cp_rth() {
+    // A relaxed cell at zero current generates no heat, so T - T_amb = dT0 exp(-t / tau) with
+    // tau = m c_p R_th = 423.3 s. The implicit update at 1 s steps has a relative error of
+    // t h / (2 tau^2) = 0.12 % of the excess at t = tau; allow 0.2 %.
+    let m = Model::nmc_pouch();
+    let cfg = fresh();
+    let t0_k = 310.0;
+    let mut s = m.initial_state(0.5, t0_k, &cfg).unwrap();
+    let p = &m.params().cell;
+    let tau = p.mass_kg * p.heat_capacity_j_kg_k * p.thermal_resistance_k_w;
+    let mut scratch = m.scratch();
+    let steps = tau.round() as usize;
+    let mut o = Outputs::default();
+    for _ in 0..steps {
+        o = m.step(&mut s, &cfg, 0.0, 1.0, &mut scratch).unwrap();
+    }
+    let expected = T_AMB_K + (t0_k - T_AMB_K) * (-(steps as f64) / tau).exp();
+    assert!(
+        (o.temp_k - expected).abs() < 2e-3 * (t0_k - T_AMB_K),
+        "T {} expected {expected}",
+        o.temp_k
+    );
+    assert_eq!(o.heat_w, 0.0);
+}
+
+#[test]
+fn model_is_deterministic_and_batch_equals_single_cell_stepping() {
+    let m = Arc::new(Model::nmc_pouch());
+    let mut batch = Batch::new(m.clone());
+    let socs = [0.2, 0.3, 0.45, 0.6];
+    for (i, &soc) in socs.iter().cycle().take(40).enumerate() {
+        batch.push(soc, 298.0 + i as f64 * 0.1, fresh()).unwrap();
+    }
+    let currents: Vec<f64> = (0..40).map(|i| 20.0 + 2.0 * i as f64).collect();
+    for _ in 0..20 {
+        batch.step(&currents, 30.0);
+    }
+    for (i, &soc) in socs.iter().cycle().take(40).enumerate() {
+        let cfg = fresh();
+        let mut s = m.initial_state(soc, 298.0 + i as f64 * 0.1, &cfg).unwrap();
+        let mut scratch = m.scratch();
+        let mut o = Outputs::default();
+        for _ in 0..20 {
+            o = m
+                .step(&mut s, &cfg, currents[i], 30.0, &mut scratch)
+                .unwrap();
+        }
+        assert_eq!(o, batch.outputs()[i], "cell {i}");
+        assert_eq!(s.as_slice(), batch.state(i));
+    }
+}
+
+fn reference() -> Vec<[f64; 4]> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/reference/data/spmet_lgc_1C_cc.csv"
+    );
+    let text = std::fs::read_to_string(path).expect("shared/reference beside the checkout");
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect()
+}
+
+/// Time at which a sampled voltage first reaches `level`, interpolated between samples.
+fn crossing_s(times: &[f64], volts: &[f64], level: f64) -> Option<f64> {
+    let k = volts.iter().position(|&v| v >= level)?;
+    if k == 0 {
+        return Some(times[0]);
+    }
+    let f = (level - volts[k - 1]) / (volts[k] - volts[k - 1]);
+    Some(times[k - 1] + f * (times[k] - times[k - 1]))
+}
+
+/// Voltages of a 1C charge from SOC 0.3 sampled at 1 s, t = 0 first, for `steps` seconds.
+fn reference_charge(model: &Model, current_a: f64, steps: usize) -> Vec<f64> {
+    let cfg = fresh();
+    let mut s = model.initial_state(0.3, T_AMB_K, &cfg).unwrap();
+    let mut scratch = model.scratch();
+    let mut v = vec![model.evaluate(&s, &cfg, current_a, &mut scratch).voltage_v];
+    v.extend((0..steps).map(|_| {
+        model
+            .step(&mut s, &cfg, current_a, 1.0, &mut scratch)
+            .unwrap()
+            .voltage_v
+    }));
+    v
+}
+
+fn rms_mv(a: &[f64], b: &[f64]) -> f64 {
+    (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len().min(b.len()) as f64)
+        .sqrt()
+        * 1e3
+}
+
+#[test]
+fn matches_the_1c_reference_trajectory() {
+    let rows = reference();
+    let m = Model::nmc_pouch();
+    let ours = reference_charge(&m, rows[0][1], rows.len() - 1);
+    let times: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+    let theirs: Vec<f64> = rows.iter().map(|r| r[2]).collect();
+    let rms = rms_mv(&ours, &theirs);
+    // 2 mV: spmet.md says a faithful implementation stays within a few mV; each of the two
+    // copied defects it warns about costs far more (about 130 mV for the ohmic term), so the
+    // bound separates a faithful model from a flawed one. We measure 1.62 mV, and the test
+    // below shows why it is not less: the reference is itself 1.56 mV from the grid-converged
+    // solution, while our 61-state grid is 0.27 mV from it (our electrolyte conserves salt;
+    // an untied flux-form closure gained 9 % salt over this charge and sat 0.5 mV from the
+    // reference, i.e. it shared the reference's error).
+    assert!(rms <= 2.0, "RMS voltage difference {rms:.3} mV");
+    // 5 s: near the cut-off dV/dt is about 0.33 mV/s, so 5 s is the 1.6 mV offset above.
+    // Crossings are interpolated between the 1 s samples (reference 1630.4 s, ours 1625.8 s).
+    let theirs_s = crossing_s(&times, &theirs, 4.2).unwrap();
+    let ours_s = crossing_s(&times, &ours, 4.2).expect("4.2 V is reached");
+    assert!(
+        (ours_s - theirs_s).abs() <= 5.0,
+        "cut-off at {ours_s:.1} s, reference {theirs_s:.1} s"
+    );
+}
+
+#[test]
+fn the_61_state_grid_is_converged_in_space() {
+    // Against a grid four times finer everywhere (40 radial, 40 | 20 | 40), the default grid
+    // differs by 0.27 mV RMS over the reference charge; 0.5 mV is the same bound as for the
+    // time step. A scheme error (such as the salt leak) would show here as a few mV.
+    let fine = Model::new(
+        battery_sim::model::ParameterSet::nmc_pouch(),
+        Grid {
+            particle_n: 40,
+            particle_p: 40,
+            electrolyte: [40, 20, 40],
+        },
+    )
+    .unwrap();
+    let one_c = fine.one_c_a();
+    let coarse = reference_charge(&Model::nmc_pouch(), one_c, 1620);
+    let fine = reference_charge(&fine, one_c, 1620);
+    let rms = rms_mv(&coarse, &fine);
+    assert!(rms < 0.5, "{rms:.3} mV");
+}
+
+#[test]
+fn electrolyte_salt_is_conserved_over_cycling() {
+    // Reactions add salt in one electrode and remove it in the other at the same rate; the
+    // discrete inventory must stay put (round-off grows to about 1e-13 over this run).
+    let m = Model::nmc_pouch();
+    let cfg = fresh();
+    let mut s = m.initial_state(0.4, T_AMB_K, &cfg).unwrap();
+    let n_solid = m.grid().particle_n + m.grid().particle_p - 2;
+    let op = battery_sim::model::electrolyte::ElectrolyteOperator::new(
+        m.grid().electrolyte,
+        [
+            m.params().anode.thickness_m,
+            m.params().separator.thickness_m,
+            m.params().cathode.thickness_m,
+        ],
+        [
+            m.params().anode.electrolyte_fraction,
+            m.params().separator.electrolyte_fraction,
+            m.params().cathode.electrolyte_fraction,
+        ],
+        m.params().electrolyte.bruggeman,
+    );
+    let salt = |s: &[f64]| op.salt_per_area(&s[n_solid..n_solid + op.len()]);
+    let before = salt(&s);
+    let mut scratch = m.scratch();
+    for k in 0..240 {
+        let current = if k % 2 == 0 {
+            1.8 * m.one_c_a()
+        } else {
+            -1.8 * m.one_c_a()
+        };
+        m.step(&mut s, &cfg, current, 30.0, &mut scratch).unwrap();
+    }
+    assert!(
+        ((salt(&s) - before) / before).abs() < 1e-10,
+        "{} -> {}",
+        before,
+        salt(&s)
+    );
+}
+
+#[test]
+fn halving_the_internal_step_changes_voltage_by_under_half_a_millivolt() {
+    // The convergence criterion of the model issue, at the control steps the project uses.
+    for dt_s in [1.0, 10.0, 30.0, 60.0] {
+        let m = Model::nmc_pouch();
+        let coarse = charge(&m, m.one_c_a(), 1620.0, dt_s);
+        let fine = charge(
+            &m.clone().with_max_substep_s(m_default() / 2.0),
+            m.one_c_a(),
+            1620.0,
+            dt_s,
+        );
+        let worst = coarse
+            .iter()
+            .zip(&fine)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.5e-3, "dt {dt_s}: {:.4} mV", worst * 1e3);
+    }
+}
+
+fn m_default() -> f64 {
+    battery_sim::model::spmet::DEFAULT_MAX_SUBSTEP_S
+}
+
+#[test]
+fn stable_at_every_control_step_from_1_to_60_s() {
+    let m = Model::nmc_pouch();
+    for dt_s in [1.0, 2.0, 5.0, 13.0, 30.0, 45.0, 60.0] {
+        let v = charge(&m, 1.8 * m.one_c_a(), 600.0, dt_s);
+        assert!(
+            v.iter().all(|x| x.is_finite() && *x > 3.5 && *x < 4.6),
+            "dt {dt_s}: {v:?}"
+        );
+    }
+}
+
+#[test]
+fn an_overdriven_cell_faults_and_its_neighbours_carry_on() {
+    let m = Arc::new(Model::nmc_pouch());
+    let mut batch = Batch::new(m.clone());
+    for _ in 0..3 {
+        batch.push(0.5, T_AMB_K, fresh()).unwrap();
+    }
+    let currents = [50.0 * m.one_c_a(), f64::NAN, 30.0];
+    for _ in 0..10 {
+        batch.step(&currents, 60.0);
+    }
+    assert!(
+        batch.faults()[0].is_some(),
+        "50C must drive the anode surface out of range"
+    );
+    assert!(matches!(
+        batch.faults()[1],
+        Some(Fault::NotFinite { .. } | Fault::Stoichiometry { .. })
+    ));
+    assert!(batch.faults()[2].is_none());
+    for o in batch.outputs() {
+        assert!(o.voltage_v.is_finite() && o.temp_k.is_finite() && o.soc.is_finite());
+    }
+    let msg = batch.faults()[0].as_ref().unwrap().to_string();
+    assert!(
+        msg.contains("stoichiometry") || msg.contains("electrolyte"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn governor_is_fastest_and_respects_its_limits() {
+    let m = Model::nmc_pouch();
+    let limits = Limits {
+        max_current_a: 1.8 * m.one_c_a(),
+        v_max: 4.2,
+        t_max_k: 320.15,
+        soc_target: 0.8,
+    };
+    let run = |p: &Protocol| {
+        Runner::new(&m, fresh(), 0.3, T_AMB_K)
+            .unwrap()
+            .run(p, limits, 5.0, 14400.0, false)
+    };
+    let gov = run(&Protocol::Governor);
+    let cccv = run(&Protocol::ConstantCurrentConstantVoltage);
+    assert_eq!(gov.stop, StopReason::SocTarget);
+    assert!(gov.max_voltage_v() <= 4.2 + 1e-6 && gov.max_temp_k() <= 320.15 + 1e-6);
+    assert!(gov.final_time_s() <= cccv.final_time_s());
+    // With a tight temperature limit the governor must throttle and still hold it.
+    let cool = Limits {
+        t_max_k: 305.0,
+        ..limits
+    };
+    let gov_cool = Runner::new(&m, fresh(), 0.3, T_AMB_K).unwrap().run(
+        &Protocol::Governor,
+        cool,
+        5.0,
+        14400.0,
+        false,
+    );
+    assert!(gov_cool.max_temp_k() <= 305.0 + 1e-6);
+    assert!(gov_cool.final_time_s() > gov.final_time_s());
+}
+
+#[test]
+fn ageing_raises_the_charging_voltage_and_heat() {
+    let m = Model::nmc_pouch();
+    let aged = CellConfig {
+        ageing: Ageing {
+            film_resistance_n_ohm_m2: 1e-4,
+            heat_generation_factor: 1.5,
+            ..Ageing::default()
+        },
+        ..fresh()
+    };
+    let s = m.initial_state(0.5, T_AMB_K, &aged).unwrap();
+    let mut scratch = m.scratch();
+    let o_fresh = m.evaluate(&s, &fresh(), m.one_c_a(), &mut scratch);
+    let o_aged = m.evaluate(&s, &aged, m.one_c_a(), &mut scratch);
+    // The same state, so only the film drop R_f I / (a_n L_n A) differs. For this cell
+    // a_n L_n A = 53.1 m^2: spmet.md's ageing value of 1e-4 Ohm m^2 adds only 1.9 uOhm.
+    let a = &m.params().anode;
+    let film_v =
+        1e-4 / (a.specific_area_1_m() * a.thickness_m * m.params().cell.area_m2) * m.one_c_a();
+    let dv = o_aged.voltage_v - o_fresh.voltage_v;
+    assert!((dv - film_v).abs() < 1e-12, "{dv} V vs {film_v} V");
+    assert!(o_aged.heat_w > 1.5 * o_fresh.heat_w);
+    // Lost lithium lowers the cathode's lithiation at the same anode SOC.
+    let lli = CellConfig {
+        ageing: Ageing {
+            lithium_inventory_loss: 0.05,
+            ..Ageing::default()
+        },
+        ..fresh()
+    };
+    let s_lli = m.initial_state(0.5, T_AMB_K, &lli).unwrap();
+    let o_lli = m.evaluate(&s_lli, &lli, 0.0, &mut scratch);
+    assert!(o_lli.theta_bulk_p < o_fresh.theta_bulk_p);
+}
+
+#[test]
+fn plating_overpotential_falls_with_charging_current() {
+    // At rest phi_s - phi_e is the anode OCP; charging lowers it (more so at higher current).
+    let m = Model::nmc_pouch();
+    let cfg = fresh();
+    let s = m.initial_state(0.7, T_AMB_K, &cfg).unwrap();
+    let mut scratch = m.scratch();
+    let rest = m.evaluate(&s, &cfg, 0.0, &mut scratch);
+    assert!(
+        (rest.plating_overpotential_v - m.params().anode.ocp.potential_v(rest.theta_surf_n)).abs()
+            < 1e-12
+    );
+    let one = m
+        .evaluate(&s, &cfg, m.one_c_a(), &mut scratch)
+        .plating_overpotential_v;
+    let two = m
+        .evaluate(&s, &cfg, 2.0 * m.one_c_a(), &mut scratch)
+        .plating_overpotential_v;
+    assert!(
+        rest.plating_overpotential_v > one && one > two,
+        "{} {one} {two}",
+        rest.plating_overpotential_v
+    );
+}

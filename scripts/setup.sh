@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Installs what battery-sim needs on a fresh Debian 12 machine (run as root or with sudo).
+# Idempotent: re-running only checks that everything is there.
+set -euo pipefail
+SUDO=""
+[ "$(id -u)" -eq 0 ] || SUDO="sudo"
+export DEBIAN_FRONTEND=noninteractive
+need_apt=()
+for pkg in protobuf-compiler libtorch-dev libopenblas0-pthread fonts-dejavu-core pkg-config; do
+  dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
+done
+if [ ${#need_apt[@]} -gt 0 ]; then
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq "${need_apt[@]}" >/dev/null
+fi
+if ! command -v cargo >/dev/null 2>&1; then
+  echo "cargo not found: install Rust with rustup (https://rustup.rs) first" >&2
+  exit 1
+fi

@@ -101,7 +101,9 @@ pub fn trajectories_png(
             .y_label_area_size(70)
             .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
         let mut mesh = chart.configure_mesh();
-        mesh.y_desc(name).label_style(("sans-serif", 15)).light_line_style(WHITE);
+        mesh.y_desc(name)
+            .label_style(("sans-serif", 15))
+            .light_line_style(WHITE);
         if k == 3 {
             mesh.x_desc("time (min)");
         }

@@ -1,5 +1,7 @@
 //! battery-sim: an SPMeT lithium-ion cell model, batched for many cells, with offline
-//! simulation protocols and (in later modules) a gRPC plant server.
+//! simulation protocols and the `battery.v1` gRPC plant server.
 
 pub mod model;
+pub mod plant;
+pub mod service;
 pub mod simulate;

@@ -1,4 +1,4 @@
-//! `battery-sim`: the SPMeT plant, offline and (later) as a gRPC server.
+//! `battery-sim`: the SPMeT plant, offline and as a gRPC server.
 
 mod cli;
 
@@ -18,12 +18,18 @@ struct Cli {
 enum Command {
     /// Charge one cell offline with a protocol and write its trajectory (no network).
     Simulate(cli::simulate::SimulateArgs),
+    /// Serve the battery.v1 gRPC plant: packs of cells stepped for many clients.
+    Serve(cli::serve::ServeArgs),
+    /// Load-test a running server: cell-steps per second and step latency.
+    Bench(cli::bench::BenchArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => cli::simulate::run(args),
+        Command::Serve(args) => cli::serve::run(args),
+        Command::Bench(args) => cli::bench::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,3 +1,5 @@
 //! Command-line front ends; each subcommand parses its flags and hands over to the library.
 
+pub mod bench;
+pub mod serve;
 pub mod simulate;

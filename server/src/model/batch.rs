@@ -84,7 +84,16 @@ impl Batch {
     ///
     /// A faulted cell keeps its last state and outputs until it is reset; the others go on.
     pub fn step(&mut self, charge_current_a: &[f64], dt_s: f64) {
+        self.step_where(charge_current_a, dt_s, None);
+    }
+
+    /// Like [`Batch::step`], but only cells with `active[i]` move (all when `None`).
+    pub fn step_where(&mut self, charge_current_a: &[f64], dt_s: f64, active: Option<&[bool]>) {
         assert_eq!(charge_current_a.len(), self.len(), "one current per cell");
+        if let Some(a) = active {
+            assert_eq!(a.len(), self.len(), "one flag per cell");
+        }
+        let all_active = vec![true; if active.is_some() { 0 } else { CHUNK }];
         let model = &*self.model;
         let n = model.state_len();
         self.states
@@ -93,10 +102,17 @@ impl Batch {
             .zip(self.faults.par_chunks_mut(CHUNK))
             .zip(self.configs.par_chunks(CHUNK))
             .zip(charge_current_a.par_chunks(CHUNK))
+            .enumerate()
             .for_each_init(
                 || model.scratch(),
-                |scratch, ((((states, outs), faults), cfgs), currents)| {
-                    step_chunk(model, scratch, states, outs, faults, cfgs, currents, dt_s);
+                |scratch, (k, ((((states, outs), faults), cfgs), currents))| {
+                    let active = match active {
+                        Some(a) => &a[k * CHUNK..(k * CHUNK + cfgs.len())],
+                        None => &all_active[..cfgs.len()],
+                    };
+                    step_chunk(
+                        model, scratch, states, outs, faults, cfgs, currents, active, dt_s,
+                    );
                 },
             );
     }
@@ -132,11 +148,12 @@ fn step_chunk(
     faults: &mut [Option<Fault>],
     cfgs: &[CellConfig],
     currents: &[f64],
+    active: &[bool],
     dt_s: f64,
 ) {
     let n = model.state_len();
     for (i, state) in states.chunks_exact_mut(n).enumerate() {
-        if faults[i].is_some() {
+        if faults[i].is_some() || !active[i] {
             continue;
         }
         match model.step(state, &cfgs[i], currents[i], dt_s, scratch) {

@@ -1,0 +1,243 @@
+//! `battery-sim bench`: a load generator against a running `battery-sim serve`.
+//!
+//! K clients, each on its own connection with its own pack of N cells, step as fast as the
+//! server answers for a bounded time and count. It first measures the in-process batched
+//! model on the same pack size and control step (the baseline, same run) and reports the
+//! gRPC throughput as a ratio of it.
+
+use anyhow::{Context, Result};
+use battery_proto::v1 as pb;
+use battery_sim::model::{Batch, CellConfig, Model};
+use clap::Args;
+use pb::plant_service_client::PlantServiceClient;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tonic::transport::Channel;
+
+/// Flags of `battery-sim bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Server to load, e.g. http://127.0.0.1:50051.
+    #[arg(long)]
+    pub endpoint: String,
+    /// Concurrent clients, each with its own connection and pack.
+    #[arg(long, default_value_t = 1)]
+    pub clients: usize,
+    /// Cells per pack.
+    #[arg(long, default_value_t = 1)]
+    pub cells: u32,
+    /// How long to load the server, s.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Step over the bidirectional stream instead of unary calls.
+    #[arg(long)]
+    pub stream: bool,
+    /// Control step of the packs, s.
+    #[arg(long, default_value_t = 60.0)]
+    pub dt: f64,
+    /// Most steps per client (a bound on the load, whatever the time).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub max_steps: u64,
+    /// Skip the in-process baseline.
+    #[arg(long)]
+    pub no_baseline: bool,
+}
+
+#[derive(Debug, Default)]
+struct ClientReport {
+    steps: u64,
+    errors: u64,
+    latencies_us: Vec<u32>,
+}
+
+/// Runs the load and prints a table and a last line of JSON.
+pub fn run(a: BenchArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.clients >= 1 && a.cells >= 1,
+        "--clients and --cells must be at least 1"
+    );
+    anyhow::ensure!(
+        a.seconds > 0.0 && a.seconds <= 3600.0,
+        "--seconds must lie in (0, 3600]"
+    );
+    let baseline = if a.no_baseline {
+        None
+    } else {
+        Some(in_process_cell_steps_per_s(
+            a.cells as usize,
+            a.dt,
+            a.seconds.min(3.0),
+        ))
+    };
+    // One thread: the load generator's own cross-thread wake-ups would otherwise dominate
+    // the latency of small steps.
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let (reports, wall_s) = runtime.block_on(load(&a))?;
+    let steps: u64 = reports.iter().map(|r| r.steps).sum();
+    let errors: u64 = reports.iter().map(|r| r.errors).sum();
+    let mut lat: Vec<u32> = reports.into_iter().flat_map(|r| r.latencies_us).collect();
+    lat.sort_unstable();
+    let pct = |q: f64| {
+        if lat.is_empty() {
+            0
+        } else {
+            lat[((lat.len() - 1) as f64 * q).round() as usize]
+        }
+    };
+    let cell_steps_per_s = steps as f64 * a.cells as f64 / wall_s;
+    println!(
+        "{} clients x {} cells, dt {} s, {}: {} steps in {:.2} s",
+        a.clients,
+        a.cells,
+        a.dt,
+        if a.stream { "stream" } else { "unary" },
+        steps,
+        wall_s
+    );
+    println!(
+        "cell-steps/s {:.0}   step latency p50 {} us, p99 {} us   errors {}",
+        cell_steps_per_s,
+        pct(0.5),
+        pct(0.99),
+        errors
+    );
+    let ratio = baseline.map(|b| {
+        println!("in-process baseline (same pack size and dt): {b:.0} cell-steps/s; gRPC / in-process = {:.2}", cell_steps_per_s / b);
+        cell_steps_per_s / b
+    });
+    println!(
+        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}}}",
+        cell_steps_per_s,
+        pct(0.5),
+        pct(0.99),
+        errors,
+        baseline.map_or("null".to_string(), |b| format!("{b:.1}")),
+        ratio.map_or("null".to_string(), |r| format!("{r:.3}"))
+    );
+    Ok(())
+}
+
+/// Cell-steps per second of an in-process batch of `cells` at control step `dt_s`.
+fn in_process_cell_steps_per_s(cells: usize, dt_s: f64, seconds: f64) -> f64 {
+    let model = Arc::new(Model::nmc_pouch());
+    let mut batch = Batch::new(model.clone());
+    for _ in 0..cells {
+        let _ = batch.push(0.3, 298.15, CellConfig::fresh(298.15));
+    }
+    let up = vec![model.one_c_a(); cells];
+    let down = vec![-model.one_c_a(); cells];
+    let start = Instant::now();
+    let mut steps = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        batch.step(if steps % 2 == 0 { &up } else { &down }, dt_s);
+        steps += 1;
+    }
+    steps as f64 * cells as f64 / start.elapsed().as_secs_f64()
+}
+
+async fn load(a: &BenchArgs) -> Result<(Vec<ClientReport>, f64)> {
+    let mut clients = Vec::new();
+    for _ in 0..a.clients {
+        let channel = Channel::from_shared(a.endpoint.clone())
+            .context("bad --endpoint")?
+            .tcp_nodelay(true)
+            .initial_stream_window_size(battery_sim::service::serve::HTTP2_WINDOW_BYTES)
+            .initial_connection_window_size(battery_sim::service::serve::HTTP2_WINDOW_BYTES)
+            .connect()
+            .await
+            .with_context(|| format!("cannot connect to {}", a.endpoint))?;
+        let mut client = PlantServiceClient::new(channel).max_decoding_message_size(usize::MAX);
+        let created = client
+            .create_pack(pb::CreatePackRequest {
+                num_cells: a.cells,
+                control_step_s: Some(a.dt),
+                auto_reset: true,
+                ..Default::default()
+            })
+            .await
+            .context("CreatePack failed")?
+            .into_inner();
+        let info = created.info.context("CreatePack returned no info")?;
+        clients.push((client, info));
+    }
+    let deadline = Instant::now() + Duration::from_secs_f64(a.seconds);
+    let start = Instant::now();
+    let mut tasks = Vec::new();
+    for (client, info) in clients {
+        let (stream, max_steps) = (a.stream, a.max_steps);
+        tasks.push(tokio::spawn(async move {
+            drive(client, info, stream, deadline, max_steps).await
+        }));
+    }
+    let mut reports = Vec::new();
+    for t in tasks {
+        reports.push(t.await?);
+    }
+    Ok((reports, start.elapsed().as_secs_f64()))
+}
+
+async fn drive(
+    mut client: PlantServiceClient<Channel>,
+    info: pb::PackInfo,
+    stream: bool,
+    deadline: Instant,
+    max_steps: u64,
+) -> ClientReport {
+    let mut report = ClientReport::default();
+    // 1C: always inside the default limits; auto-reset keeps episodes going.
+    let request = pb::StepRequest {
+        pack_id: info.pack_id.clone(),
+        charge_current_a: vec![info.one_c_current_a; info.num_cells as usize],
+    };
+    if stream {
+        let (tx, rx) = tokio::sync::mpsc::channel(1);
+        let mut responses = match client
+            .step_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+        {
+            Ok(r) => r.into_inner(),
+            Err(_) => {
+                report.errors += 1;
+                return report;
+            }
+        };
+        while Instant::now() < deadline && report.steps < max_steps {
+            let t0 = Instant::now();
+            if tx.send(request.clone()).await.is_err() {
+                report.errors += 1;
+                break;
+            }
+            match responses.message().await {
+                Ok(Some(_)) => record(&mut report, t0),
+                _ => {
+                    report.errors += 1;
+                    break;
+                }
+            }
+        }
+        drop(tx);
+    } else {
+        while Instant::now() < deadline && report.steps < max_steps {
+            let t0 = Instant::now();
+            match client.step(request.clone()).await {
+                Ok(_) => record(&mut report, t0),
+                Err(_) => report.errors += 1,
+            }
+        }
+    }
+    let _ = client
+        .delete_pack(pb::DeletePackRequest {
+            pack_id: info.pack_id,
+        })
+        .await;
+    report
+}
+
+fn record(report: &mut ClientReport, t0: Instant) {
+    report.steps += 1;
+    report
+        .latencies_us
+        .push(t0.elapsed().as_micros().min(u32::MAX as u128) as u32);
+}

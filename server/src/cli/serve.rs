@@ -1,0 +1,68 @@
+//! `battery-sim serve`: the plant as a gRPC server.
+
+use anyhow::Result;
+use battery_sim::service::registry::Limits;
+use battery_sim::service::serve;
+use clap::Args;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+/// Flags of `battery-sim serve`.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Address to listen on; loopback by default. Port 0 picks a free port (printed at start).
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    pub addr: SocketAddr,
+    /// Most cells in one pack.
+    #[arg(long, default_value_t = Limits::default().max_cells_per_pack)]
+    pub max_cells_per_pack: usize,
+    /// Most packs held at once.
+    #[arg(long, default_value_t = Limits::default().max_packs)]
+    pub max_packs: usize,
+    /// Most cells over all packs.
+    #[arg(long, default_value_t = Limits::default().max_total_cells)]
+    pub max_total_cells: usize,
+    /// Largest gRPC message either way, MiB.
+    #[arg(long, default_value_t = Limits::default().max_message_bytes >> 20)]
+    pub max_message_mib: usize,
+    /// Threads that run the network side (rayon's pool steps the cells on every core).
+    #[arg(long, default_value_t = 1)]
+    pub io_threads: usize,
+    /// Delete a pack nobody has used for this long, s.
+    #[arg(long, default_value_t = Limits::default().idle_timeout.as_secs_f64())]
+    pub idle_timeout_s: f64,
+}
+
+/// Runs the server until SIGINT or SIGTERM.
+pub fn run(a: ServeArgs) -> Result<()> {
+    if !(a.idle_timeout_s.is_finite() && a.idle_timeout_s > 0.0) {
+        anyhow::bail!("--idle-timeout-s must be > 0");
+    }
+    let limits = Limits {
+        max_cells_per_pack: a.max_cells_per_pack,
+        max_packs: a.max_packs,
+        max_total_cells: a.max_total_cells,
+        max_message_bytes: a.max_message_mib << 20,
+        idle_timeout: Duration::from_secs_f64(a.idle_timeout_s),
+        ..Limits::default()
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(a.io_threads.max(1))
+        .enable_all()
+        .build()?;
+    runtime.block_on(async {
+        let listener = serve::bind(a.addr).await?;
+        // One machine-readable line on stdout, for scripts and tests started with port 0.
+        println!("listening on {}", listener.local_addr()?);
+        std::io::stdout().flush()?;
+        serve::serve(listener, limits, serve::termination_signal()).await
+    })
+}

@@ -1,0 +1,370 @@
+//! What a pack is made of: its model, initial conditions, limits, rewards and observations.
+
+use crate::model::{Ageing, Model};
+use std::sync::Arc;
+
+/// Default control step, s (the paper's is about one minute).
+pub const DEFAULT_CONTROL_STEP_S: f64 = 60.0;
+/// Default SOC target.
+pub const DEFAULT_SOC_TARGET: f64 = 0.8;
+/// Default voltage limit, V.
+pub const DEFAULT_MAX_VOLTAGE_V: f64 = 4.2;
+/// Default temperature limit, K (47 °C).
+pub const DEFAULT_MAX_TEMP_K: f64 = 320.15;
+/// Default largest charging current, as a C-rate.
+pub const DEFAULT_MAX_C_RATE: f64 = 1.8;
+/// Default ambient temperature, K.
+pub const DEFAULT_AMBIENT_K: f64 = 298.15;
+/// Default episode length cap, in simulated seconds (converted to steps per pack).
+pub const DEFAULT_EPISODE_CAP_S: f64 = 4.0 * 3600.0;
+
+/// How a cell starts: relaxed at a state of charge or at an open-circuit voltage.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Start {
+    /// Anode state of charge.
+    Soc(f64),
+    /// Open-circuit voltage, V.
+    OcvV(f64),
+}
+
+/// One cell's initial condition; `temp_k = None` means the ambient temperature.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellStart {
+    /// Where it starts.
+    pub start: Start,
+    /// Initial temperature, K.
+    pub temp_k: Option<f64>,
+}
+
+/// Initial conditions for every cell of a pack.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InitialSpec {
+    /// One entry for all cells, or one per cell.
+    Fixed(Vec<CellStart>),
+    /// Uniform draws per cell and episode.
+    Random {
+        /// Range of SOC (`Start::Soc`) or OCV (`Start::OcvV`), as (low, high) starts.
+        start: (Start, Start),
+        /// Range of initial temperature, K.
+        temp_k: (f64, f64),
+    },
+}
+
+impl Default for InitialSpec {
+    /// Every cell at SOC 0.3 and ambient temperature, the paper's case study.
+    fn default() -> Self {
+        Self::Fixed(vec![CellStart {
+            start: Start::Soc(0.3),
+            temp_k: None,
+        }])
+    }
+}
+
+/// What an observation vector holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObservationMode {
+    /// Every model state as a physical quantity (61 on the default grid).
+    Full,
+    /// `[soc, temp_k]`.
+    Reduced,
+    /// `[soc, voltage_v, temp_k]`.
+    Outputs,
+}
+
+/// Reward terms; see the protocol's `RewardWeights`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardWeights {
+    /// Added on every step that ends below the SOC target.
+    pub step_reward: f64,
+    /// Times the voltage excess over the limit, per V.
+    pub voltage_weight_per_v: f64,
+    /// Times the temperature excess over the limit, per K.
+    pub temp_weight_per_k: f64,
+    /// Added on the step a cell faults.
+    pub fault_reward: f64,
+}
+
+impl Default for RewardWeights {
+    /// The paper's weights, and the authors' -20 for a solver failure.
+    fn default() -> Self {
+        Self {
+            step_reward: -0.1,
+            voltage_weight_per_v: -100.0,
+            temp_weight_per_k: -5.0,
+            fault_reward: -20.0,
+        }
+    }
+}
+
+/// Standard deviations of Gaussian noise on observations.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Noise {
+    /// On voltage, V.
+    pub voltage_std_v: f64,
+    /// On temperature, K.
+    pub temp_std_k: f64,
+    /// On SOC.
+    pub soc_std: f64,
+}
+
+/// Random spread of ageing between the cells of a pack.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Variation {
+    /// Relative half-width on the diffusivity scale.
+    pub diffusivity_scale_spread: f64,
+    /// Relative half-width on the heat-generation factor.
+    pub heat_generation_spread: f64,
+    /// Absolute half-width on both film resistances, Ohm m^2.
+    pub film_resistance_spread_ohm_m2: f64,
+}
+
+/// Everything that defines a pack.
+#[derive(Debug, Clone)]
+pub struct PackConfig {
+    /// Number of cells.
+    pub num_cells: usize,
+    /// Name of the parameter set (or `custom` for TOML text).
+    pub parameter_set: String,
+    /// The model all cells share.
+    pub model: Arc<Model>,
+    /// Initial conditions.
+    pub initial: InitialSpec,
+    /// Ageing: empty (fresh), one for all, or one per cell.
+    pub ageing: Vec<Ageing>,
+    /// Random spread on top of `ageing`.
+    pub variation: Variation,
+    /// Ambient temperature, K.
+    pub ambient_temp_k: f64,
+    /// Control step, s.
+    pub control_step_s: f64,
+    /// Smallest allowed charging current, A.
+    pub min_current_a: f64,
+    /// Largest allowed charging current, A.
+    pub max_current_a: f64,
+    /// Voltage limit, V.
+    pub max_voltage_v: f64,
+    /// Temperature limit, K.
+    pub max_temp_k: f64,
+    /// SOC at which an episode terminates.
+    pub soc_target: f64,
+    /// Steps after which an episode is truncated.
+    pub max_steps: u32,
+    /// Reward weights.
+    pub reward: RewardWeights,
+    /// Observation mode.
+    pub observation: ObservationMode,
+    /// Observation noise.
+    pub noise: Noise,
+    /// Whether finished cells start a new episode within the same step.
+    pub auto_reset: bool,
+    /// Seed of the pack's random draws.
+    pub seed: u64,
+}
+
+impl PackConfig {
+    /// The paper's setting for `num_cells` cells of `model`: every default filled in.
+    pub fn new(model: Arc<Model>, parameter_set: &str, num_cells: usize) -> Self {
+        let one_c = model.one_c_a();
+        Self {
+            num_cells,
+            parameter_set: parameter_set.to_string(),
+            model,
+            initial: InitialSpec::default(),
+            ageing: Vec::new(),
+            variation: Variation::default(),
+            ambient_temp_k: DEFAULT_AMBIENT_K,
+            control_step_s: DEFAULT_CONTROL_STEP_S,
+            min_current_a: 0.0,
+            max_current_a: DEFAULT_MAX_C_RATE * one_c,
+            max_voltage_v: DEFAULT_MAX_VOLTAGE_V,
+            max_temp_k: DEFAULT_MAX_TEMP_K,
+            soc_target: DEFAULT_SOC_TARGET,
+            max_steps: (DEFAULT_EPISODE_CAP_S / DEFAULT_CONTROL_STEP_S).ceil() as u32,
+            reward: RewardWeights::default(),
+            observation: ObservationMode::Reduced,
+            noise: Noise::default(),
+            auto_reset: false,
+            seed: 0,
+        }
+    }
+
+    /// Length of one cell's observation vector.
+    pub fn observation_size(&self) -> usize {
+        match self.observation {
+            ObservationMode::Full => self.model.state_len(),
+            ObservationMode::Reduced => 2,
+            ObservationMode::Outputs => 3,
+        }
+    }
+
+    /// Checks every setting, naming the first that is out of range.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |name: &str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{name} is not finite"))
+            }
+        };
+        if self.num_cells == 0 {
+            return Err("num_cells must be at least 1".into());
+        }
+        for (name, v) in [
+            ("ambient_temp_k", self.ambient_temp_k),
+            ("control_step_s", self.control_step_s),
+            ("current_limits.min_current_a", self.min_current_a),
+            ("current_limits.max_current_a", self.max_current_a),
+            ("constraints.max_voltage_v", self.max_voltage_v),
+            ("constraints.max_temp_k", self.max_temp_k),
+            ("soc_target", self.soc_target),
+            ("reward.step_reward", self.reward.step_reward),
+            (
+                "reward.voltage_weight_per_v",
+                self.reward.voltage_weight_per_v,
+            ),
+            ("reward.temp_weight_per_k", self.reward.temp_weight_per_k),
+            ("reward.fault_reward", self.reward.fault_reward),
+        ] {
+            finite(name, v)?;
+        }
+        let (lo_t, hi_t) = crate::model::spmet::TEMP_RANGE_K;
+        if !(lo_t..=hi_t).contains(&self.ambient_temp_k) {
+            return Err(format!(
+                "ambient_temp_k must lie in [{lo_t}, {hi_t}] K, got {}",
+                self.ambient_temp_k
+            ));
+        }
+        if self.control_step_s <= 0.0 {
+            return Err(format!(
+                "control_step_s must be > 0, got {}",
+                self.control_step_s
+            ));
+        }
+        let limit = 20.0 * self.model.one_c_a();
+        if self.min_current_a > self.max_current_a
+            || self.min_current_a < -limit
+            || self.max_current_a > limit
+        {
+            return Err(format!(
+                "current_limits must satisfy -20C <= min <= max <= 20C ({limit:.1} A), got [{}, {}] A",
+                self.min_current_a, self.max_current_a
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.soc_target) {
+            return Err(format!(
+                "soc_target must lie in [0, 1], got {}",
+                self.soc_target
+            ));
+        }
+        if self.max_steps == 0 {
+            return Err("max_steps must be at least 1".into());
+        }
+        if !(self.ageing.is_empty()
+            || self.ageing.len() == 1
+            || self.ageing.len() == self.num_cells)
+        {
+            return Err(format!(
+                "ageing has {} entries; give none, one, or one per cell ({})",
+                self.ageing.len(),
+                self.num_cells
+            ));
+        }
+        for (i, a) in self.ageing.iter().enumerate() {
+            a.validate().map_err(|e| format!("ageing[{i}]: {e}"))?;
+        }
+        let v = &self.variation;
+        for (name, x) in [
+            (
+                "variation.diffusivity_scale_spread",
+                v.diffusivity_scale_spread,
+            ),
+            ("variation.heat_generation_spread", v.heat_generation_spread),
+        ] {
+            if !(x.is_finite() && (0.0..1.0).contains(&x)) {
+                return Err(format!("{name} must lie in [0, 1), got {x}"));
+            }
+        }
+        if !(v.film_resistance_spread_ohm_m2.is_finite() && v.film_resistance_spread_ohm_m2 >= 0.0)
+        {
+            return Err(format!(
+                "variation.film_resistance_spread_ohm_m2 must be >= 0, got {}",
+                v.film_resistance_spread_ohm_m2
+            ));
+        }
+        let n = &self.noise;
+        for (name, x) in [
+            ("noise.voltage_std_v", n.voltage_std_v),
+            ("noise.temp_std_k", n.temp_std_k),
+            ("noise.soc_std", n.soc_std),
+        ] {
+            if !(x.is_finite() && x >= 0.0) {
+                return Err(format!("{name} must be a finite number >= 0, got {x}"));
+            }
+        }
+        validate_initial(&self.initial, self.num_cells)
+    }
+}
+
+/// Checks initial conditions for a pack of `num_cells`.
+pub fn validate_initial(spec: &InitialSpec, num_cells: usize) -> Result<(), String> {
+    let temp_ok = |t: f64| {
+        let (lo, hi) = crate::model::spmet::TEMP_RANGE_K;
+        t.is_finite() && (lo..=hi).contains(&t)
+    };
+    match spec {
+        InitialSpec::Fixed(cells) => {
+            if !(cells.len() == 1 || cells.len() == num_cells) {
+                return Err(format!(
+                    "initial.fixed has {} cells; give one, or one per cell ({num_cells})",
+                    cells.len()
+                ));
+            }
+            for (i, c) in cells.iter().enumerate() {
+                match c.start {
+                    Start::Soc(s) if !(s.is_finite() && (0.0..=1.0).contains(&s)) => {
+                        return Err(format!(
+                            "initial.fixed.cells[{i}].soc must lie in [0, 1], got {s}"
+                        ))
+                    }
+                    Start::OcvV(v) if !v.is_finite() => {
+                        return Err(format!("initial.fixed.cells[{i}].ocv_v is not finite"))
+                    }
+                    _ => {}
+                }
+                if let Some(t) = c.temp_k {
+                    if !temp_ok(t) {
+                        return Err(format!(
+                            "initial.fixed.cells[{i}].temp_k {t} is out of range"
+                        ));
+                    }
+                }
+            }
+        }
+        InitialSpec::Random { start, temp_k } => {
+            let (lo, hi) = match start {
+                (Start::Soc(a), Start::Soc(b)) => {
+                    if !(0.0..=1.0).contains(a) || !(0.0..=1.0).contains(b) {
+                        return Err(format!(
+                            "initial.random.soc must lie within [0, 1], got [{a}, {b}]"
+                        ));
+                    }
+                    (*a, *b)
+                }
+                (Start::OcvV(a), Start::OcvV(b)) => (*a, *b),
+                _ => return Err("initial.random needs a soc or an ocv_v range".into()),
+            };
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(format!(
+                    "initial.random start range [{lo}, {hi}] is empty or not finite"
+                ));
+            }
+            if !(temp_ok(temp_k.0) && temp_ok(temp_k.1) && temp_k.0 <= temp_k.1) {
+                return Err(format!(
+                    "initial.random.temp_k range [{}, {}] K is invalid",
+                    temp_k.0, temp_k.1
+                ));
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,257 @@
+//! Conversions between `battery.v1` messages and plant types, with validation.
+
+use super::registry::Registry;
+use crate::model::{Ageing, Grid, Model, ParameterSet};
+use crate::plant::{
+    self, CellStart, InitialSpec, Noise, ObservationMode, PackConfig, Start, Variation,
+};
+use battery_proto::v1 as pb;
+use std::sync::Arc;
+use tonic::Status;
+
+fn invalid(msg: impl Into<String>) -> Status {
+    Status::invalid_argument(msg.into())
+}
+
+/// The plant's observation mode for a protocol value.
+pub fn observation_mode(value: i32) -> Result<ObservationMode, Status> {
+    match pb::ObservationMode::try_from(value) {
+        Ok(pb::ObservationMode::Unspecified | pb::ObservationMode::Reduced) => {
+            Ok(ObservationMode::Reduced)
+        }
+        Ok(pb::ObservationMode::Full) => Ok(ObservationMode::Full),
+        Ok(pb::ObservationMode::Outputs) => Ok(ObservationMode::Outputs),
+        Err(_) => Err(invalid(format!("observation: unknown mode {value}"))),
+    }
+}
+
+fn observation_value(mode: ObservationMode) -> pb::ObservationMode {
+    match mode {
+        ObservationMode::Full => pb::ObservationMode::Full,
+        ObservationMode::Reduced => pb::ObservationMode::Reduced,
+        ObservationMode::Outputs => pb::ObservationMode::Outputs,
+    }
+}
+
+fn range(r: Option<&pb::Range>, field: &str) -> Result<(f64, f64), Status> {
+    let r = r.ok_or_else(|| invalid(format!("{field} is required")))?;
+    Ok((r.min, r.max))
+}
+
+/// Initial conditions from the protocol; `None` when the message is absent.
+pub fn initial_spec(msg: Option<&pb::InitialConditions>) -> Result<Option<InitialSpec>, Status> {
+    let Some(kind) = msg.and_then(|m| m.kind.as_ref()) else {
+        return Ok(None);
+    };
+    Ok(Some(match kind {
+        pb::initial_conditions::Kind::Fixed(f) => {
+            let cells = f
+                .cells
+                .iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    let start = match c.start {
+                        Some(pb::cell_initial::Start::Soc(s)) => Start::Soc(s),
+                        Some(pb::cell_initial::Start::OcvV(v)) => Start::OcvV(v),
+                        None => {
+                            return Err(invalid(format!(
+                                "initial.fixed.cells[{i}] needs soc or ocv_v"
+                            )))
+                        }
+                    };
+                    Ok(CellStart {
+                        start,
+                        temp_k: c.temp_k,
+                    })
+                })
+                .collect::<Result<Vec<_>, Status>>()?;
+            InitialSpec::Fixed(cells)
+        }
+        pb::initial_conditions::Kind::Random(r) => {
+            let start = match &r.start {
+                Some(pb::random_initial::Start::Soc(s)) => (Start::Soc(s.min), Start::Soc(s.max)),
+                Some(pb::random_initial::Start::OcvV(s)) => {
+                    (Start::OcvV(s.min), Start::OcvV(s.max))
+                }
+                None => return Err(invalid("initial.random needs a soc or an ocv_v range")),
+            };
+            InitialSpec::Random {
+                start,
+                temp_k: range(r.temp_k.as_ref(), "initial.random.temp_k")?,
+            }
+        }
+    }))
+}
+
+fn ageing(a: &pb::Ageing) -> Ageing {
+    Ageing {
+        film_resistance_n_ohm_m2: a.film_resistance_n_ohm_m2,
+        film_resistance_p_ohm_m2: a.film_resistance_p_ohm_m2,
+        heat_generation_factor: a.heat_generation_factor.unwrap_or(1.0),
+        lithium_inventory_loss: a.lithium_inventory_loss,
+        active_material_loss_n: a.active_material_loss_n,
+        active_material_loss_p: a.active_material_loss_p,
+        diffusivity_scale: a.diffusivity_scale.unwrap_or(1.0),
+    }
+}
+
+/// A validated pack configuration from a create request.
+pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<PackConfig, Status> {
+    let num_cells = req.num_cells as usize;
+    if num_cells == 0 {
+        return Err(invalid("num_cells must be at least 1"));
+    }
+    registry.admit(num_cells)?;
+    let (name, model) = match &req.parameters {
+        None => ("nmc-pouch".to_string(), registry.nmc_pouch.clone()),
+        Some(pb::create_pack_request::Parameters::ParameterSet(name))
+            if name == "nmc-pouch" || name.is_empty() =>
+        {
+            ("nmc-pouch".to_string(), registry.nmc_pouch.clone())
+        }
+        Some(pb::create_pack_request::Parameters::ParameterSet(name)) => {
+            let params =
+                ParameterSet::builtin(name).map_err(|e| invalid(format!("parameter_set: {e}")))?;
+            (
+                name.clone(),
+                Arc::new(Model::new(params, Grid::default()).map_err(invalid)?),
+            )
+        }
+        Some(pb::create_pack_request::Parameters::ParametersToml(text)) => {
+            let params = ParameterSet::from_toml(text)
+                .map_err(|e| invalid(format!("parameters_toml: {e}")))?;
+            (
+                params.name.clone(),
+                Arc::new(Model::new(params, Grid::default()).map_err(invalid)?),
+            )
+        }
+    };
+    let mut cfg = PackConfig::new(model, &name, num_cells);
+    if let Some(t) = req.ambient_temp_k {
+        cfg.ambient_temp_k = t;
+    }
+    if let Some(dt) = req.control_step_s {
+        let max = registry.limits.max_control_step_s;
+        if !(dt.is_finite() && dt > 0.0 && dt <= max) {
+            return Err(invalid(format!(
+                "control_step_s must lie in (0, {max}] s, got {dt}"
+            )));
+        }
+        cfg.control_step_s = dt;
+        cfg.max_steps = (plant::config::DEFAULT_EPISODE_CAP_S / dt).ceil().max(1.0) as u32;
+    }
+    if let Some(l) = &req.current_limits {
+        cfg.min_current_a = l.min_current_a.unwrap_or(cfg.min_current_a);
+        cfg.max_current_a = l.max_current_a.unwrap_or(cfg.max_current_a);
+    }
+    if let Some(c) = &req.constraints {
+        cfg.max_voltage_v = c.max_voltage_v.unwrap_or(cfg.max_voltage_v);
+        cfg.max_temp_k = c.max_temp_k.unwrap_or(cfg.max_temp_k);
+    }
+    cfg.soc_target = req.soc_target.unwrap_or(cfg.soc_target);
+    cfg.max_steps = req.max_steps.unwrap_or(cfg.max_steps);
+    if let Some(w) = &req.reward {
+        let r = &mut cfg.reward;
+        r.step_reward = w.step_reward.unwrap_or(r.step_reward);
+        r.voltage_weight_per_v = w.voltage_weight_per_v.unwrap_or(r.voltage_weight_per_v);
+        r.temp_weight_per_k = w.temp_weight_per_k.unwrap_or(r.temp_weight_per_k);
+        r.fault_reward = w.fault_reward.unwrap_or(r.fault_reward);
+    }
+    cfg.observation = observation_mode(req.observation)?;
+    if let Some(n) = &req.noise {
+        cfg.noise = Noise {
+            voltage_std_v: n.voltage_std_v,
+            temp_std_k: n.temp_std_k,
+            soc_std: n.soc_std,
+        };
+    }
+    if let Some(v) = &req.variation {
+        cfg.variation = Variation {
+            diffusivity_scale_spread: v.diffusivity_scale_spread,
+            heat_generation_spread: v.heat_generation_spread,
+            film_resistance_spread_ohm_m2: v.film_resistance_spread_ohm_m2,
+        };
+    }
+    cfg.ageing = req.ageing.iter().map(ageing).collect();
+    if let Some(spec) = initial_spec(req.initial.as_ref())? {
+        cfg.initial = spec;
+    }
+    cfg.auto_reset = req.auto_reset;
+    cfg.seed = req.seed;
+    cfg.validate().map_err(invalid)?;
+    Ok(cfg)
+}
+
+/// The effective settings of a pack.
+pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
+    pb::PackInfo {
+        pack_id: id.to_string(),
+        num_cells: cfg.num_cells as u32,
+        parameter_set: cfg.parameter_set.clone(),
+        observation: observation_value(cfg.observation) as i32,
+        observation_size: cfg.observation_size() as u32,
+        control_step_s: cfg.control_step_s,
+        one_c_current_a: cfg.model.one_c_a(),
+        min_current_a: cfg.min_current_a,
+        max_current_a: cfg.max_current_a,
+        max_voltage_v: cfg.max_voltage_v,
+        max_temp_k: cfg.max_temp_k,
+        soc_target: cfg.soc_target,
+        max_steps: cfg.max_steps,
+        ambient_temp_k: cfg.ambient_temp_k,
+        auto_reset: cfg.auto_reset,
+        step_reward: cfg.reward.step_reward,
+        voltage_weight_per_v: cfg.reward.voltage_weight_per_v,
+        temp_weight_per_k: cfg.reward.temp_weight_per_k,
+        fault_reward: cfg.reward.fault_reward,
+    }
+}
+
+/// Measurements to the wire.
+pub fn measurements(m: plant::Measurements) -> pb::Measurements {
+    pb::Measurements {
+        voltage_v: m.voltage_v,
+        temp_k: m.temp_k,
+        soc: m.soc,
+        current_a: m.current_a,
+        plating_overpotential_v: m.plating_overpotential_v,
+        voltage_violation_v: m.voltage_violation_v,
+        temp_violation_k: m.temp_violation_k,
+        episode_time_s: m.episode_time_s,
+        episode_steps: m.episode_steps,
+    }
+}
+
+/// A step result to the wire.
+pub fn step_response(
+    pack_id: &str,
+    observation_size: usize,
+    r: plant::StepResult,
+) -> pb::StepResponse {
+    let status = r
+        .faulted
+        .iter()
+        .map(|&f| if f { pb::CellStatus::Faulted } else { pb::CellStatus::Ok } as i32)
+        .collect();
+    pb::StepResponse {
+        pack_id: pack_id.to_string(),
+        step: r.step,
+        observation_size: observation_size as u32,
+        observations: r.observations,
+        rewards: r.rewards,
+        terminated: r.terminated,
+        truncated: r.truncated,
+        status,
+        faults: r
+            .faults
+            .into_iter()
+            .map(|(cell, reason)| pb::CellFault {
+                cell: cell as u32,
+                reason,
+            })
+            .collect(),
+        measurements: Some(measurements(r.measurements)),
+        reset_cells: r.reset_cells.into_iter().map(|c| c as u32).collect(),
+        final_observations: r.final_observations,
+    }
+}

@@ -1,0 +1,285 @@
+//! The `battery.v1.PlantService` gRPC service: a thin layer over the plant.
+
+// tonic's `Status` is the error of every handler and of the checks that feed them.
+#![allow(clippy::result_large_err)]
+
+pub mod convert;
+pub mod registry;
+pub mod serve;
+
+use crate::plant::Pack;
+use battery_proto::v1 as pb;
+use pb::plant_service_server::PlantService;
+use registry::{Registry, Slot};
+use std::collections::HashSet;
+use std::pin::Pin;
+use std::sync::Arc;
+use tokio::sync::{mpsc, watch};
+use tokio_stream::{wrappers::ReceiverStream, Stream};
+use tonic::{Request, Response, Status, Streaming};
+
+/// Packs whose step is at most this many cell sub-steps are stepped on the async worker:
+/// about 100 us of work, less than handing it to a blocking thread costs in latency.
+const INLINE_CELL_SUBSTEPS: usize = 32;
+
+/// Telemetry messages queued per watcher connection.
+const TELEMETRY_QUEUE: usize = 16;
+
+/// The service; cheap to clone (all state is shared).
+#[derive(Debug, Clone)]
+pub struct PlantServer {
+    registry: Arc<Registry>,
+    shutdown: watch::Receiver<bool>,
+}
+
+impl PlantServer {
+    /// A service over `registry` that ends its streams when `shutdown` turns true.
+    pub fn new(registry: Arc<Registry>, shutdown: watch::Receiver<bool>) -> Self {
+        Self { registry, shutdown }
+    }
+
+    /// The registry of packs.
+    pub fn registry(&self) -> &Arc<Registry> {
+        &self.registry
+    }
+
+    async fn step_pack(&self, req: pb::StepRequest) -> Result<pb::StepResponse, Status> {
+        let slot = self.registry.get(&req.pack_id)?;
+        let guard = slot.pack.clone().lock_owned().await;
+        let cfg = guard.config();
+        let substeps =
+            (cfg.control_step_s / crate::model::spmet::DEFAULT_MAX_SUBSTEP_S).ceil() as usize;
+        let obs_size = cfg.observation_size();
+        let currents = req.charge_current_a;
+        let result = if slot.num_cells * substeps.max(1) <= INLINE_CELL_SUBSTEPS {
+            let mut guard = guard;
+            guard.step(&currents)
+        } else {
+            // The batch steps in parallel on rayon; keep that off the async reactor.
+            tokio::task::spawn_blocking(move || {
+                let mut guard = guard;
+                guard.step(&currents)
+            })
+            .await
+            .map_err(|e| Status::internal(format!("step task failed: {e}")))?
+        };
+        let result = result.map_err(|e| Status::invalid_argument(e.0))?;
+        publish(&slot, &req.pack_id, &result);
+        Ok(convert::step_response(&req.pack_id, obs_size, result))
+    }
+}
+
+/// Resolves once `shutdown` holds true (or its sender is gone).
+pub async fn until_shutdown(mut shutdown: watch::Receiver<bool>) {
+    while !*shutdown.borrow_and_update() {
+        if shutdown.changed().await.is_err() {
+            return;
+        }
+    }
+}
+
+fn publish(slot: &Slot, pack_id: &str, r: &crate::plant::StepResult) {
+    if slot.telemetry.receiver_count() == 0 {
+        return;
+    }
+    let telemetry = pb::PackTelemetry {
+        pack_id: pack_id.to_string(),
+        step: r.step,
+        rewards: r.rewards.clone(),
+        measurements: Some(convert::measurements(r.measurements.clone())),
+        faulted_cells: r.faulted.iter().filter(|&&f| f).count() as u32,
+    };
+    // A send fails only when every watcher has gone: nothing to do.
+    let _ = slot.telemetry.send(Arc::new(telemetry));
+}
+
+type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send + 'static>>;
+
+#[tonic::async_trait]
+impl PlantService for PlantServer {
+    async fn get_server_info(
+        &self,
+        _: Request<pb::GetServerInfoRequest>,
+    ) -> Result<Response<pb::ServerInfo>, Status> {
+        let l = &self.registry.limits;
+        Ok(Response::new(pb::ServerInfo {
+            version: env!("CARGO_PKG_VERSION").to_string(),
+            parameter_sets: crate::model::params::BUILTIN_SETS
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            limits: Some(pb::ServerLimits {
+                max_cells_per_pack: l.max_cells_per_pack as u32,
+                max_packs: l.max_packs as u32,
+                max_total_cells: l.max_total_cells as u32,
+                max_message_bytes: l.max_message_bytes as u32,
+                max_control_step_s: l.max_control_step_s,
+                idle_timeout_s: l.idle_timeout.as_secs_f64(),
+            }),
+            observation_modes: [
+                pb::ObservationMode::Full,
+                pb::ObservationMode::Reduced,
+                pb::ObservationMode::Outputs,
+            ]
+            .iter()
+            .map(|m| *m as i32)
+            .collect(),
+            full_state_size: self.registry.nmc_pouch.state_len() as u32,
+            protocol: "battery.v1".to_string(),
+        }))
+    }
+
+    async fn create_pack(
+        &self,
+        req: Request<pb::CreatePackRequest>,
+    ) -> Result<Response<pb::CreatePackResponse>, Status> {
+        let req = req.into_inner();
+        let cfg = convert::pack_config(&req, &self.registry)?;
+        let num_cells = cfg.num_cells;
+        // Building thousands of cells (OCV inversion per cell) is real work: not on the reactor.
+        let mut pack = tokio::task::spawn_blocking(move || Pack::new(cfg))
+            .await
+            .map_err(|e| Status::internal(format!("create task failed: {e}")))?
+            .map_err(|e| Status::invalid_argument(e.0))?;
+        let all: Vec<usize> = (0..num_cells).collect();
+        let observations = pack.observations(&all);
+        let measurements = convert::measurements(pack.measurements(&all));
+        let info_cfg = pack.config().clone();
+        let (id, _) = self.registry.insert(pack)?;
+        tracing::info!(pack = %id, cells = num_cells, params = %info_cfg.parameter_set, dt_s = info_cfg.control_step_s, "pack created");
+        Ok(Response::new(pb::CreatePackResponse {
+            info: Some(convert::pack_info(&id, &info_cfg)),
+            observations,
+            measurements: Some(measurements),
+        }))
+    }
+
+    async fn reset_cells(
+        &self,
+        req: Request<pb::ResetCellsRequest>,
+    ) -> Result<Response<pb::ResetCellsResponse>, Status> {
+        let req = req.into_inner();
+        let slot = self.registry.get(&req.pack_id)?;
+        let spec = convert::initial_spec(req.initial.as_ref())?;
+        let mut pack = slot.pack.lock().await;
+        let cells: Vec<usize> = if req.cells.is_empty() {
+            (0..pack.len()).collect()
+        } else {
+            req.cells.iter().map(|&c| c as usize).collect()
+        };
+        pack.reset(&cells, spec.as_ref())
+            .map_err(|e| Status::invalid_argument(e.0))?;
+        let observations = pack.observations(&cells);
+        let measurements = convert::measurements(pack.measurements(&cells));
+        Ok(Response::new(pb::ResetCellsResponse {
+            cells: cells.iter().map(|&c| c as u32).collect(),
+            observations,
+            measurements: Some(measurements),
+        }))
+    }
+
+    async fn delete_pack(
+        &self,
+        req: Request<pb::DeletePackRequest>,
+    ) -> Result<Response<pb::DeletePackResponse>, Status> {
+        let id = req.into_inner().pack_id;
+        if !self.registry.remove(&id) {
+            return Err(registry::not_found(&id));
+        }
+        tracing::info!(pack = %id, "pack deleted");
+        Ok(Response::new(pb::DeletePackResponse {}))
+    }
+
+    async fn step(
+        &self,
+        req: Request<pb::StepRequest>,
+    ) -> Result<Response<pb::StepResponse>, Status> {
+        self.step_pack(req.into_inner()).await.map(Response::new)
+    }
+
+    type StepStreamStream = BoxStream<pb::StepResponse>;
+
+    async fn step_stream(
+        &self,
+        req: Request<Streaming<pb::StepRequest>>,
+    ) -> Result<Response<Self::StepStreamStream>, Status> {
+        let mut inbound = req.into_inner();
+        let (tx, rx) = mpsc::channel(2);
+        let svc = self.clone();
+        let stop = until_shutdown(self.shutdown.clone());
+        tokio::spawn(async move {
+            tokio::pin!(stop);
+            let mut stepped = HashSet::new();
+            let mut abandoned = false;
+            loop {
+                tokio::select! {
+                    _ = &mut stop => {
+                        let _ = tx.send(Err(Status::unavailable("server is shutting down"))).await;
+                        break;
+                    }
+                    msg = inbound.message() => match msg {
+                        Ok(Some(req)) => {
+                            stepped.insert(req.pack_id.clone());
+                            let result = svc.step_pack(req).await;
+                            let failed = result.is_err();
+                            if tx.send(result).await.is_err() {
+                                abandoned = true;
+                                break;
+                            }
+                            if failed {
+                                break;
+                            }
+                        }
+                        Ok(None) => break,
+                        Err(_) => {
+                            abandoned = true;
+                            break;
+                        }
+                    }
+                }
+            }
+            if abandoned {
+                for id in stepped {
+                    if svc.registry.remove(&id) {
+                        tracing::info!(pack = %id, "pack deleted: its stream's client vanished");
+                    }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    type WatchPackStream = BoxStream<pb::PackTelemetry>;
+
+    async fn watch_pack(
+        &self,
+        req: Request<pb::WatchPackRequest>,
+    ) -> Result<Response<Self::WatchPackStream>, Status> {
+        let id = req.into_inner().pack_id;
+        let slot = self.registry.get(&id)?;
+        let mut updates = slot.telemetry.subscribe();
+        drop(slot);
+        let (tx, rx) = mpsc::channel(TELEMETRY_QUEUE);
+        let stop = until_shutdown(self.shutdown.clone());
+        tokio::spawn(async move {
+            tokio::pin!(stop);
+            loop {
+                tokio::select! {
+                    _ = &mut stop => break,
+                    update = updates.recv() => match update {
+                        Ok(t) => {
+                            if tx.send(Ok((*t).clone())).await.is_err() {
+                                break;
+                            }
+                        }
+                        // A watcher that fell behind skips what it missed.
+                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
+                        // The pack was deleted.
+                        Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+                    }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}

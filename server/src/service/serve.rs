@@ -1,0 +1,135 @@
+//! Running the service: tonic server, health, reflection, idle reaping, graceful shutdown.
+
+use super::registry::{Limits, Registry};
+use super::PlantServer;
+use battery_proto::v1 as pb;
+use pb::plant_service_server::PlantServiceServer;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+
+/// Serves `battery.v1` on `listener` until `stop` resolves, then drains and returns.
+///
+/// Open streams are ended with UNAVAILABLE when `stop` fires, so that draining finishes.
+pub async fn serve(
+    listener: TcpListener,
+    limits: Limits,
+    stop: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let registry = Arc::new(Registry::new(limits));
+    let (shutdown_tx, shutdown_rx) = watch::channel(false);
+    let service = PlantServer::new(registry.clone(), shutdown_rx.clone());
+
+    let (mut health_reporter, health_service) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<PlantServiceServer<PlantServer>>()
+        .await;
+    let reflection_v1 = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let reflection_v1alpha = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1alpha()?;
+
+    let reaper = tokio::spawn(reap_idle(registry.clone(), shutdown_rx.clone()));
+    let plant = PlantServiceServer::new(service)
+        .max_decoding_message_size(limits.max_message_bytes)
+        .max_encoding_message_size(limits.max_message_bytes);
+
+    let addr = listener.local_addr()?;
+    tracing::info!(%addr, "battery.v1 plant server listening");
+    let drained = shutdown_rx.clone();
+    // Sockets from our own listener do not get the builder's TCP options: set them here.
+    // Without TCP_NODELAY a 25 KB response waits ~40 ms for the peer's delayed ACK.
+    let incoming = tonic::transport::server::TcpIncoming::from_listener(listener, true, None)
+        .map_err(|e| anyhow::anyhow!("cannot configure the listener: {e}"))?;
+    let signal = async move {
+        stop.await;
+        tracing::info!("shutting down: ending streams and draining connections");
+        let _ = shutdown_tx.send(true);
+    };
+    let server = tonic::transport::Server::builder()
+        // A 1024-cell step response is about 130 KB: with HTTP/2's default 64 KB windows it
+        // would wait on window updates every step.
+        .initial_stream_window_size(Some(HTTP2_WINDOW_BYTES))
+        .initial_connection_window_size(Some(HTTP2_WINDOW_BYTES))
+        .add_service(health_service)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
+        .add_service(plant)
+        .serve_with_incoming_shutdown(incoming, signal);
+    tokio::pin!(server);
+    // Drain for at most DRAIN_TIMEOUT after the signal; a client that holds a connection
+    // open forever must not keep the process alive.
+    let result = tokio::select! {
+        r = &mut server => r,
+        _ = async {
+            super::until_shutdown(drained).await;
+            tokio::time::sleep(DRAIN_TIMEOUT).await;
+        } => {
+            tracing::warn!("connections still open after {:?}; closing them", DRAIN_TIMEOUT);
+            Ok(())
+        }
+    };
+    reaper.abort();
+    tracing::info!(packs = registry.len(), "server stopped");
+    Ok(result?)
+}
+
+/// HTTP/2 flow-control window, bytes, for streams and connections.
+pub const HTTP2_WINDOW_BYTES: u32 = 16 << 20;
+
+/// How long shutdown waits for open connections to finish.
+pub const DRAIN_TIMEOUT: Duration = Duration::from_secs(5);
+
+async fn reap_idle(registry: Arc<Registry>, shutdown: watch::Receiver<bool>) {
+    let stop = super::until_shutdown(shutdown);
+    tokio::pin!(stop);
+    let period = (registry.limits.idle_timeout / 4)
+        .clamp(Duration::from_millis(50), Duration::from_secs(10));
+    let mut tick = tokio::time::interval(period);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                for id in registry.reap_idle() {
+                    tracing::info!(pack = %id, "pack deleted: idle for longer than {:?}", registry.limits.idle_timeout);
+                }
+            }
+            _ = &mut stop => return,
+        }
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn termination_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}
+
+/// Binds `addr` (port 0 picks a free one).
+pub async fn bind(addr: SocketAddr) -> anyhow::Result<TcpListener> {
+    TcpListener::bind(addr)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot listen on {addr}: {e}"))
+}

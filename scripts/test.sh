@@ -3,4 +3,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+export OPENBLAS_NUM_THREADS=1  # see README: one BLAS thread for the agent
 cargo test --release --workspace

@@ -1,0 +1,132 @@
+//! Baselines every run is compared with: CC-CV by voltage feedback over the protocol, and
+//! the model-based governor of `battery-sim simulate --protocol governor`.
+
+use crate::env::PackEnv;
+use anyhow::{Context, Result};
+use battery_sim::model::{CellConfig, Model};
+use battery_sim::simulate::{Limits, Protocol, Runner};
+
+/// A baseline's validation run: trajectory rows `t_s, current_a, voltage_v, temp_k, soc`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct BaselineRun {
+    /// Name.
+    pub name: String,
+    /// Return under the pack's reward.
+    pub episode_return: f64,
+    /// Time to the SOC target, s (NaN if not reached).
+    pub charge_time_s: f64,
+    /// Largest voltage excess, V.
+    pub max_voltage_violation_v: f64,
+    /// Largest temperature excess, K.
+    pub max_temp_violation_k: f64,
+    /// The trajectory.
+    pub trajectory: Vec<[f64; 5]>,
+}
+
+/// Volts of excess per ampere the CV loop takes back: about the cell's resistance seen
+/// over a 60 s step (3 mOhm), so that one step roughly cancels a voltage error.
+pub const CV_GAIN_A_PER_V: f64 = 1.0 / 3e-3;
+
+/// CC-CV on one cell of `env` (cell 0; the others get 0 A): full current until the measured
+/// voltage reaches the limit, then the current is corrected each step by the voltage error.
+pub async fn cccv(env: &mut PackEnv) -> Result<BaselineRun> {
+    let n = env.num_cells();
+    let reset = env.reset_all().await?;
+    let m0 = reset.measurements.context("reset without measurements")?;
+    let (v_max, i_max, i_min) = (
+        env.info.max_voltage_v,
+        env.info.max_current_a,
+        env.info.min_current_a,
+    );
+    let mut run = BaselineRun {
+        name: "CC-CV (feedback)".into(),
+        episode_return: 0.0,
+        charge_time_s: f64::NAN,
+        max_voltage_violation_v: 0.0,
+        max_temp_violation_k: 0.0,
+        trajectory: vec![[0.0, 0.0, m0.voltage_v[0], m0.temp_k[0], m0.soc[0]]],
+    };
+    let mut current = i_max;
+    let mut in_cv = false;
+    loop {
+        let mut currents = vec![0.0; n];
+        currents[0] = current;
+        let r = env.step(currents).await?;
+        let m = r.measurements.context("step without measurements")?;
+        run.episode_return += r.rewards[0];
+        run.max_voltage_violation_v = run.max_voltage_violation_v.max(m.voltage_violation_v[0]);
+        run.max_temp_violation_k = run.max_temp_violation_k.max(m.temp_violation_k[0]);
+        run.trajectory.push([
+            m.episode_time_s[0],
+            m.current_a[0],
+            m.voltage_v[0],
+            m.temp_k[0],
+            m.soc[0],
+        ]);
+        if r.terminated[0] || r.truncated[0] {
+            if r.terminated[0] && r.faults.is_empty() {
+                run.charge_time_s = m.episode_time_s[0];
+            }
+            return Ok(run);
+        }
+        in_cv |= m.voltage_v[0] >= v_max;
+        if in_cv {
+            current = (current + CV_GAIN_A_PER_V * (v_max - m.voltage_v[0])).clamp(i_min, i_max);
+        }
+    }
+}
+
+/// The model-based governor on an in-process copy of the cell, with the pack's settings.
+pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Result<BaselineRun> {
+    let info = &env.info;
+    let model = Model::nmc_pouch();
+    let limits = Limits {
+        max_current_a: info.max_current_a,
+        v_max: info.max_voltage_v,
+        t_max_k: info.max_temp_k,
+        soc_target: info.soc_target,
+    };
+    let traj = Runner::new(&model, cfg, soc0, temp0_k)
+        .map_err(anyhow::Error::msg)?
+        .run(
+            &Protocol::Governor,
+            limits,
+            info.control_step_s,
+            info.max_steps as f64 * info.control_step_s,
+            false,
+        );
+    let mut run = BaselineRun {
+        name: "governor (model-based)".into(),
+        episode_return: 0.0,
+        charge_time_s: if traj.stop == battery_sim::simulate::StopReason::SocTarget {
+            traj.final_time_s()
+        } else {
+            f64::NAN
+        },
+        max_voltage_violation_v: (traj.max_voltage_v() - info.max_voltage_v).max(0.0),
+        max_temp_violation_k: (traj.max_temp_k() - info.max_temp_k).max(0.0),
+        trajectory: Vec::new(),
+    };
+    for (k, s) in traj.samples.iter().enumerate() {
+        let o = &s.outputs;
+        let current = if k == 0 { 0.0 } else { o.current_a };
+        let voltage = if k == 0 {
+            model.ocv_at_soc(soc0, &cfg.ageing)
+        } else {
+            o.voltage_v
+        };
+        run.trajectory
+            .push([s.t_s, current, voltage, o.temp_k, o.soc]);
+        if k > 0 {
+            run.episode_return += info.voltage_weight_per_v
+                * (o.voltage_v - info.max_voltage_v).max(0.0)
+                + info.temp_weight_per_k * (o.temp_k - info.max_temp_k).max(0.0)
+                + if o.soc < info.soc_target {
+                    info.step_reward
+                } else {
+                    0.0
+                };
+        }
+    }
+    Ok(run)
+}

@@ -1,0 +1,270 @@
+//! DDPG (Lillicrap et al. 2015): target networks, critic regression, policy gradient.
+
+use super::networks::{Actor, Critic};
+use super::replay::Batch;
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use tch::nn::{self, Module, OptimizerConfig};
+use tch::{Device, Kind, Tensor};
+
+/// Learning hyperparameters; the defaults are the paper's (and its authors' code).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    /// Actor hidden layer sizes.
+    pub actor_hidden: [i64; 2],
+    /// Critic hidden layer sizes (state layer, then the joined layer).
+    pub critic_hidden: [i64; 2],
+    /// Discount factor.
+    pub gamma: f64,
+    /// Actor learning rate (Adam).
+    pub actor_lr: f64,
+    /// Critic learning rate (Adam).
+    pub critic_lr: f64,
+    /// Soft target update rate.
+    pub tau: f64,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        Self {
+            actor_hidden: [20, 20],
+            critic_hidden: [100, 75],
+            gamma: 0.99,
+            actor_lr: 1e-4,
+            critic_lr: 1e-3,
+            tau: 1e-3,
+        }
+    }
+}
+
+/// Actor, critic, their targets and optimisers.
+pub struct Learner {
+    config: LearnerConfig,
+    obs_dim: i64,
+    actor_vs: nn::VarStore,
+    critic_vs: nn::VarStore,
+    target_actor_vs: nn::VarStore,
+    target_critic_vs: nn::VarStore,
+    actor: Actor,
+    critic: Critic,
+    target_actor: Actor,
+    target_critic: Critic,
+    actor_opt: nn::Optimizer,
+    critic_opt: nn::Optimizer,
+}
+
+/// Losses of one update.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Losses {
+    /// Mean squared TD error.
+    pub critic: f64,
+    /// Minus the mean Q of the policy's actions.
+    pub actor: f64,
+}
+
+impl Learner {
+    /// Fresh networks (libtorch's RNG must be seeded before, with `tch::manual_seed`).
+    pub fn new(config: LearnerConfig, obs_dim: usize) -> Result<Self> {
+        let obs_dim = obs_dim as i64;
+        let actor_vs = nn::VarStore::new(Device::Cpu);
+        let critic_vs = nn::VarStore::new(Device::Cpu);
+        let mut target_actor_vs = nn::VarStore::new(Device::Cpu);
+        let mut target_critic_vs = nn::VarStore::new(Device::Cpu);
+        let actor = Actor::new(&actor_vs.root(), obs_dim, config.actor_hidden);
+        let critic = Critic::new(&critic_vs.root(), obs_dim, config.critic_hidden);
+        let target_actor = Actor::new(&target_actor_vs.root(), obs_dim, config.actor_hidden);
+        let target_critic = Critic::new(&target_critic_vs.root(), obs_dim, config.critic_hidden);
+        target_actor_vs.copy(&actor_vs)?;
+        target_critic_vs.copy(&critic_vs)?;
+        let actor_opt = nn::Adam::default().build(&actor_vs, config.actor_lr)?;
+        let critic_opt = nn::Adam::default().build(&critic_vs, config.critic_lr)?;
+        Ok(Self {
+            config,
+            obs_dim,
+            actor_vs,
+            critic_vs,
+            target_actor_vs,
+            target_critic_vs,
+            actor,
+            critic,
+            target_actor,
+            target_critic,
+            actor_opt,
+            critic_opt,
+        })
+    }
+
+    /// Policy actions in [-1, 1] for `n` observations (row-major), without noise.
+    pub fn act(&self, obs: &[f32]) -> Vec<f32> {
+        let n = obs.len() as i64 / self.obs_dim;
+        tch::no_grad(|| {
+            Vec::<f32>::from(
+                &self
+                    .actor
+                    .forward(&Tensor::of_slice(obs).view([n, self.obs_dim]))
+                    .view([-1]),
+            )
+        })
+    }
+
+    /// One DDPG update on a minibatch; then the targets move by tau.
+    pub fn update(&mut self, b: &Batch) -> Losses {
+        let n = b.rewards.len() as i64;
+        let obs = Tensor::of_slice(&b.obs).view([n, self.obs_dim]);
+        let next_obs = Tensor::of_slice(&b.next_obs).view([n, self.obs_dim]);
+        let actions = Tensor::of_slice(&b.actions).view([n, 1]);
+        let rewards = Tensor::of_slice(&b.rewards).view([n, 1]);
+        let not_done = Tensor::of_slice(&b.not_done).view([n, 1]);
+        // y = r + gamma (1 - terminated) Q'(s', mu'(s')): a truncated step still bootstraps.
+        let target = tch::no_grad(|| {
+            let next_q = self
+                .target_critic
+                .q(&next_obs, &self.target_actor.forward(&next_obs));
+            &rewards + next_q * not_done * self.config.gamma
+        });
+        let critic_loss = (self.critic.q(&obs, &actions) - target)
+            .square()
+            .mean(Kind::Float);
+        self.critic_opt.backward_step(&critic_loss);
+        let actor_loss = -self
+            .critic
+            .q(&obs, &self.actor.forward(&obs))
+            .mean(Kind::Float);
+        self.actor_opt.backward_step(&actor_loss);
+        self.soft_update();
+        Losses {
+            critic: critic_loss.double_value(&[]),
+            actor: actor_loss.double_value(&[]),
+        }
+    }
+
+    fn soft_update(&mut self) {
+        let tau = self.config.tau;
+        tch::no_grad(|| {
+            for (src, dst) in [
+                (&self.actor_vs, &self.target_actor_vs),
+                (&self.critic_vs, &self.target_critic_vs),
+            ] {
+                let src_vars = src.variables();
+                for (name, mut t) in dst.variables() {
+                    let s = &src_vars[&name];
+                    t.copy_(&(s * tau + &t * (1.0 - tau)));
+                }
+            }
+        });
+    }
+
+    /// Writes `actor.ot`, `critic.ot` and their targets into `dir`, each atomically.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        for (name, vs) in [
+            ("actor.ot", &self.actor_vs),
+            ("critic.ot", &self.critic_vs),
+            ("target_actor.ot", &self.target_actor_vs),
+            ("target_critic.ot", &self.target_critic_vs),
+        ] {
+            let tmp = dir.join(format!(".{name}.tmp"));
+            vs.save(&tmp)
+                .with_context(|| format!("cannot write {}", tmp.display()))?;
+            std::fs::rename(&tmp, dir.join(name))?;
+        }
+        Ok(())
+    }
+
+    /// Loads the networks saved by [`Learner::save`] (targets too, when present).
+    pub fn load(&mut self, dir: &Path) -> Result<()> {
+        self.actor_vs
+            .load(dir.join("actor.ot"))
+            .with_context(|| format!("cannot load {}/actor.ot", dir.display()))?;
+        if dir.join("critic.ot").exists() {
+            self.critic_vs.load(dir.join("critic.ot"))?;
+        }
+        match (dir.join("target_actor.ot"), dir.join("target_critic.ot")) {
+            (a, c) if a.exists() && c.exists() => {
+                self.target_actor_vs.load(a)?;
+                self.target_critic_vs.load(c)?;
+            }
+            _ => {
+                self.target_actor_vs.copy(&self.actor_vs)?;
+                self.target_critic_vs.copy(&self.critic_vs)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Loads only an actor file (for evaluation).
+    pub fn load_actor(&mut self, path: &Path) -> Result<()> {
+        self.actor_vs
+            .load(path)
+            .with_context(|| format!("cannot load actor {}", path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn batch(n: usize, terminal: bool) -> Batch {
+        Batch {
+            obs: vec![0.1; n * 2],
+            actions: vec![0.5; n],
+            rewards: vec![1.0; n],
+            next_obs: vec![0.2; n * 2],
+            not_done: vec![if terminal { 0.0 } else { 1.0 }; n],
+        }
+    }
+
+    #[test]
+    fn targets_move_by_tau_towards_the_online_networks() {
+        tch::manual_seed(0);
+        let mut l = Learner::new(LearnerConfig::default(), 2).unwrap();
+        let before: Vec<f32> = Vec::from(&l.target_actor_vs.variables()["out.weight"].view([-1]));
+        l.update(&batch(64, false));
+        let online: Vec<f32> = Vec::from(&l.actor_vs.variables()["out.weight"].view([-1]));
+        let after: Vec<f32> = Vec::from(&l.target_actor_vs.variables()["out.weight"].view([-1]));
+        for ((b, o), a) in before.iter().zip(&online).zip(&after) {
+            let expected = 1e-3 * o + (1.0 - 1e-3) * b;
+            assert!((a - expected).abs() < 1e-7, "{a} vs {expected}");
+        }
+    }
+
+    #[test]
+    fn a_terminal_transition_does_not_bootstrap() {
+        // With the same single transition repeated, the critic regresses to r when terminal
+        // and towards r + gamma Q' otherwise; Q' > 0 here once the critic has learnt r > 0.
+        let fit = |terminal: bool| {
+            tch::manual_seed(1);
+            let mut l = Learner::new(
+                LearnerConfig {
+                    critic_lr: 1e-2,
+                    ..LearnerConfig::default()
+                },
+                2,
+            )
+            .unwrap();
+            let b = batch(64, terminal);
+            for _ in 0..1500 {
+                l.update(&b);
+            }
+            let obs = Tensor::of_slice(&b.obs[..2]).view([1, 2]);
+            let act = Tensor::of_slice(&b.actions[..1]).view([1, 1]);
+            tch::no_grad(|| l.critic.q(&obs, &act).double_value(&[0, 0]))
+        };
+        let q_terminal = fit(true);
+        let q_bootstrap = fit(false);
+        assert!((q_terminal - 1.0).abs() < 0.05, "terminal Q {q_terminal}");
+        assert!(q_bootstrap > 1.5, "bootstrapped Q {q_bootstrap}");
+    }
+
+    #[test]
+    fn final_layers_start_small_and_actions_stay_in_range() {
+        tch::manual_seed(2);
+        let l = Learner::new(LearnerConfig::default(), 3).unwrap();
+        let w: Vec<f32> = Vec::from(&l.actor_vs.variables()["out.weight"].view([-1]));
+        assert!(w.iter().all(|x| x.abs() <= 3e-3));
+        let a = l.act(&[100.0, -50.0, 3.0, 0.0, 0.0, 0.0]);
+        assert_eq!(a.len(), 2);
+        assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)));
+    }
+}

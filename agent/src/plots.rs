@@ -1,0 +1,238 @@
+//! Learning curves (the paper's Fig. 2, a-e) and validation trajectories beside baselines.
+
+use crate::train::EpisodeRow;
+use anyhow::Result;
+use battery_sim::model::Outputs;
+use battery_sim::simulate::plot::{ensure_font, trajectories_png, Series};
+use battery_sim::simulate::{Limits, Sample};
+use plotters::prelude::*;
+use std::path::Path;
+
+/// Samples for the trajectory plot from rows `t_s, current_a, voltage_v, temp_k, soc`.
+pub fn samples(rows: &[[f64; 5]]) -> Vec<Sample> {
+    rows.iter()
+        .map(|r| Sample {
+            t_s: r[0],
+            outputs: Outputs {
+                current_a: r[1],
+                voltage_v: r[2],
+                temp_k: r[3],
+                soc: r[4],
+                ..Outputs::default()
+            },
+        })
+        .collect()
+}
+
+/// The validation trajectory of each labelled run in one figure.
+pub fn validation_png(
+    path: &Path,
+    title: &str,
+    runs: &[(&str, &[[f64; 5]])],
+    limits: Limits,
+) -> Result<()> {
+    let owned: Vec<(String, Vec<Sample>)> = runs
+        .iter()
+        .map(|(l, r)| (l.to_string(), samples(r)))
+        .collect();
+    let series: Vec<Series<'_>> = owned
+        .iter()
+        .map(|(l, s)| Series {
+            label: l,
+            samples: s,
+        })
+        .collect();
+    trajectories_png(path, title, &series, Some(limits))
+}
+
+/// Two-sided 95 % Student-t quantile for `n - 1` degrees of freedom.
+fn t95(n: usize) -> f64 {
+    const T: [f64; 10] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    ];
+    if n < 2 {
+        0.0
+    } else {
+        T.get(n - 2).copied().unwrap_or(1.96)
+    }
+}
+
+/// Mean and 95 % half-width of the finite values.
+fn mean_ci(xs: &[f64]) -> Option<(f64, f64)> {
+    let v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    Some((mean, t95(v.len()) * (var / n).sqrt()))
+}
+
+const COLORS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
+
+/// Training returns are noisy (exploration): panel (a) shows their running mean.
+const TRAIN_WINDOW: usize = 50;
+
+fn smooth_train_returns(rows: &[EpisodeRow]) -> Vec<EpisodeRow> {
+    let mut out = rows.to_vec();
+    for (i, row) in out.iter_mut().enumerate() {
+        let w = &rows[i.saturating_sub(TRAIN_WINDOW - 1)..=i];
+        row.train_return = w.iter().map(|r| r.train_return).sum::<f64>() / w.len() as f64;
+    }
+    out
+}
+
+/// Learning curves: per episode, mean over seeds with a 95 % band, one colour per label.
+pub fn learning_curves_png(
+    path: &Path,
+    title: &str,
+    groups: &[(&str, Vec<Vec<EpisodeRow>>)],
+) -> Result<()> {
+    ensure_font()?;
+    let smoothed: Vec<(&str, Vec<Vec<EpisodeRow>>)> = groups
+        .iter()
+        .map(|(l, seeds)| (*l, seeds.iter().map(|s| smooth_train_returns(s)).collect()))
+        .collect();
+    let groups = smoothed.as_slice();
+    type Pick = fn(&EpisodeRow) -> f64;
+    let panels: [(&str, Pick); 5] = [
+        ("(a) train return, 50-ep mean", |r| r.train_return),
+        ("(b) test return", |r| r.test_return),
+        ("(c) max V - V_max (V)", |r| r.max_voltage_violation_v),
+        ("(d) max T - T_max (K)", |r| r.max_temp_violation_k),
+        ("(e) charge time (min)", |r| r.charge_time_s / 60.0),
+    ];
+    let root = BitMapBackend::new(path, (1200, 1300)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 26))?;
+    let areas = root.split_evenly((5, 1));
+    let episodes = groups
+        .iter()
+        .flat_map(|(_, seeds)| seeds.iter().map(Vec::len))
+        .max()
+        .unwrap_or(1)
+        .max(2);
+    for (k, (area, (name, pick))) in areas.iter().zip(panels).enumerate() {
+        // (episode, mean, half-width) per group.
+        let curves: Vec<Vec<(f64, f64, f64)>> = groups
+            .iter()
+            .map(|(_, seeds)| {
+                (0..episodes)
+                    .filter_map(|e| {
+                        let xs: Vec<f64> =
+                            seeds.iter().filter_map(|s| s.get(e)).map(pick).collect();
+                        mean_ci(&xs).map(|(m, h)| ((e + 1) as f64, m, h))
+                    })
+                    .collect()
+            })
+            .collect();
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for c in &curves {
+            for &(_, m, h) in c {
+                lo = lo.min(m - h);
+                hi = hi.max(m + h);
+            }
+        }
+        if !(lo.is_finite() && hi.is_finite()) {
+            (lo, hi) = (0.0, 1.0);
+        }
+        if hi - lo < 1e-2 {
+            // A flat curve (no violations at all): give the axis a readable span.
+            (lo, hi) = (lo - 5e-3, hi + 5e-3);
+        }
+        let pad = (hi - lo) * 0.05;
+        let mut chart = ChartBuilder::on(area)
+            .margin(8)
+            .x_label_area_size(if k == 4 { 40 } else { 20 })
+            .y_label_area_size(70)
+            .build_cartesian_2d(1.0..episodes as f64, (lo - pad)..(hi + pad))?;
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(name)
+            .label_style(("sans-serif", 14))
+            .light_line_style(WHITE);
+        if k == 4 {
+            mesh.x_desc("episode");
+        }
+        mesh.draw()?;
+        for (g, c) in curves.iter().enumerate() {
+            let color = COLORS[g % COLORS.len()];
+            if c.iter().any(|p| p.2 > 0.0) {
+                let band: Vec<(f64, f64)> = c
+                    .iter()
+                    .map(|p| (p.0, p.1 + p.2))
+                    .chain(c.iter().rev().map(|p| (p.0, p.1 - p.2)))
+                    .collect();
+                chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled())))?;
+            }
+            let line = chart.draw_series(LineSeries::new(
+                c.iter().map(|p| (p.0, p.1)),
+                color.stroke_width(2),
+            ))?;
+            if k == 0 {
+                let label = groups[g].0;
+                line.label(label).legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            }
+        }
+        if k == 0 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw()?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// Reads `metrics.csv` back into rows.
+pub fn read_metrics(path: &Path) -> Result<Vec<EpisodeRow>> {
+    let mut rows = Vec::new();
+    let mut r = csv::Reader::from_path(path)?;
+    for rec in r.records() {
+        let rec = rec?;
+        let f = |i: usize| {
+            rec.get(i)
+                .and_then(|s| s.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        rows.push(EpisodeRow {
+            episode: f(0) as usize,
+            train_return: f(1),
+            train_charge_time_s: f(2),
+            test_return: f(3),
+            validation_return: f(4),
+            max_voltage_violation_v: f(5),
+            max_temp_violation_k: f(6),
+            charge_time_s: f(7),
+            wall_s: f(8),
+        });
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn confidence_interval_uses_student_t() {
+        let (m, h) = mean_ci(&[1.0, 2.0, 3.0]).unwrap();
+        // std 1, n 3: 4.303 / sqrt(3).
+        assert!((m - 2.0).abs() < 1e-12 && (h - 4.303 / 3f64.sqrt()).abs() < 1e-9);
+        assert_eq!(mean_ci(&[f64::NAN]), None);
+    }
+}

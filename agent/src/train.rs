@@ -1,0 +1,460 @@
+//! The training loop, in the order the paper writes it: act with noise, step the pack,
+//! store transitions, update from random minibatches; evaluate without noise on a schedule.
+
+use crate::config::{aged_cell, CellPreset, TrainConfig};
+use crate::ddpg::learner::Learner;
+use crate::ddpg::noise::Noise;
+use crate::ddpg::replay::{Batch, ReplayBuffer, Transition};
+use crate::env::{self, normalise, ObsMode, PackEnv};
+use anyhow::{Context, Result};
+use battery_proto::v1 as pb;
+use rand::{rngs::StdRng, SeedableRng};
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Where training starts from and where it writes.
+#[derive(Debug, Clone)]
+pub struct RunPaths {
+    /// Plant server endpoint.
+    pub endpoint: String,
+    /// Run directory.
+    pub out: PathBuf,
+    /// Checkpoint directory to start the networks from.
+    pub init_from: Option<PathBuf>,
+    /// Resume the run in `out` from its last checkpoint.
+    pub resume: bool,
+}
+
+/// One row of `metrics.csv`: a training episode, with the latest evaluation beside it.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct EpisodeRow {
+    /// Training episodes completed, this one included.
+    pub episode: usize,
+    /// Its return (with exploration noise).
+    pub train_return: f64,
+    /// Its charge time, s (NaN when it did not reach the SOC target).
+    pub train_charge_time_s: f64,
+    /// Mean noise-free return over the evaluation set, at the latest evaluation.
+    pub test_return: f64,
+    /// Validation episode's return.
+    pub validation_return: f64,
+    /// Largest voltage excess over the evaluation set, V.
+    pub max_voltage_violation_v: f64,
+    /// Largest temperature excess over the evaluation set, K.
+    pub max_temp_violation_k: f64,
+    /// Validation charge time, s (NaN when the target was not reached).
+    pub charge_time_s: f64,
+    /// Wall-clock time since the start, s.
+    pub wall_s: f64,
+}
+
+/// The outcome of one noise-free evaluation.
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
+pub struct Evaluation {
+    /// Return of each evaluation cell (cell 0 is the validation condition).
+    pub returns: Vec<f64>,
+    /// Mean return.
+    pub mean_return: f64,
+    /// Largest voltage excess of any cell, V.
+    pub max_voltage_violation_v: f64,
+    /// Largest temperature excess of any cell, K.
+    pub max_temp_violation_k: f64,
+    /// Validation charge time, s (NaN if not reached).
+    pub charge_time_s: f64,
+    /// Validation trajectory: t_s, current_a, voltage_v, temp_k, soc per step (t = 0 first).
+    pub trajectory: Vec<[f64; 5]>,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct Summary {
+    /// Validation charge time of the final policy, s.
+    pub charge_time_s: f64,
+    /// Validation return of the final policy.
+    pub test_return: f64,
+    /// Mean return over the evaluation set.
+    pub mean_test_return: f64,
+    /// Largest voltage excess over the evaluation set, V.
+    pub max_voltage_violation_v: f64,
+    /// Largest temperature excess over the evaluation set, K.
+    pub max_temp_violation_k: f64,
+    /// Training episodes.
+    pub episodes: usize,
+    /// Wall-clock time of the run, s.
+    pub wall_s: f64,
+    /// Gradient updates made.
+    pub updates: u64,
+    /// Mean cost of one update, ms.
+    pub update_ms: f64,
+    /// Mean cost of one environment (pack) step over gRPC, ms.
+    pub env_step_ms: f64,
+}
+
+/// The pack request of a run: `cells` cells of the configured preset and observation.
+pub fn pack_request(
+    cfg: &TrainConfig,
+    cells: u32,
+    initial: pb::InitialConditions,
+    auto_reset: bool,
+    seed: u64,
+) -> pb::CreatePackRequest {
+    pb::CreatePackRequest {
+        num_cells: cells,
+        initial: Some(initial),
+        ageing: match cfg.cell {
+            CellPreset::Fresh => vec![],
+            CellPreset::Aged => vec![aged_cell()],
+        },
+        control_step_s: Some(cfg.control_step_s),
+        observation: cfg.obs.proto() as i32,
+        auto_reset,
+        seed,
+        ..Default::default()
+    }
+}
+
+/// The fixed evaluation set: the validation start, then `n` starts drawn once from the seed.
+pub fn evaluation_starts(cfg: &TrainConfig) -> Vec<(f64, f64)> {
+    use rand::Rng;
+    let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0xe7a1);
+    let mut starts = vec![(cfg.validation_ocv_v, cfg.validation_temp_k)];
+    starts.extend(
+        (0..cfg.eval_random_cells)
+            .map(|_| (rng.gen_range(3.5..=3.7), rng.gen_range(298.0..=305.0))),
+    );
+    starts
+}
+
+/// Runs the policy without noise from every evaluation start until each episode ends.
+pub async fn evaluate(learner: &Learner, env: &mut PackEnv, mode: ObsMode) -> Result<Evaluation> {
+    let n = env.num_cells();
+    let reset = env.reset_all().await?;
+    let start = reset.measurements.context("reset without measurements")?;
+    let mut raw = reset.observations;
+    let mut done = vec![false; n];
+    let mut ev = Evaluation {
+        returns: vec![0.0; n],
+        charge_time_s: f64::NAN,
+        ..Default::default()
+    };
+    let obs_size = raw.len() / n;
+    let mut norm = Vec::new();
+    let mut first = true;
+    while done.iter().any(|d| !d) {
+        norm.clear();
+        normalise(mode, &raw, &mut norm);
+        let actions = learner.act(&norm);
+        let currents: Vec<f64> = (0..n)
+            .map(|i| {
+                if done[i] {
+                    0.0
+                } else {
+                    env.current_for(actions[i] as f64)
+                }
+            })
+            .collect();
+        let r = env.step(currents.clone()).await?;
+        let m = r
+            .measurements
+            .as_ref()
+            .context("step without measurements")?;
+        if first {
+            // t = 0: the relaxed initial state.
+            ev.trajectory
+                .push([0.0, 0.0, start.voltage_v[0], start.temp_k[0], start.soc[0]]);
+            first = false;
+        }
+        for (i, finished) in done.iter_mut().enumerate() {
+            if *finished {
+                continue;
+            }
+            ev.returns[i] += r.rewards[i];
+            ev.max_voltage_violation_v = ev.max_voltage_violation_v.max(m.voltage_violation_v[i]);
+            ev.max_temp_violation_k = ev.max_temp_violation_k.max(m.temp_violation_k[i]);
+            if i == 0 {
+                ev.trajectory.push([
+                    m.episode_time_s[0],
+                    m.current_a[0],
+                    m.voltage_v[0],
+                    m.temp_k[0],
+                    m.soc[0],
+                ]);
+            }
+            if r.terminated[i] || r.truncated[i] {
+                *finished = true;
+                if i == 0 && r.terminated[0] && r.status[0] == pb::CellStatus::Ok as i32 {
+                    ev.charge_time_s = m.episode_time_s[0];
+                }
+            }
+        }
+        raw = r.observations;
+        debug_assert_eq!(raw.len(), n * obs_size);
+    }
+    ev.mean_return = ev.returns.iter().sum::<f64>() / n as f64;
+    Ok(ev)
+}
+
+/// Trains a policy as configured; writes the run directory; returns the summary.
+pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<Summary> {
+    std::fs::create_dir_all(&paths.out)
+        .with_context(|| format!("cannot create {}", paths.out.display()))?;
+    let mut start_episode = 0usize;
+    let mut learner = {
+        tch::manual_seed(cfg.seed as i64);
+        let obs_dim = match cfg.obs {
+            ObsMode::Reduced => 2,
+            ObsMode::Outputs => 3,
+            ObsMode::Full => env::FULL_STATE,
+        };
+        Learner::new(cfg.learner, obs_dim)?
+    };
+    if paths.resume {
+        learner.load(&paths.out)?;
+        let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
+            paths.out.join("train_state.json"),
+        )?)?;
+        start_episode = state["episodes"].as_u64().unwrap_or(0) as usize;
+    } else if let Some(dir) = &paths.init_from {
+        learner.load(dir)?;
+    }
+    std::fs::write(paths.out.join("config.toml"), toml::to_string_pretty(cfg)?)?;
+
+    let client = env::connect(&paths.endpoint).await?;
+    let train_req = pack_request(
+        cfg,
+        cfg.cells,
+        env::authors_random_initial(),
+        true,
+        cfg.seed.wrapping_add(start_episode as u64),
+    );
+    let (mut pack, mut raw) = PackEnv::create(client.clone(), train_req).await?;
+    let eval_req = pack_request(
+        cfg,
+        evaluation_starts(cfg).len() as u32,
+        env::fixed_initial(&evaluation_starts(cfg)),
+        false,
+        cfg.seed,
+    );
+    let (mut eval_pack, _) = PackEnv::create(client, eval_req).await?;
+
+    let n = pack.num_cells();
+    let obs_size = raw.len() / n;
+    let obs_dim = match cfg.obs {
+        ObsMode::Full => env::FULL_STATE,
+        _ => obs_size,
+    };
+    let mut rng = StdRng::seed_from_u64(
+        cfg.seed
+            .wrapping_mul(0x9e37_79b9)
+            .wrapping_add(start_episode as u64),
+    );
+    let mut noise = Noise::new(cfg.noise, n);
+    let mut buffer = ReplayBuffer::new(cfg.replay_capacity, obs_dim);
+    let mut batch = Batch::default();
+
+    let metrics_path = paths.out.join("metrics.csv");
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(paths.resume)
+        .write(true)
+        .truncate(!paths.resume)
+        .open(&metrics_path)?;
+    if !paths.resume || metrics.metadata()?.len() == 0 {
+        writeln!(metrics, "episode,train_return,train_charge_time_s,test_return,validation_return,max_voltage_violation_v,max_temp_violation_k,charge_time_s,wall_s")?;
+    }
+
+    let started = Instant::now();
+    let (mut update_s, mut updates, mut env_s, mut env_steps) = (0.0, 0u64, 0.0, 0u64);
+    let mut episode_return = vec![0.0; n];
+    let mut episodes = start_episode;
+    let mut last_eval = Evaluation {
+        charge_time_s: f64::NAN,
+        ..Default::default()
+    };
+    let (mut norm, mut next_norm) = (Vec::new(), Vec::new());
+    let progress = Progress::new(cfg.episodes);
+    while episodes < cfg.episodes {
+        norm.clear();
+        normalise(cfg.obs, &raw, &mut norm);
+        let policy = learner.act(&norm);
+        let actions: Vec<f64> = (0..n)
+            .map(|i| (policy[i] as f64 + noise.sample(i, &mut rng)).clamp(-1.0, 1.0))
+            .collect();
+        let currents: Vec<f64> = actions.iter().map(|&a| pack.current_for(a)).collect();
+        let t0 = Instant::now();
+        let r = pack.step(currents).await?;
+        env_s += t0.elapsed().as_secs_f64();
+        env_steps += 1;
+        // s' of a finished cell is its final observation, not the reset one.
+        let mut next_raw = r.observations.clone();
+        for (k, &cell) in r.reset_cells.iter().enumerate() {
+            let c = cell as usize;
+            next_raw[c * obs_size..(c + 1) * obs_size]
+                .copy_from_slice(&r.final_observations[k * obs_size..(k + 1) * obs_size]);
+        }
+        next_norm.clear();
+        normalise(cfg.obs, &next_raw, &mut next_norm);
+        let m = r
+            .measurements
+            .as_ref()
+            .context("step without measurements")?;
+        for i in 0..n {
+            buffer.push(Transition {
+                obs: &norm[i * obs_dim..(i + 1) * obs_dim],
+                action: actions[i] as f32,
+                reward: r.rewards[i] as f32,
+                next_obs: &next_norm[i * obs_dim..(i + 1) * obs_dim],
+                terminated: r.terminated[i],
+            });
+            episode_return[i] += r.rewards[i];
+            if r.terminated[i] || r.truncated[i] {
+                episodes += 1;
+                let reached = r.terminated[i] && r.status[i] == pb::CellStatus::Ok as i32;
+                let charge_time = if reached {
+                    m.episode_time_s[i]
+                } else {
+                    f64::NAN
+                };
+                if episodes % cfg.eval_every == 0 || episodes == cfg.episodes {
+                    last_eval = evaluate(&learner, &mut eval_pack, cfg.obs).await?;
+                    learner.save(&paths.out)?;
+                    std::fs::write(
+                        paths.out.join("train_state.json"),
+                        serde_json::json!({ "episodes": episodes }).to_string(),
+                    )?;
+                }
+                let row = EpisodeRow {
+                    episode: episodes,
+                    train_return: episode_return[i],
+                    train_charge_time_s: charge_time,
+                    test_return: last_eval.mean_return,
+                    validation_return: last_eval.returns.first().copied().unwrap_or(f64::NAN),
+                    max_voltage_violation_v: last_eval.max_voltage_violation_v,
+                    max_temp_violation_k: last_eval.max_temp_violation_k,
+                    charge_time_s: last_eval.charge_time_s,
+                    wall_s: started.elapsed().as_secs_f64(),
+                };
+                writeln!(
+                    metrics,
+                    "{},{:.4},{:.1},{:.4},{:.4},{:.6},{:.6},{:.1},{:.2}",
+                    row.episode,
+                    row.train_return,
+                    row.train_charge_time_s,
+                    row.test_return,
+                    row.validation_return,
+                    row.max_voltage_violation_v,
+                    row.max_temp_violation_k,
+                    row.charge_time_s,
+                    row.wall_s
+                )?;
+                progress.show(&row);
+                episode_return[i] = 0.0;
+                noise.reset(i);
+                if episodes >= cfg.episodes {
+                    break;
+                }
+            }
+        }
+        for _ in 0..n * cfg.updates_per_transition {
+            if buffer.len() > cfg.batch_size {
+                buffer.sample(cfg.batch_size, &mut rng, &mut batch);
+                let t0 = Instant::now();
+                learner.update(&batch);
+                update_s += t0.elapsed().as_secs_f64();
+                updates += 1;
+            }
+        }
+        raw = r.observations;
+    }
+    progress.finish();
+    metrics.flush()?;
+    let final_eval = evaluate(&learner, &mut eval_pack, cfg.obs).await?;
+    learner.save(&paths.out)?;
+    std::fs::write(
+        paths.out.join("train_state.json"),
+        serde_json::json!({ "episodes": episodes }).to_string(),
+    )?;
+    write_json(&paths.out.join("validation.json"), &final_eval)?;
+    pack.close().await?;
+    eval_pack.close().await?;
+    let summary = Summary {
+        charge_time_s: final_eval.charge_time_s,
+        test_return: final_eval.returns.first().copied().unwrap_or(f64::NAN),
+        mean_test_return: final_eval.mean_return,
+        max_voltage_violation_v: final_eval.max_voltage_violation_v,
+        max_temp_violation_k: final_eval.max_temp_violation_k,
+        episodes,
+        wall_s: started.elapsed().as_secs_f64(),
+        updates,
+        update_ms: if updates > 0 {
+            update_s / updates as f64 * 1e3
+        } else {
+            f64::NAN
+        },
+        env_step_ms: if env_steps > 0 {
+            env_s / env_steps as f64 * 1e3
+        } else {
+            f64::NAN
+        },
+    };
+    write_json(&paths.out.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+/// Writes JSON atomically (write, then rename); NaN becomes null.
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(value)?)?;
+    std::fs::rename(&tmp, path)?;
+    Ok(())
+}
+
+/// A one-line progress display on stderr: episodes, latest returns, charge time, ETA.
+struct Progress {
+    total: usize,
+    started: Instant,
+    last: std::cell::Cell<Instant>,
+}
+
+impl Progress {
+    fn new(total: usize) -> Self {
+        Self {
+            total,
+            started: Instant::now(),
+            last: std::cell::Cell::new(Instant::now()),
+        }
+    }
+
+    fn show(&self, row: &EpisodeRow) {
+        if self.last.get().elapsed().as_millis() < 500 && row.episode < self.total {
+            return;
+        }
+        self.last.set(Instant::now());
+        let frac = row.episode as f64 / self.total as f64;
+        let elapsed = self.started.elapsed().as_secs_f64();
+        let eta = if frac > 0.0 {
+            elapsed * (1.0 - frac) / frac
+        } else {
+            0.0
+        };
+        let width = 30;
+        let filled = (frac * width as f64) as usize;
+        eprint!(
+            "\r[{}{}] {}/{} ep | train {:7.2} | test {:7.2} | charge {:5.1} min | ETA {:4.0} s ",
+            "#".repeat(filled),
+            " ".repeat(width - filled.min(width)),
+            row.episode,
+            self.total,
+            row.train_return,
+            row.test_return,
+            row.charge_time_s / 60.0,
+            eta
+        );
+    }
+
+    fn finish(&self) {
+        eprintln!();
+    }
+}

@@ -23,6 +23,20 @@ fn step(pack_id: &str, currents: Vec<f64>) -> pb::StepRequest {
     }
 }
 
+/// Creates a pack and returns its id.
+async fn new_pack(
+    c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
+    req: pb::CreatePackRequest,
+) -> String {
+    c.create_pack(req)
+        .await
+        .unwrap()
+        .into_inner()
+        .info
+        .unwrap()
+        .pack_id
+}
+
 /// The same request stepped in-process: what the server must answer, bit for bit.
 fn in_process(req: &pb::CreatePackRequest) -> Pack {
     let reg = registry::Registry::new(registry::Limits::default());
@@ -158,14 +172,7 @@ async fn bad_input_gets_a_status_that_names_the_problem() {
         "1",
     ]);
     let mut c = server.client().await;
-    let id = c
-        .create_pack(create(4))
-        .await
-        .unwrap()
-        .into_inner()
-        .info
-        .unwrap()
-        .pack_id;
+    let id = new_pack(&mut c, create(4)).await;
 
     let cases: Vec<(Vec<f64>, Code, &str)> = vec![
         (
@@ -442,14 +449,7 @@ async fn a_client_that_vanishes_mid_stream_frees_its_pack() {
                 .await
                 .unwrap();
             let mut c = pb::plant_service_client::PlantServiceClient::new(channel);
-            let id = c
-                .create_pack(create(1))
-                .await
-                .unwrap()
-                .into_inner()
-                .info
-                .unwrap()
-                .pack_id;
+            let id = new_pack(&mut c, create(1)).await;
             let (tx, rx) = tokio::sync::mpsc::channel(1);
             let mut responses = c
                 .step_stream(ReceiverStream::new(rx))
@@ -475,14 +475,7 @@ async fn a_client_that_vanishes_mid_stream_frees_its_pack() {
 async fn an_idle_pack_is_reaped() {
     let server = Server::start(&["--idle-timeout-s", "0.3"]);
     let mut c = server.client().await;
-    let id = c
-        .create_pack(create(1))
-        .await
-        .unwrap()
-        .into_inner()
-        .info
-        .unwrap()
-        .pack_id;
+    let id = new_pack(&mut c, create(1)).await;
     tokio::time::sleep(Duration::from_millis(800)).await;
     let e = c.step(step(&id, vec![1.0])).await.unwrap_err();
     assert_eq!(e.code(), Code::NotFound);
@@ -492,14 +485,7 @@ async fn an_idle_pack_is_reaped() {
 async fn sigterm_ends_open_streams_and_the_process_exits_cleanly() {
     let mut server = Server::start(&[]);
     let mut c = server.client().await;
-    let id = c
-        .create_pack(create(1))
-        .await
-        .unwrap()
-        .into_inner()
-        .info
-        .unwrap()
-        .pack_id;
+    let id = new_pack(&mut c, create(1)).await;
     let mut watch = c
         .watch_pack(pb::WatchPackRequest {
             pack_id: id.clone(),

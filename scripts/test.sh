@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Set-up plus the whole test suite: unit, physics and end-to-end tests.
+# Set-up plus the whole test suite: unit, physics and end-to-end tests (Rust, then Python).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export OPENBLAS_NUM_THREADS=1  # see README: one BLAS thread for the agent
 cargo test --release --workspace
+# The Python client against the release server built above.
+python3 -m pytest -q client-py/tests

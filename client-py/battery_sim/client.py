@@ -1,0 +1,281 @@
+"""A thin, typed client for the battery.v1 plant server, with NumPy arrays in and out.
+
+Currents are in amperes and positive when charging. Per-cell results are arrays indexed
+by cell; observations are shaped (num_cells, observation_size).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import queue
+from typing import Iterable, Optional, Sequence
+
+import grpc
+import numpy as np
+
+from battery_sim._proto.battery.v1 import plant_pb2 as pb
+from battery_sim._proto.battery.v1 import plant_pb2_grpc as pb_grpc
+
+OBSERVATION_MODES = {
+    "full": pb.OBSERVATION_MODE_FULL,
+    "reduced": pb.OBSERVATION_MODE_REDUCED,
+    "outputs": pb.OBSERVATION_MODE_OUTPUTS,
+}
+
+
+class BatterySimError(RuntimeError):
+    """A request the server refused; `code` is the gRPC status code, `details` its message."""
+
+    def __init__(self, code: grpc.StatusCode, details: str):
+        super().__init__(f"{code.name}: {details}")
+        self.code = code
+        self.details = details
+
+
+def _raise(err: grpc.RpcError) -> BatterySimError:
+    return BatterySimError(err.code(), err.details() or "")
+
+
+@dataclasses.dataclass(frozen=True)
+class StepResult:
+    """One step of a pack, as arrays over its cells."""
+
+    step: int
+    observations: np.ndarray  # (num_cells, observation_size), after any auto-reset
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    faulted: np.ndarray
+    faults: dict  # cell -> reason, for cells that faulted in this step
+    measurements: dict  # name -> array, of the step just taken
+    reset_cells: np.ndarray
+    final_observations: np.ndarray  # (len(reset_cells), observation_size)
+
+
+def _measurements(m: pb.Measurements) -> dict:
+    return {
+        "voltage_v": np.asarray(m.voltage_v, dtype=np.float64),
+        "temp_k": np.asarray(m.temp_k, dtype=np.float64),
+        "soc": np.asarray(m.soc, dtype=np.float64),
+        "current_a": np.asarray(m.current_a, dtype=np.float64),
+        "plating_overpotential_v": np.asarray(m.plating_overpotential_v, dtype=np.float64),
+        "voltage_violation_v": np.asarray(m.voltage_violation_v, dtype=np.float64),
+        "temp_violation_k": np.asarray(m.temp_violation_k, dtype=np.float64),
+        "episode_time_s": np.asarray(m.episode_time_s, dtype=np.float64),
+        "episode_steps": np.asarray(m.episode_steps, dtype=np.int64),
+    }
+
+
+def _step_result(r: pb.StepResponse) -> StepResult:
+    size = r.observation_size
+    return StepResult(
+        step=r.step,
+        observations=np.asarray(r.observations, dtype=np.float64).reshape(-1, size),
+        rewards=np.asarray(r.rewards, dtype=np.float64),
+        terminated=np.asarray(r.terminated, dtype=bool),
+        truncated=np.asarray(r.truncated, dtype=bool),
+        faulted=np.asarray(r.status, dtype=np.int64) == pb.CELL_STATUS_FAULTED,
+        faults={f.cell: f.reason for f in r.faults},
+        measurements=_measurements(r.measurements),
+        reset_cells=np.asarray(r.reset_cells, dtype=np.int64),
+        final_observations=np.asarray(r.final_observations, dtype=np.float64).reshape(-1, size),
+    )
+
+
+def _initial(
+    soc: Optional[float] = None,
+    ocv_v: Optional[float] = None,
+    temp_k: Optional[float] = None,
+    random_ocv_v: Optional[tuple] = None,
+    random_soc: Optional[tuple] = None,
+    random_temp_k: Optional[tuple] = None,
+) -> Optional[pb.InitialConditions]:
+    if random_ocv_v is not None or random_soc is not None:
+        temp = random_temp_k or (298.15, 298.15)
+        r = pb.RandomInitial(temp_k=pb.Range(min=temp[0], max=temp[1]))
+        if random_ocv_v is not None:
+            r.ocv_v.CopyFrom(pb.Range(min=random_ocv_v[0], max=random_ocv_v[1]))
+        else:
+            r.soc.CopyFrom(pb.Range(min=random_soc[0], max=random_soc[1]))
+        return pb.InitialConditions(random=r)
+    if soc is None and ocv_v is None:
+        return None
+    cell = pb.CellInitial(soc=soc) if soc is not None else pb.CellInitial(ocv_v=ocv_v)
+    if temp_k is not None:
+        cell.temp_k = temp_k
+    return pb.InitialConditions(fixed=pb.FixedInitial(cells=[cell]))
+
+
+class Pack:
+    """A pack of cells on the server; create it with `PlantClient.create_pack`."""
+
+    def __init__(self, client: "PlantClient", response: pb.CreatePackResponse):
+        self._client = client
+        self.info = response.info
+        self.id = response.info.pack_id
+        self.num_cells = response.info.num_cells
+        self.observation_size = response.info.observation_size
+        self.initial_observations = np.asarray(response.observations, dtype=np.float64).reshape(
+            self.num_cells, self.observation_size
+        )
+        self.initial_measurements = _measurements(response.measurements)
+
+    def _request(self, currents) -> pb.StepRequest:
+        arr = np.asarray(currents, dtype=np.float64).reshape(-1)
+        return pb.StepRequest(pack_id=self.id, charge_current_a=arr.tolist())
+
+    def step(self, charge_current_a) -> StepResult:
+        """One control step with one current per cell (A, charging > 0)."""
+        try:
+            return _step_result(self._client._stub.Step(self._request(charge_current_a)))
+        except grpc.RpcError as e:
+            raise _raise(e) from None
+
+    def reset(self, cells: Optional[Iterable[int]] = None, **initial) -> tuple:
+        """Resets `cells` (all when None); returns (observations, measurements) for them."""
+        req = pb.ResetCellsRequest(pack_id=self.id, cells=list(cells or []))
+        init = _initial(**initial)
+        if init is not None:
+            req.initial.CopyFrom(init)
+        try:
+            r = self._client._stub.ResetCells(req)
+        except grpc.RpcError as e:
+            raise _raise(e) from None
+        obs = np.asarray(r.observations, dtype=np.float64).reshape(-1, self.observation_size)
+        return obs, _measurements(r.measurements)
+
+    def stream(self) -> "LockStepStream":
+        """A lock-step stream for this pack: `send(currents)` returns the step's result."""
+        return LockStepStream(self)
+
+    def delete(self) -> None:
+        """Deletes the pack on the server."""
+        try:
+            self._client._stub.DeletePack(pb.DeletePackRequest(pack_id=self.id))
+        except grpc.RpcError as e:
+            raise _raise(e) from None
+
+
+_CLOSE = object()
+
+
+class LockStepStream:
+    """StepStream as a call per step: each `send` writes one request and reads its response."""
+
+    def __init__(self, pack: Pack):
+        self._pack = pack
+        self._requests: queue.Queue = queue.Queue()
+        self._responses = pack._client._stub.StepStream(iter(self._requests.get, _CLOSE))
+
+    def send(self, charge_current_a) -> StepResult:
+        """One lock-step step."""
+        self._requests.put(self._pack._request(charge_current_a))
+        try:
+            return _step_result(next(self._responses))
+        except grpc.RpcError as e:
+            raise _raise(e) from None
+
+    def close(self) -> None:
+        """Half-closes the stream (the pack stays)."""
+        self._requests.put(_CLOSE)
+
+    def __enter__(self) -> "LockStepStream":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class PlantClient:
+    """A connection to `battery-sim serve`."""
+
+    def __init__(self, address: str = "127.0.0.1:50051", max_message_bytes: int = 256 << 20):
+        address = address.removeprefix("http://")
+        self._channel = grpc.insecure_channel(
+            address,
+            options=[
+                ("grpc.max_receive_message_length", max_message_bytes),
+                ("grpc.max_send_message_length", max_message_bytes),
+            ],
+        )
+        self._stub = pb_grpc.PlantServiceStub(self._channel)
+
+    def server_info(self) -> pb.ServerInfo:
+        """Version, parameter sets, limits and observation modes of the server."""
+        try:
+            return self._stub.GetServerInfo(pb.GetServerInfoRequest())
+        except grpc.RpcError as e:
+            raise _raise(e) from None
+
+    def create_pack(
+        self,
+        num_cells: int = 1,
+        *,
+        observation: str = "reduced",
+        control_step_s: Optional[float] = None,
+        parameter_set: Optional[str] = None,
+        parameters_toml: Optional[str] = None,
+        soc: Optional[float] = None,
+        ocv_v: Optional[float] = None,
+        temp_k: Optional[float] = None,
+        random_ocv_v: Optional[tuple] = None,
+        random_soc: Optional[tuple] = None,
+        random_temp_k: Optional[tuple] = None,
+        min_current_a: Optional[float] = None,
+        max_current_a: Optional[float] = None,
+        max_voltage_v: Optional[float] = None,
+        max_temp_k: Optional[float] = None,
+        soc_target: Optional[float] = None,
+        max_steps: Optional[int] = None,
+        ambient_temp_k: Optional[float] = None,
+        auto_reset: bool = False,
+        seed: int = 0,
+        ageing: Sequence[dict] = (),
+    ) -> Pack:
+        """Creates a pack; every option not given takes the server's default (the paper's)."""
+        if observation not in OBSERVATION_MODES:
+            raise ValueError(f"observation must be one of {sorted(OBSERVATION_MODES)}, got {observation!r}")
+        req = pb.CreatePackRequest(
+            num_cells=num_cells,
+            observation=OBSERVATION_MODES[observation],
+            auto_reset=auto_reset,
+            seed=seed,
+            ageing=[pb.Ageing(**a) for a in ageing],
+        )
+        if parameter_set is not None:
+            req.parameter_set = parameter_set
+        if parameters_toml is not None:
+            req.parameters_toml = parameters_toml
+        init = _initial(soc, ocv_v, temp_k, random_ocv_v, random_soc, random_temp_k)
+        if init is not None:
+            req.initial.CopyFrom(init)
+        for field, value in (
+            ("control_step_s", control_step_s),
+            ("soc_target", soc_target),
+            ("max_steps", max_steps),
+            ("ambient_temp_k", ambient_temp_k),
+        ):
+            if value is not None:
+                setattr(req, field, value)
+        if min_current_a is not None:
+            req.current_limits.min_current_a = min_current_a
+        if max_current_a is not None:
+            req.current_limits.max_current_a = max_current_a
+        if max_voltage_v is not None:
+            req.constraints.max_voltage_v = max_voltage_v
+        if max_temp_k is not None:
+            req.constraints.max_temp_k = max_temp_k
+        try:
+            return Pack(self, self._stub.CreatePack(req))
+        except grpc.RpcError as e:
+            raise _raise(e) from None
+
+    def close(self) -> None:
+        """Closes the connection."""
+        self._channel.close()
+
+    def __enter__(self) -> "PlantClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

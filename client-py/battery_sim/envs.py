@@ -1,0 +1,182 @@
+"""Gymnasium environments over a battery-sim pack: one cell, or a vector of cells.
+
+Observations are the server's physical values (`reduced` = [soc, temp_k], `outputs` =
+[soc, voltage_v, temp_k], `full` = the 61 model states); actions are the charging current
+in amperes, in the pack's limits. `terminated` (SOC target reached or fault) and
+`truncated` (step cap) are passed on as the server says.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from battery_sim.client import PlantClient
+
+# Bounds wide enough for noisy observations; the physical ranges are far inside them.
+_BOUNDS = {
+    "reduced": (np.array([-1.0, 150.0]), np.array([2.0, 450.0])),
+    "outputs": (np.array([-1.0, 0.0, 150.0]), np.array([2.0, 6.0, 450.0])),
+}
+
+# The authors' training draws: open-circuit voltage and temperature per episode.
+AUTHORS_OCV_V = (3.5, 3.7)
+AUTHORS_TEMP_K = (298.0, 305.0)
+
+
+def _observation_space(observation: str, size: int) -> gym.spaces.Box:
+    if observation == "full":
+        return gym.spaces.Box(low=-np.inf, high=np.inf, shape=(size,), dtype=np.float64)
+    lo, hi = _BOUNDS[observation]
+    return gym.spaces.Box(low=lo, high=hi, dtype=np.float64)
+
+
+def _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, options) -> dict:
+    opts = dict(options)
+    opts.setdefault("observation", observation)
+    opts.setdefault("control_step_s", control_step_s)
+    if "soc" not in opts and "ocv_v" not in opts:
+        opts.setdefault("random_ocv_v", random_ocv_v)
+        opts.setdefault("random_temp_k", random_temp_k)
+    return opts
+
+
+def _cell_info(measurements: dict, i: int) -> dict:
+    return {name: values[i] for name, values in measurements.items()}
+
+
+class ChargingEnv(gym.Env):
+    """One cell on the plant server; each reset starts a new episode from the pack's
+    initial conditions (by default the authors' random draws)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        address: str = "127.0.0.1:50051",
+        observation: str = "reduced",
+        control_step_s: float = 60.0,
+        random_ocv_v: tuple = AUTHORS_OCV_V,
+        random_temp_k: tuple = AUTHORS_TEMP_K,
+        **pack_options: Any,
+    ):
+        self._client = PlantClient(address)
+        self._options = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
+        self._pack = self._client.create_pack(1, **self._options)
+        info = self._pack.info
+        self.observation_space = _observation_space(observation, info.observation_size)
+        self.action_space = gym.spaces.Box(
+            low=np.float32(info.min_current_a), high=np.float32(info.max_current_a), shape=(1,), dtype=np.float32
+        )
+        self._limits = (info.min_current_a, info.max_current_a)
+
+    @property
+    def pack(self):
+        """The server-side pack behind this environment."""
+        return self._pack
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            # A seed re-creates the pack: the same seed gives the same initial draws.
+            self._pack.delete()
+            self._pack = self._client.create_pack(1, **{**self._options, "seed": seed})
+            obs, measurements = self._pack.initial_observations, self._pack.initial_measurements
+        else:
+            obs, measurements = self._pack.reset(**(options or {}))
+        return obs[0].astype(np.float64), _cell_info(measurements, 0)
+
+    def step(self, action):
+        current = np.asarray(action, dtype=np.float64).reshape(-1)
+        # float32 actions at the bounds round past them; NaN stays NaN for the server to refuse.
+        current = np.clip(current, *self._limits)
+        r = self._pack.step(current)
+        info = _cell_info(r.measurements, 0)
+        if 0 in r.faults:
+            info["fault"] = r.faults[0]
+        return r.observations[0].astype(np.float64), float(r.rewards[0]), bool(r.terminated[0]), bool(r.truncated[0]), info
+
+    def close(self):
+        try:
+            self._pack.delete()
+        except Exception:  # the server may be gone already
+            pass
+        self._client.close()
+
+
+class VectorChargingEnv(VectorEnv):
+    """N cells of one pack stepped in one request (lock-step stream), with Gymnasium's
+    same-step autoreset: a finished cell returns its reset observation, and its last one in
+    `info["final_obs"]` (mask `info["_final_obs"]`)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(
+        self,
+        num_envs: int,
+        address: str = "127.0.0.1:50051",
+        observation: str = "reduced",
+        control_step_s: float = 60.0,
+        random_ocv_v: tuple = AUTHORS_OCV_V,
+        random_temp_k: tuple = AUTHORS_TEMP_K,
+        **pack_options: Any,
+    ):
+        self.num_envs = num_envs
+        self._client = PlantClient(address)
+        self._options = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
+        self._options["auto_reset"] = True
+        self._open(self._options.get("seed", 0))
+        info = self._pack.info
+        self.single_observation_space = _observation_space(observation, info.observation_size)
+        self.single_action_space = gym.spaces.Box(
+            low=np.float32(info.min_current_a), high=np.float32(info.max_current_a), shape=(1,), dtype=np.float32
+        )
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._limits = (info.min_current_a, info.max_current_a)
+
+    def _open(self, seed: int) -> None:
+        self._pack = self._client.create_pack(self.num_envs, **{**self._options, "seed": seed})
+        self._stream = self._pack.stream()
+
+    @property
+    def pack(self):
+        """The server-side pack behind this environment."""
+        return self._pack
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        if seed is not None:
+            self._stream.close()
+            self._pack.delete()
+            self._open(seed)
+            return self._pack.initial_observations.copy(), dict(self._pack.initial_measurements)
+        obs, measurements = self._pack.reset(**(options or {}))
+        return obs, measurements
+
+    def step(self, actions):
+        currents = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs), *self._limits)
+        r = self._stream.send(currents)
+        info: dict = dict(r.measurements)
+        if len(r.reset_cells):
+            mask = np.zeros(self.num_envs, dtype=bool)
+            mask[r.reset_cells] = True
+            final = np.empty(self.num_envs, dtype=object)
+            for k, cell in enumerate(r.reset_cells):
+                final[cell] = r.final_observations[k]
+            info["final_obs"] = final
+            info["_final_obs"] = mask
+        if r.faults:
+            info["faults"] = dict(r.faults)
+        return r.observations, r.rewards, r.terminated, r.truncated, info
+
+    def close_extras(self, **kwargs):
+        try:
+            self._stream.close()
+            self._pack.delete()
+        except Exception:  # the server may be gone already
+            pass
+        self._client.close()

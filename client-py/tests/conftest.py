@@ -1,0 +1,38 @@
+"""Starts the real `battery-sim serve` on an ephemeral loopback port for the tests."""
+
+import os
+import pathlib
+import subprocess
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def _binary(name: str) -> pathlib.Path:
+    path = pathlib.Path(os.environ.get("BATTERY_SIM_BIN_DIR", REPO / "target" / "release")) / name
+    if not path.exists():
+        pytest.fail(f"{path} is missing: build it with `cargo build --release -p battery-sim`")
+    return path
+
+
+@pytest.fixture(scope="session")
+def battery_sim_bin() -> pathlib.Path:
+    return _binary("battery-sim")
+
+
+@pytest.fixture(scope="session")
+def server(battery_sim_bin):
+    """Address (host:port) of a server that lives for the whole test session."""
+    proc = subprocess.Popen(
+        [str(battery_sim_bin), "serve", "--addr", "127.0.0.1:0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env={**os.environ, "RUST_LOG": "warn"},
+    )
+    line = proc.stdout.readline().strip()
+    assert line.startswith("listening on "), line
+    yield line.removeprefix("listening on ")
+    proc.terminate()
+    proc.wait(timeout=10)

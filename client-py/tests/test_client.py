@@ -1,0 +1,119 @@
+import csv
+import subprocess
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import battery_sim
+from battery_sim import BatterySimError, ChargingEnv, PlantClient, VectorChargingEnv
+
+
+def test_server_info(server):
+    with PlantClient(server) as c:
+        info = c.server_info()
+    assert info.protocol == "battery.v1"
+    assert "nmc-pouch" in info.parameter_sets
+    assert info.full_state_size == 61
+
+
+def test_charging_env_passes_the_env_checker(server):
+    env = ChargingEnv(server)
+    check_env(env, skip_render_check=True)
+    env.close()
+
+
+def test_registered_env_runs_a_full_episode(server):
+    env = gymnasium.make("battery_sim/FastCharge-v0", address=server, observation="outputs")
+    obs, info = env.reset(seed=1)
+    assert obs.shape == (3,) and 3.5 <= obs[1] <= 3.7
+    steps = 0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(np.array([60.0], dtype=np.float32))
+        steps += 1
+        # The paper's reward: -0.1 before the target, -100 per V and -5 per K over the limits.
+        expected = -0.1 * (info["soc"] < 0.8) - 100 * info["voltage_violation_v"] - 5 * info["temp_violation_k"]
+        assert reward == pytest.approx(expected, abs=1e-12)
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and 10 < steps < 60
+    assert obs[0] >= 0.8 and info["soc"] >= 0.8
+    env.close()
+
+
+def test_vector_env_autoresets_in_the_same_step(server):
+    env = VectorChargingEnv(8, address=server, soc=0.3, temp_k=298.15, soc_target=0.32)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (8, 2)
+    currents = np.full((8, 1), 100.0, dtype=np.float32)
+    currents[4:] = 0.0
+    obs, rewards, terminated, truncated, info = env.step(currents)
+    assert terminated[:4].all() and not terminated[4:].any()
+    assert info["_final_obs"][:4].all() and not info["_final_obs"][4:].any()
+    assert all(info["final_obs"][i][0] >= 0.32 for i in range(4))
+    # The finished cells are back at their start; the idle ones were never finished.
+    np.testing.assert_allclose(obs[:4, 0], 0.3)
+    assert rewards[4:] == pytest.approx(-0.1)
+    env.close()
+
+
+def test_bad_input_raises_the_servers_error_with_its_code(server):
+    import grpc
+
+    env = ChargingEnv(server)
+    env.reset(seed=3)
+    with pytest.raises(BatterySimError) as e:
+        env.step(np.array([np.nan], dtype=np.float32))
+    assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and "NaN" in e.value.details
+    with pytest.raises(BatterySimError) as e:
+        env.step(np.array([1.0, 2.0], dtype=np.float32))
+    assert "expected 1 currents" in e.value.details
+    env.close()
+    with PlantClient(server) as c:
+        pack = c.create_pack(2)
+        pack.delete()
+        with pytest.raises(BatterySimError) as e:
+            pack.step([1.0, 1.0])
+        assert e.value.code == grpc.StatusCode.NOT_FOUND
+        with pytest.raises(BatterySimError) as e:
+            c.create_pack(1, parameters_toml="name = 'x'")
+        assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and "parameters_toml" in e.value.details
+
+
+def test_stream_and_unary_steps_agree(server):
+    with PlantClient(server) as c:
+        a = c.create_pack(4, random_ocv_v=(3.5, 3.7), random_temp_k=(298, 305), seed=11)
+        b = c.create_pack(4, random_ocv_v=(3.5, 3.7), random_temp_k=(298, 305), seed=11)
+        with b.stream() as s:
+            for k in range(5):
+                currents = np.linspace(0.0, 100.0, 4) + k
+                ra, rb = a.step(currents), s.send(currents)
+                np.testing.assert_array_equal(ra.observations, rb.observations)
+                np.testing.assert_array_equal(ra.rewards, rb.rewards)
+
+
+def test_results_equal_the_rust_model(server, battery_sim_bin, tmp_path):
+    # The same requests through the Rust CLI: a 1C charge from SOC 0.3 with 60 s steps.
+    profile = tmp_path / "profile.csv"
+    profile.write_text("t_s,current_a\n0,61.956461\n600,61.956461\n")
+    out = tmp_path / "traj.csv"
+    subprocess.run(
+        [str(battery_sim_bin), "simulate", "--protocol", "profile", "--profile", str(profile), "--dt", "60", "--out", str(out)],
+        check=True,
+        capture_output=True,
+    )
+    rows = list(csv.DictReader(out.open()))[1:]
+    with PlantClient(server) as c:
+        pack = c.create_pack(1, observation="outputs", soc=0.3, temp_k=298.15)
+        for row in rows:
+            r = pack.step([61.956461])
+            # The CSV keeps 9 decimals; the values themselves are bit-identical.
+            assert r.measurements["voltage_v"][0] == pytest.approx(float(row["voltage_v"]), abs=1e-9)
+            assert r.measurements["temp_k"][0] == pytest.approx(float(row["temp_k"]), abs=1e-9)
+            assert r.observations[0, 0] == pytest.approx(float(row["soc"]), abs=1e-9)
+
+
+def test_package_registers_its_env():
+    assert "battery_sim/FastCharge-v0" in gymnasium.registry
+    assert battery_sim.ChargingEnv is ChargingEnv

@@ -4,6 +4,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export OPENBLAS_NUM_THREADS=1  # see README: one BLAS thread for the agent
+# The end-to-end tests start the real binaries: build them first (cargo test alone builds
+# only the binaries of packages that have integration tests).
+cargo build --release --workspace --bins
 cargo test --release --workspace
 # The Python client against the release server built above.
 python3 -m pytest -q client-py/tests

@@ -1,7 +1,7 @@
 //! Harness for end-to-end tests: starts the workspace's real binaries on loopback.
 //!
-//! The binaries are looked up beside the test executable (`target/<profile>/`); `cargo test
-//! --workspace` builds them, `cargo test -p battery-e2e` alone does not.
+//! The binaries are looked up beside the test executable (`target/<profile>/`); build them
+//! first with `cargo build --workspace --bins` (same profile), as `scripts/test.sh` does.
 
 use battery_proto::v1::plant_service_client::PlantServiceClient;
 use std::io::{BufRead, BufReader};
@@ -20,7 +20,7 @@ pub fn binary(name: &str) -> PathBuf {
     let path = dir.join(name);
     assert!(
         path.exists(),
-        "{} is missing: build it first (cargo test --workspace builds it)",
+        "{} is missing: build it first (cargo build --release --workspace --bins; scripts/test.sh does)",
         path.display()
     );
     path

@@ -107,7 +107,7 @@ pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Sum
         "DDPG learning curves",
         &[(label.as_str(), vec![rows])],
     )?;
-    let limits = limits_of(cfg);
+    let limits = default_limits();
     plots::validation_png(
         &paths.out.join("validation.png"),
         &format!(
@@ -132,8 +132,8 @@ pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Sum
     Ok(summary)
 }
 
-fn limits_of(cfg: &TrainConfig) -> Limits {
-    let _ = cfg;
+/// The limits drawn on plots: the server's defaults, which every run here uses.
+fn default_limits() -> Limits {
     let one_c = battery_sim::model::Model::nmc_pouch().one_c_a();
     Limits {
         max_current_a: battery_sim::plant::config::DEFAULT_MAX_C_RATE * one_c,

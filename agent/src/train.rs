@@ -141,7 +141,9 @@ pub async fn evaluate(learner: &Learner, env: &mut PackEnv, mode: ObsMode) -> Re
     };
     let obs_size = raw.len() / n;
     let mut norm = Vec::new();
-    let mut first = true;
+    // t = 0: the relaxed initial state.
+    ev.trajectory
+        .push([0.0, 0.0, start.voltage_v[0], start.temp_k[0], start.soc[0]]);
     while done.iter().any(|d| !d) {
         norm.clear();
         normalise(mode, &raw, &mut norm);
@@ -155,17 +157,11 @@ pub async fn evaluate(learner: &Learner, env: &mut PackEnv, mode: ObsMode) -> Re
                 }
             })
             .collect();
-        let r = env.step(currents.clone()).await?;
+        let r = env.step(currents).await?;
         let m = r
             .measurements
             .as_ref()
             .context("step without measurements")?;
-        if first {
-            // t = 0: the relaxed initial state.
-            ev.trajectory
-                .push([0.0, 0.0, start.voltage_v[0], start.temp_k[0], start.soc[0]]);
-            first = false;
-        }
         for (i, finished) in done.iter_mut().enumerate() {
             if *finished {
                 continue;

@@ -482,7 +482,6 @@ impl Model {
         let r_th = p.cell.thermal_resistance_k_w;
         let t_ref = p.cell.reference_temp_k;
         scratch.backup.copy_from_slice(state);
-        let mut out = Outputs::default();
         for _ in 0..substeps as usize {
             let temp_k = state[state.len() - 1];
             let (dn, dp) = self.solid_diffusivities(&k, temp_k);
@@ -503,7 +502,7 @@ impl Model {
                     &mut scratch.band,
                 );
             }
-            out = self.outputs(state, &k, i_a, scratch);
+            let out = self.outputs(state, &k, i_a, scratch);
             let t = state.len() - 1;
             state[t] = (temp_k + h / heat_capacity * (out.heat_w + k.ambient_k / r_th))
                 / (1.0 + h / (heat_capacity * r_th));
@@ -512,9 +511,8 @@ impl Model {
                 return Err(f);
             }
         }
-        if substeps > 0.0 {
-            out = self.outputs(state, &k, i_a, scratch);
-        }
+        // Re-evaluate at the final temperature: the loop's outputs used the sub-step's start.
+        let out = self.outputs(state, &k, i_a, scratch);
         if let Err(f) = self.check(state, &out) {
             state.copy_from_slice(&scratch.backup);
             return Err(f);

@@ -7,7 +7,7 @@ use battery_sim::model::{CellConfig, Model};
 use battery_sim::simulate::{Limits, Protocol, Runner};
 
 /// A baseline's validation run: trajectory rows `t_s, current_a, voltage_v, temp_k, soc`.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, serde::Serialize)]
 pub struct BaselineRun {
     /// Name.
     pub name: String,

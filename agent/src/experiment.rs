@@ -94,9 +94,7 @@ pub async fn eval_checkpoint(
 
 /// Trains, runs both baselines from the validation start, and draws the run's plots.
 pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Summary> {
-    let summary = train::train(cfg, paths).await?;
-    let validation: Evaluation =
-        serde_json::from_str(&std::fs::read_to_string(paths.out.join("validation.json"))?)?;
+    let (summary, validation) = train::train(cfg, paths).await?;
     let cccv = baseline(cfg, &paths.endpoint, BaselineKind::Cccv).await?;
     let governor = baseline(cfg, &paths.endpoint, BaselineKind::Governor).await?;
     write_json(&paths.out.join("baselines.json"), &[&cccv, &governor])?;

@@ -51,7 +51,7 @@ pub struct EpisodeRow {
 }
 
 /// The outcome of one noise-free evaluation.
-#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct Evaluation {
     /// Return of each evaluation cell (cell 0 is the validation condition).
     pub returns: Vec<f64>,
@@ -68,7 +68,7 @@ pub struct Evaluation {
 }
 
 /// `summary.json`.
-#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     /// Validation charge time of the final policy, s.
     pub charge_time_s: f64,
@@ -192,8 +192,9 @@ pub async fn evaluate(learner: &Learner, env: &mut PackEnv, mode: ObsMode) -> Re
     Ok(ev)
 }
 
-/// Trains a policy as configured; writes the run directory; returns the summary.
-pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<Summary> {
+/// Trains a policy as configured; writes the run directory; returns the summary and the
+/// final policy's evaluation.
+pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Evaluation)> {
     std::fs::create_dir_all(&paths.out)
         .with_context(|| format!("cannot create {}", paths.out.display()))?;
     let mut start_episode = 0usize;
@@ -396,7 +397,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<Summary> {
         },
     };
     write_json(&paths.out.join("summary.json"), &summary)?;
-    Ok(summary)
+    Ok((summary, final_eval))
 }
 
 /// Writes JSON atomically (write, then rename); NaN becomes null.

@@ -23,6 +23,15 @@ pub enum ObsMode {
 }
 
 impl ObsMode {
+    /// Length of one observation vector (the full state on the default grid).
+    pub fn dim(self) -> usize {
+        match self {
+            Self::Reduced => 2,
+            Self::Outputs => 3,
+            Self::Full => FULL_STATE,
+        }
+    }
+
     /// The protocol's value.
     pub fn proto(self) -> pb::ObservationMode {
         match self {

@@ -79,12 +79,7 @@ pub async fn eval_checkpoint(
     v0: f64,
     t0_k: f64,
 ) -> Result<Evaluation> {
-    let obs_dim = match cfg.obs {
-        ObsMode::Reduced => 2,
-        ObsMode::Outputs => 3,
-        ObsMode::Full => env::FULL_STATE,
-    };
-    let mut learner = Learner::new(cfg.learner, obs_dim)?;
+    let mut learner = Learner::new(cfg.learner, cfg.obs.dim())?;
     learner.load_actor(checkpoint)?;
     let mut pack = validation_pack(cfg, endpoint, v0, t0_k).await?;
     let ev = evaluate(&learner, &mut pack, cfg.obs).await?;
@@ -143,21 +138,14 @@ fn default_limits() -> Limits {
 
 /// Mean and spread of a statistic over seeds, as "m ± h" (95 % Student t).
 fn mean_pm(xs: &[f64]) -> String {
-    let v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return "n/a".into();
+    match (
+        xs.iter().filter(|x| x.is_finite()).count(),
+        plots::mean_ci(xs),
+    ) {
+        (_, None) => "n/a".into(),
+        (1, Some((m, _))) => format!("{m:.2}"),
+        (_, Some((m, h))) => format!("{m:.2} ± {h:.2}"),
     }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    if v.len() < 2 {
-        return format!("{m:.2}");
-    }
-    let s = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    const T: [f64; 9] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262,
-    ];
-    let t = T.get(v.len() - 2).copied().unwrap_or(1.96);
-    format!("{m:.2} ± {:.2}", t * s / n.sqrt())
 }
 
 /// The paper's study: fresh cell with reduced and full state over seeds; then the fresh

@@ -58,7 +58,7 @@ fn t95(n: usize) -> f64 {
 }
 
 /// Mean and 95 % half-width of the finite values.
-fn mean_ci(xs: &[f64]) -> Option<(f64, f64)> {
+pub fn mean_ci(xs: &[f64]) -> Option<(f64, f64)> {
     let v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
     if v.is_empty() {
         return None;

@@ -200,12 +200,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let mut start_episode = 0usize;
     let mut learner = {
         tch::manual_seed(cfg.seed as i64);
-        let obs_dim = match cfg.obs {
-            ObsMode::Reduced => 2,
-            ObsMode::Outputs => 3,
-            ObsMode::Full => env::FULL_STATE,
-        };
-        Learner::new(cfg.learner, obs_dim)?
+        Learner::new(cfg.learner, cfg.obs.dim())?
     };
     if paths.resume {
         learner.load(&paths.out)?;
@@ -238,10 +233,11 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
 
     let n = pack.num_cells();
     let obs_size = raw.len() / n;
-    let obs_dim = match cfg.obs {
-        ObsMode::Full => env::FULL_STATE,
-        _ => obs_size,
-    };
+    let obs_dim = cfg.obs.dim();
+    anyhow::ensure!(
+        obs_size == obs_dim,
+        "the server sends {obs_size} values per observation, {obs_dim} expected"
+    );
     let mut rng = StdRng::seed_from_u64(
         cfg.seed
             .wrapping_mul(0x9e37_79b9)

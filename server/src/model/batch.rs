@@ -93,7 +93,6 @@ impl Batch {
         if let Some(a) = active {
             assert_eq!(a.len(), self.len(), "one flag per cell");
         }
-        let all_active = vec![true; if active.is_some() { 0 } else { CHUNK }];
         let model = &*self.model;
         let n = model.state_len();
         self.states
@@ -108,7 +107,7 @@ impl Batch {
                 |scratch, (k, ((((states, outs), faults), cfgs), currents))| {
                     let active = match active {
                         Some(a) => &a[k * CHUNK..(k * CHUNK + cfgs.len())],
-                        None => &all_active[..cfgs.len()],
+                        None => &[true; CHUNK][..cfgs.len()],
                     };
                     step_chunk(
                         model, scratch, states, outs, faults, cfgs, currents, active, dt_s,

@@ -23,15 +23,6 @@ pub enum ObsMode {
 }
 
 impl ObsMode {
-    /// Length of one observation vector (the full state on the default grid).
-    pub fn dim(self) -> usize {
-        match self {
-            Self::Reduced => 2,
-            Self::Outputs => 3,
-            Self::Full => FULL_STATE,
-        }
-    }
-
     /// The protocol's value.
     pub fn proto(self) -> pb::ObservationMode {
         match self {
@@ -42,36 +33,116 @@ impl ObsMode {
     }
 }
 
-/// Scaling of observations into roughly [-1, 1], as the authors' code does for
-/// [SOC, V, T]: `SOC - 0.5`, `(V - 3.5) / 1.2`, `(T - 308) / 22`. Full states use the
-/// nmc-pouch maxima: solid concentrations `c / c_max - 0.5` (anode 30542, cathode 49521
-/// mol/m^3), electrolyte `c / 1000 - 1`, temperature as above.
-pub fn normalise(mode: ObsMode, raw: &[f64], out: &mut Vec<f32>) {
-    let t = |k: f64| ((k - 308.0) / 22.0) as f32;
-    match mode {
-        ObsMode::Reduced => {
-            for o in raw.chunks_exact(2) {
-                out.extend_from_slice(&[(o[0] - 0.5) as f32, t(o[1])]);
-            }
+/// Where each block of a full observation sits and how it is scaled, taken from the model
+/// the server runs: the node counts follow its grid, the maxima its parameter set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FullLayout {
+    /// Interior radial nodes of an anode particle.
+    pub anode_nodes: usize,
+    /// Interior radial nodes of a cathode particle.
+    pub cathode_nodes: usize,
+    /// Interior electrolyte nodes across the cell.
+    pub electrolyte_nodes: usize,
+    /// Anode maximum solid concentration, mol/m^3.
+    pub anode_max_mol_m3: f64,
+    /// Cathode maximum solid concentration, mol/m^3.
+    pub cathode_max_mol_m3: f64,
+    /// Initial salt concentration, mol/m^3.
+    pub electrolyte_initial_mol_m3: f64,
+}
+
+impl FullLayout {
+    /// The layout of `model`'s physical state vector (see `Model::physical_state`).
+    pub fn of(model: &battery_sim::model::Model) -> Self {
+        let (grid, p) = (model.grid(), model.params());
+        let (anode_nodes, cathode_nodes) = (grid.particle_n - 1, grid.particle_p - 1);
+        Self {
+            anode_nodes,
+            cathode_nodes,
+            electrolyte_nodes: model.state_len() - 1 - anode_nodes - cathode_nodes,
+            anode_max_mol_m3: p.anode.max_concentration_mol_m3,
+            cathode_max_mol_m3: p.cathode.max_concentration_mol_m3,
+            electrolyte_initial_mol_m3: p.electrolyte.initial_concentration_mol_m3,
         }
-        ObsMode::Outputs => {
-            for o in raw.chunks_exact(3) {
-                out.extend_from_slice(&[(o[0] - 0.5) as f32, ((o[1] - 3.5) / 1.2) as f32, t(o[2])]);
-            }
+    }
+
+    /// Length of a full observation.
+    pub fn len(&self) -> usize {
+        self.anode_nodes + self.cathode_nodes + self.electrolyte_nodes + 1
+    }
+}
+
+/// Turns the server's physical observations into the networks' inputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observer {
+    /// Observation mode.
+    pub mode: ObsMode,
+    /// Full-state layout (used by `ObsMode::Full`).
+    pub layout: FullLayout,
+}
+
+impl Observer {
+    /// The observer for `mode` on the agent's cell model (nmc-pouch on the default grid).
+    pub fn new(mode: ObsMode) -> Self {
+        Self {
+            mode,
+            layout: FullLayout::of(&battery_sim::model::Model::nmc_pouch()),
         }
-        ObsMode::Full => {
-            for o in raw.chunks_exact(FULL_STATE) {
-                out.extend(o[..19].iter().map(|c| (c / 30542.0 - 0.5) as f32));
-                out.extend(o[19..38].iter().map(|c| (c / 49521.0 - 0.5) as f32));
-                out.extend(o[38..60].iter().map(|c| (c / 1000.0 - 1.0) as f32));
-                out.push(t(o[60]));
+    }
+
+    /// Length of one observation vector.
+    pub fn dim(&self) -> usize {
+        match self.mode {
+            ObsMode::Reduced => 2,
+            ObsMode::Outputs => 3,
+            ObsMode::Full => self.layout.len(),
+        }
+    }
+
+    /// Scales observations (row-major) into roughly [-1, 1], appending to `out`, as the
+    /// authors' code does for [SOC, V, T]: `SOC - 0.5`, `(V - 3.5) / 1.2`, `(T - 308) / 22`.
+    /// Full states: solid concentrations `c / c_max - 0.5`, electrolyte `c / c_e0 - 1`, T.
+    pub fn normalise(&self, raw: &[f64], out: &mut Vec<f32>) {
+        let t = |k: f64| ((k - 308.0) / 22.0) as f32;
+        match self.mode {
+            ObsMode::Reduced => {
+                for o in raw.chunks_exact(2) {
+                    out.extend_from_slice(&[(o[0] - 0.5) as f32, t(o[1])]);
+                }
+            }
+            ObsMode::Outputs => {
+                for o in raw.chunks_exact(3) {
+                    out.extend_from_slice(&[
+                        (o[0] - 0.5) as f32,
+                        ((o[1] - 3.5) / 1.2) as f32,
+                        t(o[2]),
+                    ]);
+                }
+            }
+            ObsMode::Full => {
+                let l = &self.layout;
+                let (na, nc) = (l.anode_nodes, l.cathode_nodes);
+                for o in raw.chunks_exact(l.len()) {
+                    let (anode, rest) = o.split_at(na);
+                    let (cathode, rest) = rest.split_at(nc);
+                    let (electrolyte, temp) = rest.split_at(l.electrolyte_nodes);
+                    out.extend(anode.iter().map(|c| (c / l.anode_max_mol_m3 - 0.5) as f32));
+                    out.extend(
+                        cathode
+                            .iter()
+                            .map(|c| (c / l.cathode_max_mol_m3 - 0.5) as f32),
+                    );
+                    out.extend(
+                        electrolyte
+                            .iter()
+                            .map(|c| (c / l.electrolyte_initial_mol_m3 - 1.0) as f32),
+                    );
+                    out.push(t(temp[0]));
+                }
             }
         }
     }
 }
-
-/// Length of a full observation on the default grid (19 + 19 + 22 + 1).
-pub const FULL_STATE: usize = 61;
 
 /// A pack being stepped over one stream.
 pub struct PackEnv {
@@ -107,10 +178,14 @@ impl PackEnv {
             .map_err(|s| anyhow::anyhow!("CreatePack: {}", s.message()))?
             .into_inner();
         let info = created.info.context("CreatePack returned no info")?;
+        let expected = Observer::new(ObsMode::Full).dim();
         if info.observation == pb::ObservationMode::Full as i32
-            && info.observation_size as usize != FULL_STATE
+            && info.observation_size as usize != expected
         {
-            bail!("full observations of {} values: the agent's normalisation expects the 61-state grid", info.observation_size);
+            bail!(
+                "full observations of {} values: the agent's cell model has {expected} states",
+                info.observation_size
+            );
         }
         let (requests, rx) = mpsc::channel(1);
         let responses = client
@@ -221,10 +296,47 @@ mod tests {
     #[test]
     fn normalisation_matches_the_authors_scaling() {
         let mut out = Vec::new();
-        normalise(ObsMode::Outputs, &[0.8, 4.1, 330.0], &mut out);
+        Observer::new(ObsMode::Outputs).normalise(&[0.8, 4.1, 330.0], &mut out);
         assert_eq!(out, vec![0.3f32, 0.5, 1.0]);
         out.clear();
-        normalise(ObsMode::Reduced, &[0.3, 286.0, 0.5, 308.0], &mut out);
+        Observer::new(ObsMode::Reduced).normalise(&[0.3, 286.0, 0.5, 308.0], &mut out);
         assert_eq!(out, vec![-0.2f32, -1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn the_full_layout_follows_the_models_grid() {
+        use battery_sim::model::{Grid, Model, ParameterSet};
+        let default = Observer::new(ObsMode::Full);
+        assert_eq!(default.dim(), 61);
+        let grid = Grid {
+            particle_n: 10,
+            particle_p: 14,
+            electrolyte: [6, 4, 6],
+        };
+        let model = Model::new(ParameterSet::builtin("nmc-pouch").unwrap(), grid).unwrap();
+        let l = FullLayout::of(&model);
+        assert_eq!(
+            (l.anode_nodes, l.cathode_nodes, l.electrolyte_nodes),
+            (9, 13, 13)
+        );
+        assert_eq!(l.len(), model.state_len());
+        // A relaxed cell: uniform particles at their stoichiometries, salt at its initial value.
+        let mut raw = vec![0.0; l.len()];
+        let (theta_n, theta_p) = (0.3, 0.7);
+        raw[..9].fill(theta_n * l.anode_max_mol_m3);
+        raw[9..22].fill(theta_p * l.cathode_max_mol_m3);
+        raw[22..35].fill(l.electrolyte_initial_mol_m3);
+        raw[35] = 330.0;
+        let mut out = Vec::new();
+        Observer {
+            mode: ObsMode::Full,
+            layout: l,
+        }
+        .normalise(&raw, &mut out);
+        assert_eq!(out.len(), 36);
+        assert!(out[..9].iter().all(|x| (x + 0.2).abs() < 1e-6));
+        assert!(out[9..22].iter().all(|x| (x - 0.2).abs() < 1e-6));
+        assert!(out[22..35].iter().all(|x| x.abs() < 1e-6));
+        assert_eq!(out[35], 1.0);
     }
 }

@@ -79,10 +79,11 @@ pub async fn eval_checkpoint(
     v0: f64,
     t0_k: f64,
 ) -> Result<Evaluation> {
-    let mut learner = Learner::new(cfg.learner, cfg.obs.dim())?;
+    let observer = env::Observer::new(cfg.obs);
+    let mut learner = Learner::new(cfg.learner, observer.dim())?;
     learner.load_actor(checkpoint)?;
     let mut pack = validation_pack(cfg, endpoint, v0, t0_k).await?;
-    let ev = evaluate(&learner, &mut pack, cfg.obs).await?;
+    let ev = evaluate(&learner, &mut pack, &observer).await?;
     pack.close().await?;
     Ok(ev)
 }

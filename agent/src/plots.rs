@@ -1,7 +1,7 @@
 //! Learning curves (the paper's Fig. 2, a-e) and validation trajectories beside baselines.
 
 use crate::train::EpisodeRow;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use battery_sim::model::Outputs;
 use battery_sim::simulate::plot::{ensure_font, trajectories_png, Series};
 use battery_sim::simulate::{Limits, Sample};
@@ -198,30 +198,13 @@ pub fn learning_curves_png(
     Ok(())
 }
 
-/// Reads `metrics.csv` back into rows.
+/// Reads `metrics.csv` back into rows (by column name; a value that is not a number is NaN).
 pub fn read_metrics(path: &Path) -> Result<Vec<EpisodeRow>> {
-    let mut rows = Vec::new();
-    let mut r = csv::Reader::from_path(path)?;
-    for rec in r.records() {
-        let rec = rec?;
-        let f = |i: usize| {
-            rec.get(i)
-                .and_then(|s| s.parse::<f64>().ok())
-                .unwrap_or(f64::NAN)
-        };
-        rows.push(EpisodeRow {
-            episode: f(0) as usize,
-            train_return: f(1),
-            train_charge_time_s: f(2),
-            test_return: f(3),
-            validation_return: f(4),
-            max_voltage_violation_v: f(5),
-            max_temp_violation_k: f(6),
-            charge_time_s: f(7),
-            wall_s: f(8),
-        });
-    }
-    Ok(rows)
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+    r.deserialize()
+        .map(|row| row.with_context(|| format!("bad row in {}", path.display())))
+        .collect()
 }
 
 #[cfg(test)]

@@ -2,15 +2,14 @@
 //! store transitions, update from random minibatches; evaluate without noise on a schedule.
 
 use crate::config::{aged_cell, CellPreset, TrainConfig};
-use crate::ddpg::learner::Learner;
+use crate::ddpg::learner::{Learner, Probe};
 use crate::ddpg::noise::Noise;
 use crate::ddpg::replay::{Batch, ReplayBuffer, Transition};
-use crate::env::{self, normalise, ObsMode, PackEnv};
+use crate::env::{self, Observer, PackEnv};
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
 use rand::{rngs::StdRng, SeedableRng};
 use serde::Serialize;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -28,7 +27,8 @@ pub struct RunPaths {
 }
 
 /// One row of `metrics.csv`: a training episode, with the latest evaluation beside it.
-#[derive(Debug, Clone, Default, Serialize)]
+/// Fields before the first evaluation are NaN.
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct EpisodeRow {
     /// Training episodes completed, this one included.
     pub episode: usize,
@@ -46,6 +46,16 @@ pub struct EpisodeRow {
     pub max_temp_violation_k: f64,
     /// Validation charge time, s (NaN when the target was not reached).
     pub charge_time_s: f64,
+    /// Mean critic loss over the updates since the previous evaluation.
+    pub critic_loss: f64,
+    /// Mean actor output before tanh on a replay minibatch, at the latest evaluation.
+    pub pre_tanh_mean: f64,
+    /// Fraction of that minibatch where the actor is saturated (|pre-tanh| > 2).
+    pub saturated_frac: f64,
+    /// Mean Q(s, mu(s)) on that minibatch.
+    pub q_mean: f64,
+    /// Mean dQ/da at the policy's actions on that minibatch.
+    pub dq_da_mean: f64,
     /// Wall-clock time since the start, s.
     pub wall_s: f64,
 }
@@ -65,6 +75,22 @@ pub struct Evaluation {
     pub charge_time_s: f64,
     /// Validation trajectory: t_s, current_a, voltage_v, temp_k, soc per step (t = 0 first).
     pub trajectory: Vec<[f64; 5]>,
+}
+
+/// Observations per probe of the networks at each evaluation.
+const PROBE_BATCH: usize = 256;
+
+impl Evaluation {
+    /// The placeholder before the first evaluation: every statistic NaN.
+    fn not_yet() -> Self {
+        Self {
+            mean_return: f64::NAN,
+            max_voltage_violation_v: f64::NAN,
+            max_temp_violation_k: f64::NAN,
+            charge_time_s: f64::NAN,
+            ..Default::default()
+        }
+    }
 }
 
 /// `summary.json`.
@@ -128,7 +154,11 @@ pub fn evaluation_starts(cfg: &TrainConfig) -> Vec<(f64, f64)> {
 }
 
 /// Runs the policy without noise from every evaluation start until each episode ends.
-pub async fn evaluate(learner: &Learner, env: &mut PackEnv, mode: ObsMode) -> Result<Evaluation> {
+pub async fn evaluate(
+    learner: &Learner,
+    env: &mut PackEnv,
+    observer: &Observer,
+) -> Result<Evaluation> {
     let n = env.num_cells();
     let reset = env.reset_all().await?;
     let start = reset.measurements.context("reset without measurements")?;
@@ -146,7 +176,7 @@ pub async fn evaluate(learner: &Learner, env: &mut PackEnv, mode: ObsMode) -> Re
         .push([0.0, 0.0, start.voltage_v[0], start.temp_k[0], start.soc[0]]);
     while done.iter().any(|d| !d) {
         norm.clear();
-        normalise(mode, &raw, &mut norm);
+        observer.normalise(&raw, &mut norm);
         let actions = learner.act(&norm);
         let currents: Vec<f64> = (0..n)
             .map(|i| {
@@ -198,9 +228,10 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     std::fs::create_dir_all(&paths.out)
         .with_context(|| format!("cannot create {}", paths.out.display()))?;
     let mut start_episode = 0usize;
+    let observer = Observer::new(cfg.obs);
     let mut learner = {
         tch::manual_seed(cfg.seed as i64);
-        Learner::new(cfg.learner, cfg.obs.dim())?
+        Learner::new(cfg.learner, observer.dim())?
     };
     if paths.resume {
         learner.load(&paths.out)?;
@@ -233,7 +264,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
 
     let n = pack.num_cells();
     let obs_size = raw.len() / n;
-    let obs_dim = cfg.obs.dim();
+    let obs_dim = observer.dim();
     anyhow::ensure!(
         obs_size == obs_dim,
         "the server sends {obs_size} values per observation, {obs_dim} expected"
@@ -248,29 +279,35 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let mut batch = Batch::default();
 
     let metrics_path = paths.out.join("metrics.csv");
-    let mut metrics = std::fs::OpenOptions::new()
-        .create(true)
-        .append(paths.resume)
-        .write(true)
-        .truncate(!paths.resume)
-        .open(&metrics_path)?;
-    if !paths.resume || metrics.metadata()?.len() == 0 {
-        writeln!(metrics, "episode,train_return,train_charge_time_s,test_return,validation_return,max_voltage_violation_v,max_temp_violation_k,charge_time_s,wall_s")?;
-    }
+    let appending = paths.resume && metrics_path.exists() && metrics_path.metadata()?.len() > 0;
+    let mut metrics = csv::WriterBuilder::new()
+        .has_headers(!appending)
+        .from_writer(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(appending)
+                .write(true)
+                .truncate(!appending)
+                .open(&metrics_path)?,
+        );
+    // Probing draws its own minibatches, so that it leaves the training's random stream alone.
+    let mut probe_rng = StdRng::seed_from_u64(cfg.seed ^ 0x9b0be);
+    let mut probe_batch = Batch::default();
 
     let started = Instant::now();
     let (mut update_s, mut updates, mut env_s, mut env_steps) = (0.0, 0u64, 0.0, 0u64);
     let mut episode_return = vec![0.0; n];
     let mut episodes = start_episode;
-    let mut last_eval = Evaluation {
-        charge_time_s: f64::NAN,
-        ..Default::default()
-    };
+    // Nothing is drawn for the evaluation columns before the first evaluation has run.
+    let mut last_eval = Evaluation::not_yet();
+    let mut last_probe = Probe::not_yet();
+    let (mut critic_loss_sum, mut critic_losses) = (0.0, 0u64);
+    let mut last_critic_loss = f64::NAN;
     let (mut norm, mut next_norm) = (Vec::new(), Vec::new());
     let progress = Progress::new(cfg.episodes);
     while episodes < cfg.episodes {
         norm.clear();
-        normalise(cfg.obs, &raw, &mut norm);
+        observer.normalise(&raw, &mut norm);
         let policy = learner.act(&norm);
         let actions: Vec<f64> = (0..n)
             .map(|i| (policy[i] as f64 + noise.sample(i, &mut rng)).clamp(-1.0, 1.0))
@@ -288,7 +325,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 .copy_from_slice(&r.final_observations[k * obs_size..(k + 1) * obs_size]);
         }
         next_norm.clear();
-        normalise(cfg.obs, &next_raw, &mut next_norm);
+        observer.normalise(&next_raw, &mut next_norm);
         let m = r
             .measurements
             .as_ref()
@@ -311,7 +348,13 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     f64::NAN
                 };
                 if episodes % cfg.eval_every == 0 || episodes == cfg.episodes {
-                    last_eval = evaluate(&learner, &mut eval_pack, cfg.obs).await?;
+                    last_eval = evaluate(&learner, &mut eval_pack, &observer).await?;
+                    buffer.sample(PROBE_BATCH, &mut probe_rng, &mut probe_batch);
+                    last_probe = learner.probe(&probe_batch.obs);
+                    if critic_losses > 0 {
+                        last_critic_loss = critic_loss_sum / critic_losses as f64;
+                    }
+                    (critic_loss_sum, critic_losses) = (0.0, 0);
                     learner.save(&paths.out)?;
                     std::fs::write(
                         paths.out.join("train_state.json"),
@@ -327,21 +370,14 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     max_voltage_violation_v: last_eval.max_voltage_violation_v,
                     max_temp_violation_k: last_eval.max_temp_violation_k,
                     charge_time_s: last_eval.charge_time_s,
+                    critic_loss: last_critic_loss,
+                    pre_tanh_mean: last_probe.pre_tanh_mean,
+                    saturated_frac: last_probe.saturated_frac,
+                    q_mean: last_probe.q_mean,
+                    dq_da_mean: last_probe.dq_da_mean,
                     wall_s: started.elapsed().as_secs_f64(),
                 };
-                writeln!(
-                    metrics,
-                    "{},{:.4},{:.1},{:.4},{:.4},{:.6},{:.6},{:.1},{:.2}",
-                    row.episode,
-                    row.train_return,
-                    row.train_charge_time_s,
-                    row.test_return,
-                    row.validation_return,
-                    row.max_voltage_violation_v,
-                    row.max_temp_violation_k,
-                    row.charge_time_s,
-                    row.wall_s
-                )?;
+                metrics.serialize(&row)?;
                 progress.show(&row);
                 episode_return[i] = 0.0;
                 noise.reset(i);
@@ -354,8 +390,10 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             if buffer.len() > cfg.batch_size {
                 buffer.sample(cfg.batch_size, &mut rng, &mut batch);
                 let t0 = Instant::now();
-                learner.update(&batch);
+                let losses = learner.update(&batch);
                 update_s += t0.elapsed().as_secs_f64();
+                critic_loss_sum += losses.critic;
+                critic_losses += 1;
                 updates += 1;
             }
         }
@@ -363,7 +401,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     }
     progress.finish();
     metrics.flush()?;
-    let final_eval = evaluate(&learner, &mut eval_pack, cfg.obs).await?;
+    let final_eval = evaluate(&learner, &mut eval_pack, &observer).await?;
     learner.save(&paths.out)?;
     std::fs::write(
         paths.out.join("train_state.json"),

@@ -24,6 +24,11 @@ pub struct LearnerConfig {
     pub critic_lr: f64,
     /// Soft target update rate.
     pub tau: f64,
+    /// Clipped double Q (Fujimoto et al. 2018): a second critic, and targets bootstrap from
+    /// the smaller of the two target critics. Without it the full-state critic overestimates
+    /// an idle cell's value on the aged cell (Q > 0 with every reward <= 0) and the policy
+    /// collapses to no current; see docs/study/report.md.
+    pub twin_critics: bool,
 }
 
 impl Default for LearnerConfig {
@@ -35,6 +40,7 @@ impl Default for LearnerConfig {
             actor_lr: 1e-4,
             critic_lr: 1e-3,
             tau: 1e-3,
+            twin_critics: true,
         }
     }
 }
@@ -51,6 +57,8 @@ pub struct Learner {
     critic: Critic,
     target_actor: Actor,
     target_critic: Critic,
+    /// The second critic and its target, with clipped double Q.
+    twin: Option<(Critic, Critic)>,
     actor_opt: nn::Optimizer,
     critic_opt: nn::Optimizer,
 }
@@ -62,6 +70,32 @@ pub struct Losses {
     pub critic: f64,
     /// Minus the mean Q of the policy's actions.
     pub actor: f64,
+}
+
+/// Where the policy sits on a set of observations and how the critic slopes under it:
+/// the signs of a policy that has saturated against a bound of its action range.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Probe {
+    /// Mean actor output before tanh.
+    pub pre_tanh_mean: f64,
+    /// Fraction of observations whose pre-tanh output exceeds 2 in magnitude (tanh' < 0.08).
+    pub saturated_frac: f64,
+    /// Mean Q(s, mu(s)).
+    pub q_mean: f64,
+    /// Mean dQ/da at a = mu(s): the direction the critic pushes the policy.
+    pub dq_da_mean: f64,
+}
+
+impl Probe {
+    /// Before any probe: every field NaN.
+    pub fn not_yet() -> Self {
+        Self {
+            pre_tanh_mean: f64::NAN,
+            saturated_frac: f64::NAN,
+            q_mean: f64::NAN,
+            dq_da_mean: f64::NAN,
+        }
+    }
 }
 
 impl Learner {
@@ -76,6 +110,16 @@ impl Learner {
         let critic = Critic::new(&critic_vs.root(), obs_dim, config.critic_hidden);
         let target_actor = Actor::new(&target_actor_vs.root(), obs_dim, config.actor_hidden);
         let target_critic = Critic::new(&target_critic_vs.root(), obs_dim, config.critic_hidden);
+        let twin = config.twin_critics.then(|| {
+            (
+                Critic::new(&(critic_vs.root() / "twin"), obs_dim, config.critic_hidden),
+                Critic::new(
+                    &(target_critic_vs.root() / "twin"),
+                    obs_dim,
+                    config.critic_hidden,
+                ),
+            )
+        });
         target_actor_vs.copy(&actor_vs)?;
         target_critic_vs.copy(&critic_vs)?;
         let actor_opt = nn::Adam::default().build(&actor_vs, config.actor_lr)?;
@@ -91,6 +135,7 @@ impl Learner {
             critic,
             target_actor,
             target_critic,
+            twin,
             actor_opt,
             critic_opt,
         })
@@ -117,16 +162,13 @@ impl Learner {
         let actions = Tensor::of_slice(&b.actions).view([n, 1]);
         let rewards = Tensor::of_slice(&b.rewards).view([n, 1]);
         let not_done = Tensor::of_slice(&b.not_done).view([n, 1]);
-        // y = r + gamma (1 - terminated) Q'(s', mu'(s')): a truncated step still bootstraps.
-        let target = tch::no_grad(|| {
-            let next_q = self
-                .target_critic
-                .q(&next_obs, &self.target_actor.forward(&next_obs));
-            &rewards + next_q * not_done * self.config.gamma
-        });
-        let critic_loss = (self.critic.q(&obs, &actions) - target)
+        let target = self.td_targets(&rewards, &next_obs, &not_done);
+        let mut critic_loss = (self.critic.q(&obs, &actions) - &target)
             .square()
             .mean(Kind::Float);
+        if let Some((c2, _)) = &self.twin {
+            critic_loss = critic_loss + (c2.q(&obs, &actions) - &target).square().mean(Kind::Float);
+        }
         self.critic_opt.backward_step(&critic_loss);
         let actor_loss = -self
             .critic
@@ -137,6 +179,40 @@ impl Learner {
         Losses {
             critic: critic_loss.double_value(&[]),
             actor: actor_loss.double_value(&[]),
+        }
+    }
+
+    /// y = r + gamma (1 - terminated) Q'(s', mu'(s')), Q' the smaller of the two target
+    /// critics with twin critics: a truncated step still bootstraps.
+    fn td_targets(&self, rewards: &Tensor, next_obs: &Tensor, not_done: &Tensor) -> Tensor {
+        tch::no_grad(|| {
+            let next_a = self.target_actor.forward(next_obs);
+            let mut next_q = self.target_critic.q(next_obs, &next_a);
+            if let Some((_, target_twin)) = &self.twin {
+                next_q = next_q.minimum(&target_twin.q(next_obs, &next_a));
+            }
+            rewards + next_q * not_done * self.config.gamma
+        })
+    }
+
+    /// Probes the networks on `obs` (row-major, normalised) without changing them.
+    pub fn probe(&self, obs: &[f32]) -> Probe {
+        let n = obs.len() as i64 / self.obs_dim;
+        let obs = Tensor::of_slice(obs).view([n, self.obs_dim]);
+        let pre = tch::no_grad(|| self.actor.pre_tanh(&obs));
+        let action = pre.tanh().detach().set_requires_grad(true);
+        let q = self.critic.q(&obs, &action);
+        let grads = Tensor::run_backward(&[q.sum(Kind::Float)], &[&action], false, false);
+        Probe {
+            pre_tanh_mean: pre.mean(Kind::Float).double_value(&[]),
+            saturated_frac: pre
+                .abs()
+                .gt(2.0)
+                .to_kind(Kind::Float)
+                .mean(Kind::Float)
+                .double_value(&[]),
+            q_mean: q.mean(Kind::Float).double_value(&[]),
+            dq_da_mean: grads[0].mean(Kind::Float).double_value(&[]),
         }
     }
 
@@ -255,6 +331,33 @@ mod tests {
         let q_bootstrap = fit(false);
         assert!((q_terminal - 1.0).abs() < 0.05, "terminal Q {q_terminal}");
         assert!(q_bootstrap > 1.5, "bootstrapped Q {q_bootstrap}");
+    }
+
+    #[test]
+    fn twin_targets_bootstrap_from_the_smaller_target_critic() {
+        tch::manual_seed(4);
+        let mut l = Learner::new(LearnerConfig::default(), 2).unwrap();
+        let b = batch(8, false);
+        let t = |x: &[f32]| Tensor::of_slice(x).view([8, -1]);
+        let (obs, r, nd) = (t(&b.next_obs), t(&b.rewards), t(&b.not_done));
+        let twin_q = |l: &Learner| {
+            let a = l.target_actor.forward(&obs);
+            let (c1, c2) = (&l.target_critic, &l.twin.as_ref().unwrap().1);
+            (c1.q(&obs, &a), c2.q(&obs, &a))
+        };
+        for shift in [-5.0, 5.0] {
+            // Move the twin's target below, then above, the first target critic.
+            tch::no_grad(|| {
+                let mut bias = l.target_critic_vs.variables()["twin.out.bias"].shallow_clone();
+                bias.fill_(shift);
+            });
+            let (q1, q2) = twin_q(&l);
+            let smaller = if shift < 0.0 { &q2 } else { &q1 };
+            let expected = &r + smaller * 0.99;
+            let got = l.td_targets(&r, &obs, &nd);
+            let err = (got - expected).abs().max().double_value(&[]);
+            assert!(err < 1e-6, "shift {shift}: target off by {err}");
+        }
     }
 
     #[test]

@@ -42,14 +42,20 @@ impl Actor {
     }
 }
 
-impl Module for Actor {
-    fn forward(&self, obs: &Tensor) -> Tensor {
+impl Actor {
+    /// The output layer before tanh: where it saturates, the policy gradient vanishes.
+    pub fn pre_tanh(&self, obs: &Tensor) -> Tensor {
         obs.apply(&self.l1)
             .relu()
             .apply(&self.l2)
             .relu()
             .apply(&self.out)
-            .tanh()
+    }
+}
+
+impl Module for Actor {
+    fn forward(&self, obs: &Tensor) -> Tensor {
+        self.pre_tanh(obs).tanh()
     }
 }
 

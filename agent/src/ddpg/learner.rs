@@ -167,7 +167,7 @@ impl Learner {
             .square()
             .mean(Kind::Float);
         if let Some((c2, _)) = &self.twin {
-            critic_loss = critic_loss + (c2.q(&obs, &actions) - &target).square().mean(Kind::Float);
+            critic_loss += (c2.q(&obs, &actions) - &target).square().mean(Kind::Float);
         }
         self.critic_opt.backward_step(&critic_loss);
         let actor_loss = -self
@@ -336,7 +336,7 @@ mod tests {
     #[test]
     fn twin_targets_bootstrap_from_the_smaller_target_critic() {
         tch::manual_seed(4);
-        let mut l = Learner::new(LearnerConfig::default(), 2).unwrap();
+        let l = Learner::new(LearnerConfig::default(), 2).unwrap();
         let b = batch(8, false);
         let t = |x: &[f32]| Tensor::of_slice(x).view([8, -1]);
         let (obs, r, nd) = (t(&b.next_obs), t(&b.rewards), t(&b.not_done));
@@ -349,7 +349,7 @@ mod tests {
             // Move the twin's target below, then above, the first target critic.
             tch::no_grad(|| {
                 let mut bias = l.target_critic_vs.variables()["twin.out.bias"].shallow_clone();
-                bias.fill_(shift);
+                let _ = bias.fill_(shift);
             });
             let (q1, q2) = twin_q(&l);
             let smaller = if shift < 0.0 { &q2 } else { &q1 };

@@ -1,16 +1,15 @@
 //! Runs as a user asks for them: one training run with its report, evaluation of a
-//! checkpoint, baselines, and the paper's study over seeds with the ageing case.
+//! checkpoint, and the baselines.
 
 use crate::baselines::{self, BaselineRun};
 use crate::config::{CellPreset, TrainConfig};
 use crate::ddpg::learner::Learner;
-use crate::env::{self, ObsMode, PackEnv};
+use crate::env::{self, PackEnv};
 use crate::plots;
 use crate::train::{self, evaluate, pack_request, write_json, Evaluation, RunPaths, Summary};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use battery_sim::model::{Ageing, CellConfig};
 use battery_sim::simulate::Limits;
-use std::fmt::Write as _;
 use std::path::Path;
 
 /// Which baseline to run.
@@ -127,7 +126,7 @@ pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Sum
 }
 
 /// The limits drawn on plots: the server's defaults, which every run here uses.
-fn default_limits() -> Limits {
+pub fn default_limits() -> Limits {
     let one_c = battery_sim::model::Model::nmc_pouch().one_c_a();
     Limits {
         max_current_a: battery_sim::plant::config::DEFAULT_MAX_C_RATE * one_c,
@@ -135,135 +134,4 @@ fn default_limits() -> Limits {
         t_max_k: battery_sim::plant::config::DEFAULT_MAX_TEMP_K,
         soc_target: battery_sim::plant::config::DEFAULT_SOC_TARGET,
     }
-}
-
-/// Mean and spread of a statistic over seeds, as "m ± h" (95 % Student t).
-fn mean_pm(xs: &[f64]) -> String {
-    match (
-        xs.iter().filter(|x| x.is_finite()).count(),
-        plots::mean_ci(xs),
-    ) {
-        (_, None) => "n/a".into(),
-        (1, Some((m, _))) => format!("{m:.2}"),
-        (_, Some((m, h))) => format!("{m:.2} ± {h:.2}"),
-    }
-}
-
-/// The paper's study: fresh cell with reduced and full state over seeds; then the fresh
-/// policies on the aged cell, and training on from their checkpoints. Writes report.md.
-pub async fn paper_study(
-    base: &TrainConfig,
-    endpoint: &str,
-    seeds: u64,
-    aged_episodes: usize,
-    out: &Path,
-) -> Result<()> {
-    std::fs::create_dir_all(out)?;
-    let mut report = String::from("# Paper study\n\n");
-    let mut fresh_curves = Vec::new();
-    let mut aged_curves = Vec::new();
-    let mut table = Vec::new();
-    for obs in [ObsMode::Reduced, ObsMode::Full] {
-        let (mut fresh, mut before, mut after) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut fresh_rows, mut aged_rows) = (Vec::new(), Vec::new());
-        for seed in 0..seeds {
-            let name = format!("{obs:?}-seed{seed}").to_lowercase();
-            let cfg = TrainConfig {
-                obs,
-                seed,
-                cell: CellPreset::Fresh,
-                ..base.clone()
-            };
-            let dir = out.join(&name);
-            eprintln!("== {name}");
-            let paths = RunPaths {
-                endpoint: endpoint.to_string(),
-                out: dir.clone(),
-                init_from: None,
-                resume: false,
-            };
-            fresh.push(train_and_report(&cfg, &paths).await?);
-            fresh_rows.push(plots::read_metrics(&dir.join("metrics.csv"))?);
-            let aged_cfg = TrainConfig {
-                cell: CellPreset::Aged,
-                episodes: aged_episodes,
-                ..cfg.clone()
-            };
-            let ev = eval_checkpoint(
-                &aged_cfg,
-                endpoint,
-                &dir.join("actor.ot"),
-                cfg.validation_ocv_v,
-                cfg.validation_temp_k,
-            )
-            .await?;
-            before.push(ev);
-            let aged_dir = out.join(format!("{name}-aged"));
-            eprintln!("== {name}-aged (from the fresh checkpoint)");
-            let paths = RunPaths {
-                endpoint: endpoint.to_string(),
-                out: aged_dir.clone(),
-                init_from: Some(dir),
-                resume: false,
-            };
-            after.push(train_and_report(&aged_cfg, &paths).await?);
-            aged_rows.push(plots::read_metrics(&aged_dir.join("metrics.csv"))?);
-        }
-        let label = format!("{obs:?} state").to_lowercase();
-        fresh_curves.push((label.clone(), fresh_rows));
-        aged_curves.push((label.clone(), aged_rows));
-        let f =
-            |xs: &[Summary], g: fn(&Summary) -> f64| mean_pm(&xs.iter().map(g).collect::<Vec<_>>());
-        let paper = if obs == ObsMode::Reduced {
-            ("-5.38", "-81.78", "-7.79")
-        } else {
-            ("-4.69", "-82.16", "-8.19")
-        };
-        table.push(format!(
-            "| {label} | {} | {} | {} | {} | {} | {} |",
-            f(&fresh, |s| s.test_return),
-            paper.0,
-            f(&fresh, |s| s.charge_time_s / 60.0),
-            format_args!(
-                "{} (paper {})",
-                mean_pm(&before.iter().map(|e| e.returns[0]).collect::<Vec<_>>()),
-                paper.1
-            ),
-            f(&after, |s| s.test_return),
-            format_args!(
-                "{} (paper {})",
-                f(&after, |s| s.charge_time_s / 60.0),
-                paper.2
-            ),
-        ));
-    }
-    plots::learning_curves_png(
-        &out.join("learning_curves_fresh.png"),
-        "Fresh cell: mean and 95 % interval over seeds",
-        &view(&fresh_curves),
-    )?;
-    plots::learning_curves_png(
-        &out.join("learning_curves_aged.png"),
-        "Aged cell, from the fresh checkpoints",
-        &view(&aged_curves),
-    )?;
-    writeln!(report, "{seeds} seeds per state; {} training episodes on the fresh cell, {aged_episodes} on the aged one.\n", base.episodes)?;
-    writeln!(report, "| state | validation return | paper | charge time (min) | fresh policy on aged cell: return | after adaptation: return | after adaptation: charge time (min), paper return |")?;
-    writeln!(report, "|---|---|---|---|---|---|---|")?;
-    for row in table {
-        writeln!(report, "{row}")?;
-    }
-    writeln!(report, "\nMeans with 95 % intervals (Student t) over seeds. Plots: learning_curves_fresh.png, learning_curves_aged.png; each run's directory has its own validation plot beside the governor and CC-CV.")?;
-    std::fs::write(out.join("report.md"), report).context("cannot write report.md")?;
-    eprintln!("report: {}", out.join("report.md").display());
-    Ok(())
-}
-
-type Curves = Vec<(String, Vec<Vec<train::EpisodeRow>>)>;
-
-fn view(groups: &Curves) -> Vec<(&str, Vec<Vec<train::EpisodeRow>>)> {
-    groups
-        .iter()
-        .map(|(l, r)| (l.as_str(), r.clone()))
-        .collect()
 }

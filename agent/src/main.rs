@@ -6,6 +6,7 @@ mod ddpg;
 mod env;
 mod experiment;
 mod plots;
+mod study;
 mod train;
 
 use anyhow::{Context, Result};
@@ -136,19 +137,28 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// The paper's study: reduced and full state over seeds, then the ageing study.
+    /// The paper's study: reduced and full state over seeds on the fresh cell, each fresh
+    /// policy on the aged cell, and training on from it; writes report.md with its figures.
     Experiment {
         #[command(flatten)]
         flags: TrainFlags,
         /// Seeds per observation mode.
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 5)]
         seeds: u64,
-        /// Episodes of the ageing (adaptation) runs.
+        /// Episodes of the ageing (adaptation) runs (default: half the fresh episodes).
         #[arg(long)]
         aged_episodes: Option<usize>,
-        /// Run directory.
+        /// Trials (a fresh run and its adaptation) run at once, each with its own connection.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Study directory.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Redraw a study's report.md and figures from its run directories.
+    Report {
+        /// Study directory (written by `experiment`).
+        dir: PathBuf,
     },
 }
 
@@ -188,6 +198,7 @@ async fn run(command: Command) -> Result<()> {
                 out,
                 init_from,
                 resume,
+                progress_bar: true,
             };
             let summary = experiment::train_and_report(&cfg, &paths).await?;
             println!("{}", serde_json::to_string(&summary)?);
@@ -236,18 +247,22 @@ async fn run(command: Command) -> Result<()> {
             flags,
             seeds,
             aged_episodes,
+            jobs,
             out,
         } => {
-            let cfg = flags.config()?;
-            experiment::paper_study(
-                &cfg,
-                &flags.endpoint,
+            let base = flags.config()?;
+            anyhow::ensure!(seeds >= 1 && jobs >= 1, "--seeds and --jobs must be >= 1");
+            let plan = study::StudyPlan {
+                aged_episodes: aged_episodes.unwrap_or(base.episodes / 2),
+                base,
                 seeds,
-                aged_episodes.unwrap_or(cfg.episodes / 2),
-                &out,
-            )
-            .await?;
+                jobs,
+            };
+            let endpoint = flags.endpoint.clone();
+            // The trials run on threads of their own, each with its own runtime.
+            tokio::task::spawn_blocking(move || study::run_study(&plan, &endpoint, &out)).await??;
         }
+        Command::Report { dir } => study::write_report(&dir)?,
     }
     Ok(())
 }

@@ -92,6 +92,40 @@ fn smooth_train_returns(rows: &[EpisodeRow]) -> Vec<EpisodeRow> {
     out
 }
 
+/// One point of a learning curve: the mean over seeds and its 95 % band at an episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BandPoint {
+    /// Training episode.
+    pub episode: f64,
+    /// Mean over the seeds with a value there.
+    pub mean: f64,
+    /// Lower edge of the band, clipped to the quantity's range.
+    pub lo: f64,
+    /// Upper edge of the band, clipped likewise.
+    pub hi: f64,
+}
+
+/// Mean and 95 % band of `pick` over seeds at each episode; episodes where no seed has a
+/// value yet (NaN before the first evaluation) get no point.
+pub fn band(
+    seeds: &[Vec<EpisodeRow>],
+    episodes: usize,
+    pick: fn(&EpisodeRow) -> f64,
+    range: (f64, f64),
+) -> Vec<BandPoint> {
+    (0..episodes)
+        .filter_map(|e| {
+            let xs: Vec<f64> = seeds.iter().filter_map(|s| s.get(e)).map(pick).collect();
+            mean_ci(&xs).map(|(m, h)| BandPoint {
+                episode: (e + 1) as f64,
+                mean: m,
+                lo: (m - h).clamp(range.0, range.1),
+                hi: (m + h).clamp(range.0, range.1),
+            })
+        })
+        .collect()
+}
+
 /// Learning curves: per episode, mean over seeds with a 95 % band, one colour per label.
 pub fn learning_curves_png(
     path: &Path,
@@ -105,12 +139,28 @@ pub fn learning_curves_png(
         .collect();
     let groups = smoothed.as_slice();
     type Pick = fn(&EpisodeRow) -> f64;
-    let panels: [(&str, Pick); 5] = [
-        ("(a) train return, 50-ep mean", |r| r.train_return),
-        ("(b) test return", |r| r.test_return),
-        ("(c) max V - V_max (V)", |r| r.max_voltage_violation_v),
-        ("(d) max T - T_max (K)", |r| r.max_temp_violation_k),
-        ("(e) charge time (min)", |r| r.charge_time_s / 60.0),
+    // Each quantity with its physical range: returns are never positive (every reward is
+    // <= 0), violations and times never negative.
+    const RETURN: (f64, f64) = (f64::NEG_INFINITY, 0.0);
+    const NON_NEGATIVE: (f64, f64) = (0.0, f64::INFINITY);
+    let panels: [(&str, Pick, (f64, f64)); 5] = [
+        ("(a) train return, 50-ep mean", |r| r.train_return, RETURN),
+        ("(b) test return", |r| r.test_return, RETURN),
+        (
+            "(c) max V - V_max (V)",
+            |r| r.max_voltage_violation_v,
+            NON_NEGATIVE,
+        ),
+        (
+            "(d) max T - T_max (K)",
+            |r| r.max_temp_violation_k,
+            NON_NEGATIVE,
+        ),
+        (
+            "(e) charge time (min)",
+            |r| r.charge_time_s / 60.0,
+            NON_NEGATIVE,
+        ),
     ];
     let root = BitMapBackend::new(path, (1200, 1300)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -122,25 +172,16 @@ pub fn learning_curves_png(
         .max()
         .unwrap_or(1)
         .max(2);
-    for (k, (area, (name, pick))) in areas.iter().zip(panels).enumerate() {
-        // (episode, mean, half-width) per group.
-        let curves: Vec<Vec<(f64, f64, f64)>> = groups
+    for (k, (area, (name, pick, range))) in areas.iter().zip(panels).enumerate() {
+        let curves: Vec<Vec<BandPoint>> = groups
             .iter()
-            .map(|(_, seeds)| {
-                (0..episodes)
-                    .filter_map(|e| {
-                        let xs: Vec<f64> =
-                            seeds.iter().filter_map(|s| s.get(e)).map(pick).collect();
-                        mean_ci(&xs).map(|(m, h)| ((e + 1) as f64, m, h))
-                    })
-                    .collect()
-            })
+            .map(|(_, seeds)| band(seeds, episodes, pick, range))
             .collect();
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for c in &curves {
-            for &(_, m, h) in c {
-                lo = lo.min(m - h);
-                hi = hi.max(m + h);
+            for p in c {
+                lo = lo.min(p.lo);
+                hi = hi.max(p.hi);
             }
         }
         if !(lo.is_finite() && hi.is_finite()) {
@@ -151,6 +192,9 @@ pub fn learning_curves_png(
             (lo, hi) = (lo - 5e-3, hi + 5e-3);
         }
         let pad = (hi - lo) * 0.05;
+        // Keep the axis inside the quantity's range too (no negative violations).
+        let (lo, hi) = ((lo - pad).max(range.0), (hi + pad).min(range.1));
+        let pad = 0.0;
         let mut chart = ChartBuilder::on(area)
             .margin(8)
             .x_label_area_size(if k == 4 { 40 } else { 20 })
@@ -166,16 +210,16 @@ pub fn learning_curves_png(
         mesh.draw()?;
         for (g, c) in curves.iter().enumerate() {
             let color = COLORS[g % COLORS.len()];
-            if c.iter().any(|p| p.2 > 0.0) {
+            if c.iter().any(|p| p.hi > p.lo) {
                 let band: Vec<(f64, f64)> = c
                     .iter()
-                    .map(|p| (p.0, p.1 + p.2))
-                    .chain(c.iter().rev().map(|p| (p.0, p.1 - p.2)))
+                    .map(|p| (p.episode, p.hi))
+                    .chain(c.iter().rev().map(|p| (p.episode, p.lo)))
                     .collect();
                 chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled())))?;
             }
             let line = chart.draw_series(LineSeries::new(
-                c.iter().map(|p| (p.0, p.1)),
+                c.iter().map(|p| (p.episode, p.mean)),
                 color.stroke_width(2),
             ))?;
             if k == 0 {
@@ -216,6 +260,32 @@ mod tests {
         let (m, h) = mean_ci(&[1.0, 2.0, 3.0]).unwrap();
         // std 1, n 3: 4.303 / sqrt(3).
         assert!((m - 2.0).abs() < 1e-12 && (h - 4.303 / 3f64.sqrt()).abs() < 1e-9);
+        // Five seeds: sample std of 1..5 is sqrt(2.5); t(0.975, 4) = 2.776.
+        let (m, h) = mean_ci(&[1.0, 2.0, 3.0, 4.0, 5.0]).unwrap();
+        assert!((m - 3.0).abs() < 1e-12 && (h - 2.776 * (2.5f64 / 5.0).sqrt()).abs() < 1e-9);
         assert_eq!(mean_ci(&[f64::NAN]), None);
+    }
+
+    #[test]
+    fn bands_start_at_the_first_evaluation_and_stay_in_range() {
+        let seed = |times: &[f64]| -> Vec<EpisodeRow> {
+            times
+                .iter()
+                .map(|&t| EpisodeRow {
+                    charge_time_s: t,
+                    ..Default::default()
+                })
+                .collect()
+        };
+        // Two seeds, no evaluation before episode 3; wide spread near zero.
+        let seeds = [
+            seed(&[f64::NAN, f64::NAN, 60.0, 600.0]),
+            seed(&[f64::NAN, f64::NAN, 6000.0, 660.0]),
+        ];
+        let b = band(&seeds, 4, |r| r.charge_time_s / 60.0, (0.0, f64::INFINITY));
+        assert_eq!(b.len(), 2, "no point before the first evaluation");
+        assert_eq!(b[0].episode, 3.0);
+        assert_eq!(b[0].lo, 0.0, "a t-band of a time is clipped at zero");
+        assert!(b[0].hi > b[0].mean && b[1].lo > 0.0);
     }
 }

@@ -24,6 +24,8 @@ pub struct RunPaths {
     pub init_from: Option<PathBuf>,
     /// Resume the run in `out` from its last checkpoint.
     pub resume: bool,
+    /// Draw a progress bar on stderr (off when several runs share the terminal).
+    pub progress_bar: bool,
 }
 
 /// One row of `metrics.csv`: a training episode, with the latest evaluation beside it.
@@ -304,7 +306,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let (mut critic_loss_sum, mut critic_losses) = (0.0, 0u64);
     let mut last_critic_loss = f64::NAN;
     let (mut norm, mut next_norm) = (Vec::new(), Vec::new());
-    let progress = Progress::new(cfg.episodes);
+    let progress = Progress::new(cfg.episodes, paths.progress_bar);
     while episodes < cfg.episodes {
         norm.clear();
         observer.normalise(&raw, &mut norm);
@@ -445,21 +447,25 @@ pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
 /// A one-line progress display on stderr: episodes, latest returns, charge time, ETA.
 struct Progress {
     total: usize,
+    enabled: bool,
     started: Instant,
     last: std::cell::Cell<Instant>,
 }
 
 impl Progress {
-    fn new(total: usize) -> Self {
+    fn new(total: usize, enabled: bool) -> Self {
         Self {
             total,
+            enabled,
             started: Instant::now(),
             last: std::cell::Cell::new(Instant::now()),
         }
     }
 
     fn show(&self, row: &EpisodeRow) {
-        if self.last.get().elapsed().as_millis() < 500 && row.episode < self.total {
+        if !self.enabled
+            || (self.last.get().elapsed().as_millis() < 500 && row.episode < self.total)
+        {
             return;
         }
         self.last.set(Instant::now());
@@ -486,6 +492,8 @@ impl Progress {
     }
 
     fn finish(&self) {
-        eprintln!();
+        if self.enabled {
+            eprintln!();
+        }
     }
 }

@@ -90,6 +90,8 @@ async fn trial(
 pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out)?;
     std::fs::write(out.join("config.toml"), toml::to_string_pretty(&plan.base)?)?;
+    // The code that runs is the code checked out now, whatever is committed meanwhile.
+    let commit = git_commit();
     let trials: Vec<(ObsMode, u64)> = (0..plan.seeds)
         .flat_map(|s| VARIANTS.map(|v| (v, s)))
         .collect();
@@ -131,6 +133,7 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
     let mut walls = walls.into_inner().unwrap();
     walls.sort_by(|a, b| a.0.cmp(&b.0));
     let timing = Timing {
+        commit,
         total_s: started.elapsed().as_secs_f64(),
         jobs: plan.jobs,
         trials: walls,
@@ -142,6 +145,8 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
 /// Wall-clock times of a study.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Timing {
+    /// The commit the study ran from.
+    pub commit: String,
     /// The whole study, s.
     pub total_s: f64,
     /// Trials run at once.

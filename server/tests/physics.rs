@@ -1,6 +1,9 @@
 //! Physical invariants of the SPMeT model and its agreement with the reference trajectory.
 
-use battery_sim::model::{Ageing, Batch, CellConfig, Fault, Grid, Model, Outputs};
+use battery_sim::model::{
+    Ageing, Batch, CellConfig, Fault, Grid, Model, Outputs, ParameterSet, ReferenceCodeDefects,
+    Scratch,
+};
 use battery_sim::simulate::{Limits, Protocol, Runner, StopReason};
 use std::sync::Arc;
 
@@ -44,30 +47,118 @@ fn rest_voltage_at_soc_03_is_about_3600_mv() {
     assert!((o.voltage_v - m.ocv_at_soc(0.3, &Ageing::default())).abs() < 1e-12);
 }
 
+/// The paper's cell with the copied reference code's defects switched on as asked.
+fn with_defects(cathode_uses_anode_diffusivity: bool, ohmic_drop_as_plus_r_el_i: bool) -> Model {
+    let mut p = ParameterSet::nmc_pouch();
+    p.reference_code_defects = ReferenceCodeDefects {
+        cathode_uses_anode_diffusivity,
+        ohmic_drop_as_plus_r_el_i,
+    };
+    Model::new(p, Grid::default()).unwrap()
+}
+
 #[test]
 fn lithium_is_conserved_over_an_hour_of_cycling() {
     // The bulk mode is the discrete lithium inventory and both fluxes enter it with exactly
     // opposite weights, so only round-off (about 1e-16 per step over 3600 steps) remains;
     // 1e-9 relative leaves five orders of margin and still catches any real leak (a 1 %
-    // error in the flux weights would show as about 1e-3).
-    let m = Model::nmc_pouch();
-    let cfg = fresh();
-    let mut s = m.initial_state(0.4, T_AMB_K, &cfg).unwrap();
-    let before = m.solid_lithium_mol(&s, &cfg.ageing);
-    let mut scratch = m.scratch();
-    for k in 0..3600 {
-        let current = if (k / 300) % 2 == 0 {
-            1.5 * m.one_c_a()
-        } else {
-            -m.one_c_a()
-        };
-        m.step(&mut s, &cfg, current, 1.0, &mut scratch).unwrap();
+    // error in the flux weights would show as about 1e-3). The copied code's defects change
+    // a diffusivity and the voltage, never the fluxes, so they must conserve it as well.
+    for (name, m) in [
+        ("nmc-pouch", Model::nmc_pouch()),
+        ("both reference-code defects", with_defects(true, true)),
+    ] {
+        let cfg = fresh();
+        let mut s = m.initial_state(0.4, T_AMB_K, &cfg).unwrap();
+        let before = m.solid_lithium_mol(&s, &cfg.ageing);
+        let mut scratch = m.scratch();
+        for k in 0..3600 {
+            let current = if (k / 300) % 2 == 0 {
+                1.5 * m.one_c_a()
+            } else {
+                -m.one_c_a()
+            };
+            m.step(&mut s, &cfg, current, 1.0, &mut scratch).unwrap();
+        }
+        let after = m.solid_lithium_mol(&s, &cfg.ageing);
+        assert!(
+            ((after - before) / before).abs() < 1e-9,
+            "{name}: {before} -> {after}"
+        );
     }
-    let after = m.solid_lithium_mol(&s, &cfg.ageing);
-    assert!(
-        ((after - before) / before).abs() < 1e-9,
-        "{before} -> {after}"
-    );
+}
+
+#[test]
+fn ohmic_defect_lowers_the_1c_charging_voltage_by_about_130_mv() {
+    // On the same state only the ohmic term differs: +R_el I instead of -R_el I / A, i.e.
+    // V_defect - V = R_el I (1 + 1/A) with I < 0 when charging. spmet.md puts it at about
+    // 130 mV at 1C; on the relaxed cell (1000 mol/m^3, 298 K) R_el = 1.27e-3 Ohm m^2 gives
+    // 134 mV, so [125, 140] mV, which fails for a missing area alone (+24 mV), a sign flip
+    // alone (-110 mV) or a doubled term. Once charging, the anode's electrolyte depletes
+    // and its conductivity falls: R_el, hence the shift, grows by up to 26 % within two
+    // minutes, then eases as the cell warms and the polarisation settles; [130, 175] mV.
+    let (ok, bad) = (Model::nmc_pouch(), with_defects(false, true));
+    let cfg = fresh();
+    let one_c = ok.one_c_a();
+    let mut s = ok.initial_state(0.3, T_AMB_K, &cfg).unwrap();
+    let mut scratch = ok.scratch();
+    for minute in 0..27 {
+        let dv = |current_a: f64, scratch: &mut Scratch| {
+            bad.evaluate(&s, &cfg, current_a, scratch).voltage_v
+                - ok.evaluate(&s, &cfg, current_a, scratch).voltage_v
+        };
+        let dv_1c = dv(one_c, &mut scratch);
+        let bounds_v = if minute == 0 {
+            -0.140..=-0.125
+        } else {
+            -0.175..=-0.130
+        };
+        assert!(
+            bounds_v.contains(&dv_1c),
+            "minute {minute}: {:.1} mV",
+            dv_1c * 1e3
+        );
+        // The term is linear in the current: twice the current, twice the shift; a
+        // discharge is raised by as much as a charge is lowered.
+        let rel = |x: f64, want: f64| ((x - want) / want).abs();
+        assert!(rel(dv(2.0 * one_c, &mut scratch), 2.0 * dv_1c) < 1e-9);
+        assert!(rel(dv(-one_c, &mut scratch), -dv_1c) < 1e-9);
+        for _ in 0..60 {
+            ok.step(&mut s, &cfg, one_c, 1.0, &mut scratch).unwrap();
+        }
+    }
+}
+
+#[test]
+fn cathode_diffusivity_defect_flattens_the_cathode_and_lowers_the_charging_voltage() {
+    // Under constant flux a particle settles (time constant R^2 / (20.19 D) = 169 s for the
+    // cathode) to a surface-to-bulk gap j R / (5 D): with the anode's 3.50e-14 m^2/s in place
+    // of the cathode's 2.24e-14 the gap shrinks by the ratio 0.64. After 900 s the transient
+    // is 0.5 % of the gap, and the cathode's 364 J/mol activation makes the runs' slightly
+    // different temperatures irrelevant, so 0.64 +- 0.01 (a defect that also took the
+    // anode's 110800 J/mol would give 0.64 x 1.3 at the 2-3 K of warming).
+    let run = |m: &Model| {
+        let cfg = fresh();
+        let mut s = m.initial_state(0.3, T_AMB_K, &cfg).unwrap();
+        let mut scratch = m.scratch();
+        let mut o = Outputs::default();
+        for _ in 0..900 {
+            o = m
+                .step(&mut s, &cfg, m.one_c_a(), 1.0, &mut scratch)
+                .unwrap();
+        }
+        o
+    };
+    let (ok, bad) = (run(&Model::nmc_pouch()), run(&with_defects(true, false)));
+    let gap = |o: &Outputs| o.theta_bulk_p - o.theta_surf_p;
+    let ratio = gap(&bad) / gap(&ok);
+    assert!((ratio - 2.24 / 3.50).abs() < 0.01, "gap ratio {ratio:.4}");
+    // A cathode surface closer to its bulk is less delithiated, so its potential and the
+    // charging voltage are lower: the gap (j R / (5 D c_max) = 0.040) shrinks by 0.36, and
+    // dU_p/dtheta is about -1.5 V near theta_p = 0.5, so about 21 mV; +-5 mV for the
+    // slope's change across the gap.
+    let dv = bad.voltage_v - ok.voltage_v;
+    assert!((-0.026..=-0.016).contains(&dv), "{:.2} mV", dv * 1e3);
 }
 
 #[test]

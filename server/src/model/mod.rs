@@ -16,5 +16,5 @@ pub mod spmet;
 pub use ageing::{Ageing, CellConfig};
 pub use batch::Batch;
 pub use outputs::{Fault, Outputs};
-pub use params::ParameterSet;
+pub use params::{ParameterSet, ReferenceCodeDefects};
 pub use spmet::{Grid, Model, Scratch};

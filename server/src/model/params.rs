@@ -53,6 +53,27 @@ struct FileSet {
     separator: SeparatorParams,
     cathode: FileElectrode,
     electrolyte: FileElectrolyte,
+    #[serde(default)]
+    reference_code_defects: ReferenceCodeDefects,
+}
+
+/// Known defects of the widely copied SPMeT reference code (`shared/reference/spmet.md`,
+/// "Two known defects"), re-introduced on request to reproduce results computed with it.
+///
+/// Both are off by default and no built-in set turns them on. In a parameter file they are
+/// the optional section `[reference_code_defects]`.
+#[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceCodeDefects {
+    /// Cathode solid diffusion with the anode's reference diffusivity D_s,n,ref, as the
+    /// copied code's `p.D_s_p = p.D_s_n0 * exp(p.E.Dsp/p.R*(...))`: the cathode keeps its
+    /// own activation energy.
+    #[serde(default)]
+    pub cathode_uses_anode_diffusivity: bool,
+    /// Electrolyte ohmic term `+R_el I` (I > 0 discharging, no division by the area) in the
+    /// terminal voltage instead of `-R_el I / A`: about 134 mV lower at a 1C charge.
+    #[serde(default)]
+    pub ohmic_drop_as_plus_r_el_i: bool,
 }
 
 /// Whole-cell parameters.
@@ -196,6 +217,8 @@ pub struct ParameterSet {
     pub cathode: ElectrodeParams,
     /// Electrolyte.
     pub electrolyte: ElectrolyteParams,
+    /// Defects of the copied reference code to re-introduce (none by default).
+    pub reference_code_defects: ReferenceCodeDefects,
 }
 
 impl ParameterSet {
@@ -223,6 +246,7 @@ impl ParameterSet {
             separator: file.separator,
             cathode: electrode(file.cathode, "cathode")?,
             electrolyte: electrolyte(file.electrolyte)?,
+            reference_code_defects: file.reference_code_defects,
         };
         set.validate()?;
         Ok(set)
@@ -484,6 +508,31 @@ mod tests {
         let text = NMC_POUCH_TOML.replace("mass_kg", "mass_g");
         let err = ParameterSet::from_toml(&text).unwrap_err().to_string();
         assert!(err.contains("mass_g"), "{err}");
+    }
+
+    #[test]
+    fn reference_code_defects_are_off_unless_asked_for() {
+        let p = ParameterSet::nmc_pouch();
+        assert!(!p.reference_code_defects.cathode_uses_anode_diffusivity);
+        assert!(!p.reference_code_defects.ohmic_drop_as_plus_r_el_i);
+        // Not even spelled out as `false`: the built-in set must not mention them at all.
+        assert!(!NMC_POUCH_TOML.contains("reference_code_defects"));
+        let text = format!(
+            "{NMC_POUCH_TOML}\n[reference_code_defects]\n\
+             cathode_uses_anode_diffusivity = true\nohmic_drop_as_plus_r_el_i = true\n"
+        );
+        let d = ParameterSet::from_toml(&text)
+            .unwrap()
+            .reference_code_defects;
+        assert!(d.cathode_uses_anode_diffusivity && d.ohmic_drop_as_plus_r_el_i);
+    }
+
+    #[test]
+    fn unknown_reference_code_defect_is_named() {
+        let text =
+            format!("{NMC_POUCH_TOML}\n[reference_code_defects]\nohmic_drop_no_area = true\n");
+        let err = ParameterSet::from_toml(&text).unwrap_err().to_string();
+        assert!(err.contains("ohmic_drop_no_area"), "{err}");
     }
 
     #[test]

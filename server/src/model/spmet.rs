@@ -90,6 +90,13 @@ pub struct Model {
     cathode: ParticleOperator,
     electrolyte: ElectrolyteOperator,
     max_substep_s: f64,
+    /// The cathode's reference solid diffusivity as the model uses it, m^2/s: its own, or
+    /// the anode's under `ReferenceCodeDefects::cathode_uses_anode_diffusivity`.
+    cathode_diffusivity_ref_m2_s: f64,
+    /// The electrolyte ohmic term is `-R_el I / ohmic_divisor_m2`: the plate area, or
+    /// -1 m^2 for the copied code's `+R_el I`. Resolved once here so that the voltage costs
+    /// the same whether or not the defect is on, and is bit for bit unchanged when it is off.
+    ohmic_divisor_m2: f64,
 }
 
 impl Model {
@@ -112,6 +119,17 @@ impl Model {
             ],
             params.electrolyte.bruggeman,
         );
+        let defects = params.reference_code_defects;
+        let cathode_diffusivity_ref_m2_s = if defects.cathode_uses_anode_diffusivity {
+            params.anode.diffusivity_ref_m2_s
+        } else {
+            params.cathode.diffusivity_ref_m2_s
+        };
+        let ohmic_divisor_m2 = if defects.ohmic_drop_as_plus_r_el_i {
+            -1.0
+        } else {
+            params.cell.area_m2
+        };
         Ok(Self {
             params,
             grid,
@@ -119,6 +137,8 @@ impl Model {
             cathode,
             electrolyte,
             max_substep_s: DEFAULT_MAX_SUBSTEP_S,
+            cathode_diffusivity_ref_m2_s,
+            ohmic_divisor_m2,
         })
     }
 
@@ -308,7 +328,7 @@ impl Model {
                 * p.anode.diffusivity_ref_m2_s
                 * self.arrhenius(p.anode.diffusivity_activation_j_mol, temp_k),
             k.d_scale
-                * p.cathode.diffusivity_ref_m2_s
+                * self.cathode_diffusivity_ref_m2_s
                 * self.arrhenius(p.cathode.diffusivity_activation_j_mol, temp_k),
         )
     }
@@ -414,7 +434,7 @@ impl Model {
         let voltage = eta_p - eta_n + p.cathode.ocp.potential_v(th_ss_p)
             - u_n_ss
             - film_drop
-            - r_el * i_a / area
+            - r_el * i_a / self.ohmic_divisor_m2
             + conc;
         let ocv = p.cathode.ocp.potential_v(th_b_p) - p.anode.ocp.potential_v(th_b_n);
         let heat = k.heat_factor * (i_a * (voltage - ocv)).abs();

@@ -76,6 +76,10 @@ pub struct SimulateArgs {
     /// Also draw current, voltage, temperature and SOC against time into this PNG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Earlier trajectory CSVs (from --out) to draw beside this run in the --plot PNG, each
+    /// labelled with its file name (repeatable).
+    #[arg(long, requires = "plot")]
+    pub compare: Vec<PathBuf>,
 }
 
 fn check(name: &str, v: f64, ok: bool) -> Result<()> {
@@ -139,15 +143,19 @@ pub fn run(a: SimulateArgs) -> Result<()> {
             "{:?} charge, {} C max, SOC {} -> {}",
             a.protocol, a.c_rate, a.soc0, a.soc_target
         );
-        plot::trajectories_png(
-            png,
-            &title,
-            &[plot::Series {
-                label: "cell",
-                samples: &traj.samples,
-            }],
-            Some(limits),
-        )?;
+        let label = |p: &PathBuf| {
+            p.file_stem()
+                .map_or_else(String::new, |s| s.to_string_lossy().into_owned())
+        };
+        let mut runs = vec![(label(&a.out), traj.samples.clone())];
+        for path in &a.compare {
+            runs.push((label(path), csv_io::read_trajectory(path)?));
+        }
+        let series: Vec<plot::Series<'_>> = runs
+            .iter()
+            .map(|(label, samples)| plot::Series { label, samples })
+            .collect();
+        plot::trajectories_png(png, &title, &series, Some(limits))?;
     }
     println!("{}", traj.summary());
     Ok(())

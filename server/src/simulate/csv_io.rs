@@ -1,6 +1,7 @@
-//! Trajectories to CSV, current profiles from CSV.
+//! Trajectories to and from CSV, current profiles from CSV.
 
-use super::protocols::Trajectory;
+use super::protocols::{Sample, Trajectory};
+use crate::model::Outputs;
 use anyhow::{bail, Context, Result};
 use std::path::Path;
 
@@ -39,27 +40,7 @@ pub fn write_trajectory(traj: &Trajectory, path: &Path) -> Result<()> {
     header.extend((0..n_states).map(|i| format!("state_{i}")));
     w.write_record(&header)?;
     for (k, s) in traj.samples.iter().enumerate() {
-        let o = &s.outputs;
-        let mut row = vec![
-            s.t_s,
-            o.current_a,
-            o.voltage_v,
-            o.temp_k,
-            o.soc,
-            o.theta_bulk_n,
-            o.theta_bulk_p,
-            o.theta_surf_n,
-            o.theta_surf_p,
-            o.ocv_v,
-            o.eta_n_v,
-            o.eta_p_v,
-            o.heat_w,
-            o.ce_anode_collector_mol_m3,
-            o.ce_anode_separator_mol_m3,
-            o.ce_separator_cathode_mol_m3,
-            o.ce_cathode_collector_mol_m3,
-            o.plating_overpotential_v,
-        ];
+        let mut row = row_of(s).to_vec();
         if let Some(states) = &traj.states {
             row.extend_from_slice(&states[k]);
         }
@@ -67,6 +48,90 @@ pub fn write_trajectory(traj: &Trajectory, path: &Path) -> Result<()> {
     }
     w.flush()?;
     Ok(())
+}
+
+/// A sample as the values of [`COLUMNS`], in order.
+fn row_of(s: &Sample) -> [f64; COLUMNS.len()] {
+    let o = &s.outputs;
+    [
+        s.t_s,
+        o.current_a,
+        o.voltage_v,
+        o.temp_k,
+        o.soc,
+        o.theta_bulk_n,
+        o.theta_bulk_p,
+        o.theta_surf_n,
+        o.theta_surf_p,
+        o.ocv_v,
+        o.eta_n_v,
+        o.eta_p_v,
+        o.heat_w,
+        o.ce_anode_collector_mol_m3,
+        o.ce_anode_separator_mol_m3,
+        o.ce_separator_cathode_mol_m3,
+        o.ce_cathode_collector_mol_m3,
+        o.plating_overpotential_v,
+    ]
+}
+
+/// The inverse of [`row_of`].
+fn sample_of(v: [f64; COLUMNS.len()]) -> Sample {
+    Sample {
+        t_s: v[0],
+        outputs: Outputs {
+            current_a: v[1],
+            voltage_v: v[2],
+            temp_k: v[3],
+            soc: v[4],
+            theta_bulk_n: v[5],
+            theta_bulk_p: v[6],
+            theta_surf_n: v[7],
+            theta_surf_p: v[8],
+            ocv_v: v[9],
+            eta_n_v: v[10],
+            eta_p_v: v[11],
+            heat_w: v[12],
+            ce_anode_collector_mol_m3: v[13],
+            ce_anode_separator_mol_m3: v[14],
+            ce_separator_cathode_mol_m3: v[15],
+            ce_cathode_collector_mol_m3: v[16],
+            plating_overpotential_v: v[17],
+        },
+    }
+}
+
+/// Reads the samples back from a file of [`write_trajectory`] (columns by name; any state
+/// columns are ignored), e.g. to draw an earlier run beside a new one.
+pub fn read_trajectory(path: &Path) -> Result<Vec<Sample>> {
+    let mut r = csv::Reader::from_path(path)
+        .with_context(|| format!("cannot read trajectory {}", path.display()))?;
+    let headers = r.headers()?.clone();
+    let index = COLUMNS.map(|name| headers.iter().position(|h| h.trim() == name));
+    if let Some(k) = index.iter().position(Option::is_none) {
+        bail!(
+            "trajectory {} has no `{}` column",
+            path.display(),
+            COLUMNS[k]
+        );
+    }
+    let mut samples = Vec::new();
+    for (line, rec) in r.records().enumerate() {
+        let rec = rec?;
+        let mut v = [0.0; COLUMNS.len()];
+        for (k, i) in index.iter().flatten().enumerate() {
+            v[k] = rec.get(*i).unwrap_or("").trim().parse().with_context(|| {
+                format!(
+                    "trajectory {} row {}: `{}` is not a number",
+                    path.display(),
+                    line + 2,
+                    COLUMNS[k]
+                )
+            })?;
+        }
+        samples.push(sample_of(v));
+    }
+    Ok(samples)
 }
 
 /// Reads a profile: a CSV with header `t_s,current_a` (charging positive), times increasing.
@@ -114,4 +179,31 @@ pub fn read_profile(path: &Path) -> Result<Vec<(f64, f64)>> {
         bail!("profile {} must start at t_s = 0", path.display());
     }
     Ok(points)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::StopReason;
+
+    #[test]
+    fn a_written_trajectory_reads_back_to_nine_decimals() {
+        // Distinct values in every column, so a swapped pair of columns cannot pass.
+        let sample = |t_s: f64| sample_of(std::array::from_fn(|k| t_s + 0.123456789 * k as f64));
+        let traj = Trajectory {
+            samples: vec![sample(0.0), sample(1.0)],
+            states: Some(vec![vec![7.0; 3]; 2]),
+            stop: StopReason::SocTarget,
+        };
+        let path = std::env::temp_dir().join(format!("traj-{}.csv", std::process::id()));
+        write_trajectory(&traj, &path).unwrap();
+        let back = read_trajectory(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(back.len(), 2);
+        for (a, b) in traj.samples.iter().zip(&back) {
+            for (x, y) in row_of(a).iter().zip(row_of(b)) {
+                assert!((x - y).abs() < 1e-9, "{x} vs {y}");
+            }
+        }
+    }
 }

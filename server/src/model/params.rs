@@ -65,13 +65,13 @@ struct FileSet {
 #[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]
 #[serde(deny_unknown_fields)]
 pub struct ReferenceCodeDefects {
-    /// Cathode solid diffusion with the anode's reference diffusivity D_s,n,ref, as the
-    /// copied code's `p.D_s_p = p.D_s_n0 * exp(p.E.Dsp/p.R*(...))`: the cathode keeps its
-    /// own activation energy.
+    /// Cathode solid diffusion with the anode's reference diffusivity, as the copied code
+    /// computes it: D_s,p(T) = D_s,n,ref exp(E_Ds,p / R (1/T_ref - 1/T)), i.e. the cathode
+    /// keeps its own activation energy.
     #[serde(default)]
     pub cathode_uses_anode_diffusivity: bool,
     /// Electrolyte ohmic term `+R_el I` (I > 0 discharging, no division by the area) in the
-    /// terminal voltage instead of `-R_el I / A`: about 134 mV lower at a 1C charge.
+    /// terminal voltage instead of `-R_el I / A`: 134 mV lower at a 1C charge from rest.
     #[serde(default)]
     pub ohmic_drop_as_plus_r_el_i: bool,
 }

@@ -17,6 +17,14 @@ pub const DEFAULT_MAX_C_RATE: f64 = 1.8;
 pub const DEFAULT_AMBIENT_K: f64 = 298.15;
 /// Default episode length cap, in simulated seconds (converted to steps per pack).
 pub const DEFAULT_EPISODE_CAP_S: f64 = 4.0 * 3600.0;
+/// Allowed plating-overpotential limits, V. At rest the overpotential is the anode's OCP,
+/// about 0.1 V mid-window and at most 0.8 V near empty, so a limit above 0.5 V forbids
+/// almost any charge; below -0.5 V lies far past where the SPMeT's plating estimate means
+/// anything (a 1.8C charge reaches about -0.02 V).
+pub const PLATING_LIMIT_RANGE_V: (f64, f64) = (-0.5, 0.5);
+/// Allowed plating reward weights, per V: a penalty (<= 0), at most 1e4 times the paper's
+/// voltage weight, so that rewards stay far from overflow and float noise.
+pub const PLATING_WEIGHT_RANGE_PER_V: (f64, f64) = (-1e6, 0.0);
 
 /// How a cell starts: relaxed at a state of charge or at an open-circuit voltage.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,8 +53,8 @@ pub enum InitialSpec {
     Random {
         /// Range of SOC (`Start::Soc`) or OCV (`Start::OcvV`), as (low, high) starts.
         start: (Start, Start),
-        /// Range of initial temperature, K.
-        temp_k: (f64, f64),
+        /// Range of initial temperature, K; `None` starts each cell at its ambient.
+        temp_k: Option<(f64, f64)>,
     },
 }
 
@@ -82,6 +90,8 @@ pub struct RewardWeights {
     pub temp_weight_per_k: f64,
     /// Added on the step a cell faults.
     pub fault_reward: f64,
+    /// Times the plating-overpotential shortfall below its limit, per V (only with a limit).
+    pub plating_weight_per_v: f64,
 }
 
 impl Default for RewardWeights {
@@ -92,6 +102,7 @@ impl Default for RewardWeights {
             voltage_weight_per_v: -100.0,
             temp_weight_per_k: -5.0,
             fault_reward: -20.0,
+            plating_weight_per_v: 0.0,
         }
     }
 }
@@ -133,8 +144,10 @@ pub struct PackConfig {
     pub ageing: Vec<Ageing>,
     /// Random spread on top of `ageing`.
     pub variation: Variation,
-    /// Ambient temperature, K.
+    /// Ambient temperature, K (every cell's, unless `ambient_temp_k_range` is set).
     pub ambient_temp_k: f64,
+    /// Range each cell's ambient temperature is drawn from at every reset, K.
+    pub ambient_temp_k_range: Option<(f64, f64)>,
     /// Control step, s.
     pub control_step_s: f64,
     /// Smallest allowed charging current, A.
@@ -145,6 +158,8 @@ pub struct PackConfig {
     pub max_voltage_v: f64,
     /// Temperature limit, K.
     pub max_temp_k: f64,
+    /// Lower limit on the plating overpotential, V; `None`: not enforced.
+    pub min_plating_overpotential_v: Option<f64>,
     /// SOC at which an episode terminates.
     pub soc_target: f64,
     /// Steps after which an episode is truncated.
@@ -153,6 +168,8 @@ pub struct PackConfig {
     pub reward: RewardWeights,
     /// Observation mode.
     pub observation: ObservationMode,
+    /// Whether each observation ends with the cell's ambient temperature, K.
+    pub observe_ambient: bool,
     /// Observation noise.
     pub noise: Noise,
     /// Whether finished cells start a new episode within the same step.
@@ -173,15 +190,18 @@ impl PackConfig {
             ageing: Vec::new(),
             variation: Variation::default(),
             ambient_temp_k: DEFAULT_AMBIENT_K,
+            ambient_temp_k_range: None,
             control_step_s: DEFAULT_CONTROL_STEP_S,
             min_current_a: 0.0,
             max_current_a: DEFAULT_MAX_C_RATE * one_c,
             max_voltage_v: DEFAULT_MAX_VOLTAGE_V,
             max_temp_k: DEFAULT_MAX_TEMP_K,
+            min_plating_overpotential_v: None,
             soc_target: DEFAULT_SOC_TARGET,
             max_steps: (DEFAULT_EPISODE_CAP_S / DEFAULT_CONTROL_STEP_S).ceil() as u32,
             reward: RewardWeights::default(),
             observation: ObservationMode::Reduced,
+            observe_ambient: false,
             noise: Noise::default(),
             auto_reset: false,
             seed: 0,
@@ -190,11 +210,18 @@ impl PackConfig {
 
     /// Length of one cell's observation vector.
     pub fn observation_size(&self) -> usize {
-        match self.observation {
+        let mode = match self.observation {
             ObservationMode::Full => self.model.state_len(),
             ObservationMode::Reduced => 2,
             ObservationMode::Outputs => 3,
-        }
+        };
+        mode + usize::from(self.observe_ambient)
+    }
+
+    /// The plating overpotential's shortfall below its limit, V (0 when not enforced).
+    pub fn plating_violation_v(&self, plating_overpotential_v: f64) -> f64 {
+        self.min_plating_overpotential_v
+            .map_or(0.0, |limit| (limit - plating_overpotential_v).max(0.0))
     }
 
     /// Checks every setting, naming the first that is out of range.
@@ -232,6 +259,28 @@ impl PackConfig {
             return Err(format!(
                 "ambient_temp_k must lie in [{lo_t}, {hi_t}] K, got {}",
                 self.ambient_temp_k
+            ));
+        }
+        if let Some((lo, hi)) = self.ambient_temp_k_range {
+            if !(temp_in_range(lo) && temp_in_range(hi) && lo <= hi) {
+                return Err(format!(
+                    "ambient_temp_k_range must satisfy {lo_t} <= min <= max <= {hi_t} K, got [{lo}, {hi}]"
+                ));
+            }
+        }
+        if let Some(limit) = self.min_plating_overpotential_v {
+            let (lo, hi) = PLATING_LIMIT_RANGE_V;
+            if !(limit.is_finite() && (lo..=hi).contains(&limit)) {
+                return Err(format!(
+                    "constraints.min_plating_overpotential_v must lie in [{lo}, {hi}] V, got {limit}"
+                ));
+            }
+        }
+        let weight = self.reward.plating_weight_per_v;
+        let (lo_w, hi_w) = PLATING_WEIGHT_RANGE_PER_V;
+        if !(weight.is_finite() && (lo_w..=hi_w).contains(&weight)) {
+            return Err(format!(
+                "reward.plating_weight_per_v must lie in [{lo_w:e}, {hi_w}] per V (a penalty is negative), got {weight}"
             ));
         }
         if self.control_step_s <= 0.0 {
@@ -305,12 +354,14 @@ impl PackConfig {
     }
 }
 
+/// Whether `t` is a finite temperature the model accepts, K.
+fn temp_in_range(t: f64) -> bool {
+    let (lo, hi) = crate::model::spmet::TEMP_RANGE_K;
+    t.is_finite() && (lo..=hi).contains(&t)
+}
+
 /// Checks initial conditions for a pack of `num_cells`.
 pub fn validate_initial(spec: &InitialSpec, num_cells: usize) -> Result<(), String> {
-    let temp_ok = |t: f64| {
-        let (lo, hi) = crate::model::spmet::TEMP_RANGE_K;
-        t.is_finite() && (lo..=hi).contains(&t)
-    };
     match spec {
         InitialSpec::Fixed(cells) => {
             if !(cells.len() == 1 || cells.len() == num_cells) {
@@ -332,7 +383,7 @@ pub fn validate_initial(spec: &InitialSpec, num_cells: usize) -> Result<(), Stri
                     _ => {}
                 }
                 if let Some(t) = c.temp_k {
-                    if !temp_ok(t) {
+                    if !temp_in_range(t) {
                         return Err(format!(
                             "initial.fixed.cells[{i}].temp_k {t} is out of range"
                         ));
@@ -358,11 +409,12 @@ pub fn validate_initial(spec: &InitialSpec, num_cells: usize) -> Result<(), Stri
                     "initial.random start range [{lo}, {hi}] is empty or not finite"
                 ));
             }
-            if !(temp_ok(temp_k.0) && temp_ok(temp_k.1) && temp_k.0 <= temp_k.1) {
-                return Err(format!(
-                    "initial.random.temp_k range [{}, {}] K is invalid",
-                    temp_k.0, temp_k.1
-                ));
+            if let Some((lo_t, hi_t)) = *temp_k {
+                if !(temp_in_range(lo_t) && temp_in_range(hi_t) && lo_t <= hi_t) {
+                    return Err(format!(
+                        "initial.random.temp_k range [{lo_t}, {hi_t}] K is invalid"
+                    ));
+                }
             }
         }
     }

@@ -22,6 +22,10 @@ pub struct Measurements {
     pub current_a: Vec<f64>,
     /// Lithium-plating overpotential, V.
     pub plating_overpotential_v: Vec<f64>,
+    /// max(0, limit - plating overpotential), V; 0 without a plating limit.
+    pub plating_violation_v: Vec<f64>,
+    /// The cell's ambient temperature in this episode, K.
+    pub ambient_temp_k: Vec<f64>,
     /// max(0, V - V_max), V.
     pub voltage_violation_v: Vec<f64>,
     /// max(0, T - T_max), K.
@@ -88,9 +92,9 @@ impl Pack {
             let ageing = cell_ageing(&config, i, &mut rng);
             let cfg = CellConfig {
                 ageing,
-                ambient_temp_k: config.ambient_temp_k,
+                ambient_temp_k: draw_ambient(&config, &mut rng),
             };
-            let (soc, temp_k) = draw_start(&config, &config.initial, i, &cfg.ageing, &mut rng)?;
+            let (soc, temp_k) = draw_start(&config, &config.initial, i, &cfg, &mut rng)?;
             batch
                 .push(soc, temp_k, cfg)
                 .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?;
@@ -167,6 +171,10 @@ impl Pack {
                 out.extend_from_slice(&self.physical);
             }
         }
+        if self.config.observe_ambient {
+            let ambient_k = self.batch.configs()[i].ambient_temp_k;
+            out.push(noisy(ambient_k, nz.temp_std_k, &mut self.noise_rng));
+        }
     }
 
     /// Measurements of `cells`.
@@ -180,6 +188,10 @@ impl Pack {
             m.soc.push(o.soc);
             m.current_a.push(o.current_a);
             m.plating_overpotential_v.push(o.plating_overpotential_v);
+            m.plating_violation_v
+                .push(self.config.plating_violation_v(o.plating_overpotential_v));
+            m.ambient_temp_k
+                .push(self.batch.configs()[i].ambient_temp_k);
             m.voltage_violation_v
                 .push((o.voltage_v - self.config.max_voltage_v).max(0.0));
             m.temp_violation_k
@@ -211,8 +223,11 @@ impl Pack {
     }
 
     fn reset_cell(&mut self, i: usize, spec: &InitialSpec) -> Result<(), InvalidRequest> {
-        let cfg = self.batch.configs()[i];
-        let (soc, temp_k) = draw_start(&self.config, spec, i, &cfg.ageing, &mut self.rng)?;
+        let mut cfg = self.batch.configs()[i];
+        if self.config.ambient_temp_k_range.is_some() {
+            cfg.ambient_temp_k = draw_ambient(&self.config, &mut self.rng);
+        }
+        let (soc, temp_k) = draw_start(&self.config, spec, i, &cfg, &mut self.rng)?;
         self.batch
             .reset(i, soc, temp_k, cfg)
             .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?;
@@ -282,6 +297,11 @@ impl Pack {
             let fault = &self.batch.faults()[i];
             let mut reward = w.voltage_weight_per_v * (o.voltage_v - cfg.max_voltage_v).max(0.0)
                 + w.temp_weight_per_k * (o.temp_k - cfg.max_temp_k).max(0.0);
+            // Only with a limit, so that rewards without one stay bit-identical (-0.0 + 0.0).
+            if cfg.min_plating_overpotential_v.is_some() {
+                reward +=
+                    w.plating_weight_per_v * cfg.plating_violation_v(o.plating_overpotential_v);
+            }
             if o.soc < cfg.soc_target {
                 reward += w.step_reward;
             }
@@ -343,44 +363,56 @@ fn cell_ageing(config: &PackConfig, i: usize, rng: &mut StdRng) -> Ageing {
     a
 }
 
-/// Draws (or looks up) cell `i`'s initial SOC and temperature.
+/// A uniform draw from [lo, hi] (no draw when the range is a point).
+fn uniform(lo: f64, hi: f64, rng: &mut StdRng) -> f64 {
+    if hi > lo {
+        rng.gen_range(lo..=hi)
+    } else {
+        lo
+    }
+}
+
+/// A cell's ambient temperature for a new episode: drawn from the pack's range, if any, K.
+fn draw_ambient(config: &PackConfig, rng: &mut StdRng) -> f64 {
+    match config.ambient_temp_k_range {
+        Some((lo, hi)) => uniform(lo, hi, rng),
+        None => config.ambient_temp_k,
+    }
+}
+
+/// Draws (or looks up) cell `i`'s initial SOC and temperature; with no start temperature
+/// the cell starts at its ambient (`cell.ambient_temp_k`).
 fn draw_start(
     config: &PackConfig,
     spec: &InitialSpec,
     i: usize,
-    ageing: &Ageing,
+    cell: &CellConfig,
     rng: &mut StdRng,
 ) -> Result<(f64, f64), InvalidRequest> {
     let (start, temp_k) = match spec {
         InitialSpec::Fixed(cells) => {
             let c: CellStart = if cells.len() == 1 { cells[0] } else { cells[i] };
-            (c.start, c.temp_k.unwrap_or(config.ambient_temp_k))
+            (c.start, c.temp_k.unwrap_or(cell.ambient_temp_k))
         }
         InitialSpec::Random { start, temp_k } => {
-            let u = |lo: f64, hi: f64, rng: &mut StdRng| {
-                if hi > lo {
-                    rng.gen_range(lo..=hi)
-                } else {
-                    lo
-                }
-            };
             let s = match *start {
-                (Start::Soc(a), Start::Soc(b)) => Start::Soc(u(a, b, rng)),
-                (Start::OcvV(a), Start::OcvV(b)) => Start::OcvV(u(a, b, rng)),
+                (Start::Soc(a), Start::Soc(b)) => Start::Soc(uniform(a, b, rng)),
+                (Start::OcvV(a), Start::OcvV(b)) => Start::OcvV(uniform(a, b, rng)),
                 _ => {
                     return Err(InvalidRequest(
                         "initial.random needs a soc or an ocv_v range".into(),
                     ))
                 }
             };
-            (s, u(temp_k.0, temp_k.1, rng))
+            let t = temp_k.map_or(cell.ambient_temp_k, |(lo, hi)| uniform(lo, hi, rng));
+            (s, t)
         }
     };
     let soc = match start {
         Start::Soc(s) => s,
         Start::OcvV(v) => config
             .model
-            .soc_at_ocv(v, ageing)
+            .soc_at_ocv(v, &cell.ageing)
             .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?,
     };
     Ok((soc, temp_k))
@@ -472,7 +504,7 @@ mod tests {
         cfg.seed = 7;
         cfg.initial = InitialSpec::Random {
             start: (Start::OcvV(3.5), Start::OcvV(3.7)),
-            temp_k: (298.0, 305.0),
+            temp_k: Some((298.0, 305.0)),
         };
         cfg.noise.temp_std_k = 0.5;
         let currents = vec![50.0; 8];
@@ -487,6 +519,145 @@ mod tests {
             "noise never reaches the true measurements"
         );
         assert_ne!(a.observations, c.observations);
+    }
+
+    #[test]
+    fn plating_term_is_the_weight_times_the_shortfall() {
+        let mut cfg = config(1);
+        // At 1.8C the first minute ends with the overpotential just above 0 V: 0.1 V binds.
+        cfg.min_plating_overpotential_v = Some(0.1);
+        cfg.reward.plating_weight_per_v = -250.0;
+        let mut pack = Pack::new(cfg).unwrap();
+        let r = pack.step(&[1.8 * 61.956461]).unwrap();
+        let m = &r.measurements;
+        let eta = m.plating_overpotential_v[0];
+        assert!(eta < 0.1, "the limit binds: {eta}");
+        assert_eq!(m.plating_violation_v[0], 0.1 - eta);
+        let expected = -0.1 - 250.0 * (0.1 - eta);
+        assert_eq!(r.rewards[0], expected);
+        // A cell above the limit has no shortfall and no plating term.
+        let r = pack
+            .reset(&[0], None)
+            .and_then(|_| pack.step(&[1.0]))
+            .unwrap();
+        assert_eq!(
+            (r.measurements.plating_violation_v[0], r.rewards[0]),
+            (0.0, -0.1)
+        );
+    }
+
+    #[test]
+    fn rewards_are_bit_identical_without_the_new_settings() {
+        let mut base = config(2);
+        base.soc_target = 0.32; // cell 0 reaches it: reward -0.0 + 0.0 would flip its sign bit
+        base.max_voltage_v = 3.9;
+        let mut weighted = base.clone();
+        weighted.reward.plating_weight_per_v = -1000.0; // without a limit it must do nothing
+        let (mut a, mut b) = (Pack::new(base).unwrap(), Pack::new(weighted).unwrap());
+        let (mut finished, mut negative_zero, mut over_voltage) = ([false; 2], false, false);
+        for _ in 0..3 {
+            let (ra, rb) = (
+                a.step(&[100.0, 30.0]).unwrap(),
+                b.step(&[100.0, 30.0]).unwrap(),
+            );
+            let m = &ra.measurements;
+            for (i, done) in finished.iter_mut().enumerate() {
+                // The formula before plating existed, term by term in the same order.
+                let mut old = -100.0 * m.voltage_violation_v[i] + -5.0 * m.temp_violation_k[i];
+                if m.soc[i] < 0.32 {
+                    old += -0.1;
+                }
+                if *done {
+                    old = 0.0; // finished cells report 0 and are not stepped
+                }
+                *done = ra.terminated[i];
+                negative_zero |= old.to_bits() == (-0.0f64).to_bits();
+                over_voltage |= m.voltage_violation_v[i] > 0.0;
+                assert_eq!(ra.rewards[i].to_bits(), old.to_bits(), "cell {i}");
+                assert_eq!(ra.rewards[i].to_bits(), rb.rewards[i].to_bits());
+            }
+            assert_eq!(ra.observations, rb.observations);
+            assert_eq!(m.plating_violation_v, vec![0.0; 2]);
+            assert_eq!(m.ambient_temp_k, vec![298.15; 2]);
+        }
+        assert!(negative_zero && over_voltage, "both cases are exercised");
+    }
+
+    #[test]
+    fn random_ambient_follows_the_seed_and_starts_the_cells_there() {
+        let mut cfg = config(16);
+        cfg.seed = 5;
+        cfg.ambient_temp_k_range = Some((283.15, 313.15));
+        cfg.initial = InitialSpec::Random {
+            start: (Start::Soc(0.2), Start::Soc(0.4)),
+            temp_k: None,
+        };
+        let all: Vec<usize> = (0..16).collect();
+        let episode = |cfg: &PackConfig| {
+            let mut pack = Pack::new(cfg.clone()).unwrap();
+            let first = pack.measurements(&all);
+            pack.reset(&all, None).unwrap();
+            (first, pack.measurements(&all))
+        };
+        let (first, second) = episode(&cfg);
+        assert_eq!(episode(&cfg), (first.clone(), second.clone()), "same seed");
+        for m in [&first, &second] {
+            assert!(m
+                .ambient_temp_k
+                .iter()
+                .all(|t| (283.15..=313.15).contains(t)));
+            assert_eq!(
+                m.temp_k, m.ambient_temp_k,
+                "no start temperature: at ambient"
+            );
+            let spread = m
+                .ambient_temp_k
+                .iter()
+                .fold(0.0f64, |a, t| a.max(t - 283.15));
+            assert!(
+                spread > 15.0,
+                "draws cover the range: {:?}",
+                m.ambient_temp_k
+            );
+        }
+        assert_ne!(
+            first.ambient_temp_k, second.ambient_temp_k,
+            "new draw per episode"
+        );
+        cfg.seed = 6;
+        assert_ne!(episode(&cfg).0.ambient_temp_k, first.ambient_temp_k);
+        // A given start temperature wins over the ambient; the ambient still drives cooling.
+        cfg.initial = InitialSpec::Fixed(vec![CellStart {
+            start: Start::Soc(0.3),
+            temp_k: Some(300.0),
+        }]);
+        let (m, _) = episode(&cfg);
+        assert_eq!(m.temp_k, vec![300.0; 16]);
+        assert!(m.ambient_temp_k.iter().any(|&t| t != 300.0));
+    }
+
+    #[test]
+    fn observing_the_ambient_appends_it_in_every_mode() {
+        for mode in [
+            ObservationMode::Reduced,
+            ObservationMode::Outputs,
+            ObservationMode::Full,
+        ] {
+            let mut plain = config(2);
+            plain.observation = mode;
+            plain.ambient_temp_k = 305.0;
+            let mut with = plain.clone();
+            with.observe_ambient = true;
+            let size = plain.observation_size();
+            assert_eq!(with.observation_size(), size + 1);
+            let (mut a, mut b) = (Pack::new(plain).unwrap(), Pack::new(with).unwrap());
+            let (ra, rb) = (a.step(&[50.0, 0.0]).unwrap(), b.step(&[50.0, 0.0]).unwrap());
+            assert_eq!(rb.observations.len(), 2 * (size + 1));
+            for (i, row) in rb.observations.chunks(size + 1).enumerate() {
+                assert_eq!(&row[..size], &ra.observations[i * size..(i + 1) * size]);
+                assert_eq!(row[size], 305.0, "{mode:?}");
+            }
+        }
     }
 
     #[test]

@@ -33,9 +33,12 @@ fn observation_value(mode: ObservationMode) -> pb::ObservationMode {
     }
 }
 
-fn range(r: Option<&pb::Range>, field: &str) -> Result<(f64, f64), Status> {
-    let r = r.ok_or_else(|| invalid(format!("{field} is required")))?;
-    Ok((r.min, r.max))
+fn range(r: &pb::Range) -> (f64, f64) {
+    (r.min, r.max)
+}
+
+fn range_value((min, max): (f64, f64)) -> pb::Range {
+    pb::Range { min, max }
 }
 
 /// Initial conditions from the protocol; `None` when the message is absent.
@@ -77,7 +80,7 @@ pub fn initial_spec(msg: Option<&pb::InitialConditions>) -> Result<Option<Initia
             };
             InitialSpec::Random {
                 start,
-                temp_k: range(r.temp_k.as_ref(), "initial.random.temp_k")?,
+                temp_k: r.temp_k.as_ref().map(range),
             }
         }
     }))
@@ -130,6 +133,8 @@ pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<P
     if let Some(t) = req.ambient_temp_k {
         cfg.ambient_temp_k = t;
     }
+    cfg.ambient_temp_k_range = req.ambient_temp_k_range.as_ref().map(range);
+    cfg.observe_ambient = req.observe_ambient;
     if let Some(dt) = req.control_step_s {
         let max = registry.limits.max_control_step_s;
         if !(dt.is_finite() && dt > 0.0 && dt <= max) {
@@ -147,6 +152,7 @@ pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<P
     if let Some(c) = &req.constraints {
         cfg.max_voltage_v = c.max_voltage_v.unwrap_or(cfg.max_voltage_v);
         cfg.max_temp_k = c.max_temp_k.unwrap_or(cfg.max_temp_k);
+        cfg.min_plating_overpotential_v = c.min_plating_overpotential_v;
     }
     cfg.soc_target = req.soc_target.unwrap_or(cfg.soc_target);
     cfg.max_steps = req.max_steps.unwrap_or(cfg.max_steps);
@@ -156,6 +162,7 @@ pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<P
         r.voltage_weight_per_v = w.voltage_weight_per_v.unwrap_or(r.voltage_weight_per_v);
         r.temp_weight_per_k = w.temp_weight_per_k.unwrap_or(r.temp_weight_per_k);
         r.fault_reward = w.fault_reward.unwrap_or(r.fault_reward);
+        r.plating_weight_per_v = w.plating_weight_per_v.unwrap_or(r.plating_weight_per_v);
     }
     cfg.observation = observation_mode(req.observation)?;
     if let Some(n) = &req.noise {
@@ -204,6 +211,10 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
         voltage_weight_per_v: cfg.reward.voltage_weight_per_v,
         temp_weight_per_k: cfg.reward.temp_weight_per_k,
         fault_reward: cfg.reward.fault_reward,
+        min_plating_overpotential_v: cfg.min_plating_overpotential_v,
+        plating_weight_per_v: cfg.reward.plating_weight_per_v,
+        ambient_temp_k_range: cfg.ambient_temp_k_range.map(range_value),
+        observe_ambient: cfg.observe_ambient,
     }
 }
 
@@ -219,6 +230,8 @@ pub fn measurements(m: plant::Measurements) -> pb::Measurements {
         temp_violation_k: m.temp_violation_k,
         episode_time_s: m.episode_time_s,
         episode_steps: m.episode_steps,
+        plating_violation_v: m.plating_violation_v,
+        ambient_temp_k: m.ambient_temp_k,
     }
 }
 

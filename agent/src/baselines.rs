@@ -84,6 +84,7 @@ pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Resu
         max_current_a: info.max_current_a,
         v_max: info.max_voltage_v,
         t_max_k: info.max_temp_k,
+        min_plating_overpotential_v: info.min_plating_overpotential_v,
         soc_target: info.soc_target,
     };
     let traj = Runner::new(&model, cfg, soc0, temp0_k)

@@ -132,6 +132,7 @@ fn default_limits() -> Limits {
         max_current_a: battery_sim::plant::config::DEFAULT_MAX_C_RATE * one_c,
         v_max: battery_sim::plant::config::DEFAULT_MAX_VOLTAGE_V,
         t_max_k: battery_sim::plant::config::DEFAULT_MAX_TEMP_K,
+        min_plating_overpotential_v: None,
         soc_target: battery_sim::plant::config::DEFAULT_SOC_TARGET,
     }
 }

@@ -1,7 +1,8 @@
 //! `battery-sim simulate`: one cell, one protocol, no network.
 
 use anyhow::{bail, Context, Result};
-use battery_sim::model::{Ageing, CellConfig, Grid, Model, ParameterSet};
+use battery_sim::model::{spmet, Ageing, CellConfig, Grid, Model, ParameterSet};
+use battery_sim::plant::config::PLATING_LIMIT_RANGE_V;
 use battery_sim::simulate::{csv_io, plot, Limits, Protocol, Runner};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
@@ -13,7 +14,8 @@ pub enum ProtocolArg {
     Cc,
     /// Constant current, then constant voltage at the limit until the SOC target.
     Cccv,
-    /// Model-based minimum-time reference: the largest current that keeps V and T within limits.
+    /// Model-based minimum-time reference: the largest current that keeps V, T and (with
+    /// --plating-limit-v) the plating overpotential within limits.
     Governor,
     /// Play the time/current CSV given by --profile.
     Profile,
@@ -43,6 +45,10 @@ pub struct SimulateArgs {
     /// Temperature limit, K (47 °C).
     #[arg(long, default_value_t = 320.15)]
     pub t_max_k: f64,
+    /// Lower limit on the lithium-plating overpotential, V (0 = plating onset), in
+    /// [-0.5, 0.5]: the governor keeps it; the other protocols report it in the summary.
+    #[arg(long, allow_negative_numbers = true)]
+    pub plating_limit_v: Option<f64>,
     /// SOC at which the charge is complete.
     #[arg(long, default_value_t = 0.8)]
     pub soc_target: f64,
@@ -78,24 +84,62 @@ pub struct SimulateArgs {
     pub plot: Option<PathBuf>,
 }
 
-fn check(name: &str, v: f64, ok: bool) -> Result<()> {
+/// Refuses `--name v` unless `v` is finite and `ok`; `expected` says what is allowed.
+fn check(name: &str, v: f64, ok: bool, expected: &str) -> Result<()> {
     if !v.is_finite() || !ok {
-        bail!("--{name} {v} is out of range");
+        bail!("--{name} {v} is out of range: {expected}");
     }
     Ok(())
 }
 
 /// Runs the simulation and prints its one-line summary.
 pub fn run(a: SimulateArgs) -> Result<()> {
-    check("c-rate", a.c_rate, a.c_rate >= 0.0 && a.c_rate <= 10.0)?;
-    check("dt", a.dt, a.dt > 0.0 && a.dt <= 3600.0)?;
-    check("max-time-s", a.max_time_s, a.max_time_s > 0.0)?;
-    check("max-substep-s", a.max_substep_s, a.max_substep_s > 0.0)?;
+    let c_rate_ok = (0.0..=10.0).contains(&a.c_rate);
+    check("c-rate", a.c_rate, c_rate_ok, "must lie in [0, 10]")?;
     check(
-        "soc-target",
-        a.soc_target,
-        (0.0..=1.0).contains(&a.soc_target),
+        "dt",
+        a.dt,
+        a.dt > 0.0 && a.dt <= 3600.0,
+        "must lie in (0, 3600] s",
     )?;
+    check(
+        "max-time-s",
+        a.max_time_s,
+        a.max_time_s > 0.0,
+        "must be > 0 s",
+    )?;
+    let substep_ok = a.max_substep_s > 0.0;
+    check(
+        "max-substep-s",
+        a.max_substep_s,
+        substep_ok,
+        "must be > 0 s",
+    )?;
+    let unit = (0.0..=1.0).contains(&a.soc_target);
+    check("soc-target", a.soc_target, unit, "must lie in [0, 1]")?;
+    check(
+        "soc0",
+        a.soc0,
+        (0.0..=1.0).contains(&a.soc0),
+        "must lie in [0, 1]",
+    )?;
+    check("v-max", a.v_max, a.v_max > 0.0, "must be > 0 V")?;
+    check("t-max-k", a.t_max_k, a.t_max_k > 0.0, "must be > 0 K")?;
+    let (lo_t, hi_t) = spmet::TEMP_RANGE_K;
+    let temps = format!("must lie in [{lo_t}, {hi_t}] K");
+    for (name, t) in [("t0-k", a.t0_k), ("ambient-k", a.ambient_k)] {
+        check(name, t, (lo_t..=hi_t).contains(&t), &temps)?;
+    }
+    if let Some(limit) = a.plating_limit_v {
+        let (lo, hi) = PLATING_LIMIT_RANGE_V;
+        let ok = (lo..=hi).contains(&limit);
+        check(
+            "plating-limit-v",
+            limit,
+            ok,
+            &format!("must lie in [{lo}, {hi}] V"),
+        )?;
+    }
     let params = match &a.params {
         Some(p) => ParameterSet::from_file(p)?,
         None => ParameterSet::nmc_pouch(),
@@ -129,26 +173,22 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         max_current_a: a.c_rate * model.one_c_a(),
         v_max: a.v_max,
         t_max_k: a.t_max_k,
+        min_plating_overpotential_v: a.plating_limit_v,
         soc_target: a.soc_target,
     };
     let runner = Runner::new(&model, cfg, a.soc0, a.t0_k).map_err(anyhow::Error::msg)?;
     let traj = runner.run(&protocol, limits, a.dt, a.max_time_s, a.states);
     csv_io::write_trajectory(&traj, &a.out)?;
     if let Some(png) = &a.plot {
+        let plating = a
+            .plating_limit_v
+            .map_or(String::new(), |v| format!(", plating >= {v} V"));
         let title = format!(
-            "{:?} charge, {} C max, SOC {} -> {}",
-            a.protocol, a.c_rate, a.soc0, a.soc_target
+            "{:?} charge, {} C max, SOC {} -> {}, ambient {} K{plating}",
+            a.protocol, a.c_rate, a.soc0, a.soc_target, a.ambient_k
         );
-        plot::trajectories_png(
-            png,
-            &title,
-            &[plot::Series {
-                label: "cell",
-                samples: &traj.samples,
-            }],
-            Some(limits),
-        )?;
+        plot::trajectory_png(png, &title, &traj, limits)?;
     }
-    println!("{}", traj.summary());
+    println!("{}", traj.summary(&limits));
     Ok(())
 }

@@ -5,7 +5,8 @@ use anyhow::{bail, Context, Result};
 use std::path::Path;
 
 /// Column names of a trajectory file, in order; the first five are fixed by the CLI contract.
-pub const COLUMNS: [&str; 18] = [
+/// `limit` names what set the row's current (`Bound::name`); every other column is a number.
+pub const COLUMNS: [&str; 19] = [
     "t_s",
     "current_a",
     "voltage_v",
@@ -24,6 +25,7 @@ pub const COLUMNS: [&str; 18] = [
     "ce_separator_cathode_mol_m3",
     "ce_cathode_collector_mol_m3",
     "plating_overpotential_v",
+    "limit",
 ];
 
 /// Writes a trajectory; with recorded states, columns `state_0..` follow the outputs.
@@ -38,9 +40,9 @@ pub fn write_trajectory(traj: &Trajectory, path: &Path) -> Result<()> {
     let mut header: Vec<String> = COLUMNS.iter().map(|s| s.to_string()).collect();
     header.extend((0..n_states).map(|i| format!("state_{i}")));
     w.write_record(&header)?;
-    for (k, s) in traj.samples.iter().enumerate() {
+    for (k, (s, bound)) in traj.samples.iter().zip(&traj.bounds).enumerate() {
         let o = &s.outputs;
-        let mut row = vec![
+        let outputs = [
             s.t_s,
             o.current_a,
             o.voltage_v,
@@ -60,10 +62,14 @@ pub fn write_trajectory(traj: &Trajectory, path: &Path) -> Result<()> {
             o.ce_cathode_collector_mol_m3,
             o.plating_overpotential_v,
         ];
-        if let Some(states) = &traj.states {
-            row.extend_from_slice(&states[k]);
-        }
-        w.write_record(row.iter().map(|v| format!("{v:.9}")))?;
+        let states = traj.states.as_ref().map_or(&[][..], |s| &s[k]);
+        let number = |v: &f64| format!("{v:.9}");
+        let row = outputs
+            .iter()
+            .map(number)
+            .chain([bound.name().to_string()])
+            .chain(states.iter().map(number));
+        w.write_record(row)?;
     }
     w.flush()?;
     Ok(())

@@ -4,4 +4,4 @@ pub mod csv_io;
 pub mod plot;
 pub mod protocols;
 
-pub use protocols::{Limits, Protocol, Runner, Sample, StopReason, Trajectory};
+pub use protocols::{Bound, Limits, Protocol, Runner, Sample, StopReason, Trajectory};

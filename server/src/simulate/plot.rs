@@ -1,6 +1,6 @@
 //! PNG plots of trajectories: current, voltage, temperature and SOC against time.
 
-use super::protocols::{Limits, Sample};
+use super::protocols::{Bound, Limits, Sample, Trajectory};
 use anyhow::{anyhow, Context, Result};
 use plotters::prelude::*;
 use std::path::Path;
@@ -50,25 +50,70 @@ const COLORS: [RGBColor; 5] = [
     RGBColor(148, 103, 189),
 ];
 
-/// Draws the four panels of every series into a PNG, with the limits as dashed lines.
+/// Light fill of the phases in which `bound` set the current.
+fn phase_color(bound: Bound) -> RGBColor {
+    match bound {
+        Bound::Current => RGBColor(222, 235, 247),
+        Bound::Voltage => RGBColor(253, 224, 191),
+        Bound::Temperature => RGBColor(250, 200, 200),
+        Bound::Plating => RGBColor(210, 238, 205),
+        Bound::Domain => RGBColor(225, 225, 225),
+    }
+}
+
+/// Contiguous stretches of one bound, as (start min, end min, bound).
+fn phases(traj: &Trajectory) -> Vec<(f64, f64, Bound)> {
+    let mut out: Vec<(f64, f64, Bound)> = Vec::new();
+    for (pair, &bound) in traj.samples.windows(2).zip(&traj.bounds[1..]) {
+        let (t0, t1) = (pair[0].t_s / 60.0, pair[1].t_s / 60.0);
+        match out.last_mut() {
+            Some(last) if last.2 == bound => last.1 = t1,
+            _ => out.push((t0, t1, bound)),
+        }
+    }
+    out
+}
+
+/// Draws current, voltage, temperature (and with a plating limit, the plating overpotential)
+/// and SOC of every series into a PNG, with the limits as dashed lines.
 pub fn trajectories_png(
     path: &Path,
     title: &str,
     series: &[Series<'_>],
     limits: Option<Limits>,
 ) -> Result<()> {
+    draw(path, title, series, limits, &[])
+}
+
+/// Draws one trajectory like [`trajectories_png`], its background shaded by what set the
+/// current (the CSV's `limit` column), with a legend of the phases.
+pub fn trajectory_png(path: &Path, title: &str, traj: &Trajectory, limits: Limits) -> Result<()> {
+    let series = [Series {
+        label: "cell",
+        samples: &traj.samples,
+    }];
+    draw(path, title, &series, Some(limits), &phases(traj))
+}
+
+fn draw(
+    path: &Path,
+    title: &str,
+    series: &[Series<'_>],
+    limits: Option<Limits>,
+    phases: &[(f64, f64, Bound)],
+) -> Result<()> {
     ensure_font()?;
     let root = BitMapBackend::new(path, (1200, 1000)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 26))?;
-    let panels = root.split_evenly((4, 1));
+    let plating_limit = limits.and_then(|l| l.min_plating_overpotential_v);
     let t_end = series
         .iter()
         .filter_map(|s| s.samples.last())
         .map(|s| s.t_s / 60.0)
         .fold(1.0, f64::max);
     type Pick = fn(&Sample) -> f64;
-    let quantities: [(&str, Pick, Option<f64>); 4] = [
+    let mut quantities: Vec<(&str, Pick, Option<f64>)> = vec![
         ("current (A)", |s| s.outputs.current_a, None),
         (
             "voltage (V)",
@@ -82,6 +127,12 @@ pub fn trajectories_png(
         ),
         ("SOC (-)", |s| s.outputs.soc, limits.map(|l| l.soc_target)),
     ];
+    if plating_limit.is_some() {
+        let plating: Pick = |s| s.outputs.plating_overpotential_v;
+        quantities.insert(3, ("plating (V)", plating, plating_limit));
+    }
+    let last = quantities.len() - 1;
+    let panels = root.split_evenly((quantities.len(), 1));
     for (k, (panel, (name, pick, limit))) in panels.iter().zip(quantities).enumerate() {
         let values = series.iter().flat_map(|s| s.samples.iter().map(pick));
         let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
@@ -97,14 +148,32 @@ pub fn trajectories_png(
         let pad = ((hi - lo) * 0.08).max(1e-3);
         let mut chart = ChartBuilder::on(panel)
             .margin(8)
-            .x_label_area_size(if k == 3 { 40 } else { 20 })
+            .x_label_area_size(if k == last { 40 } else { 20 })
             .y_label_area_size(70)
             .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
+        // Shading first, so that the grid and the lines stay on top.
+        for bound in Bound::ALL {
+            let fill = phase_color(bound).filled();
+            let rects: Vec<_> = phases
+                .iter()
+                .filter(|p| p.2 == bound)
+                .map(|&(t0, t1, _)| Rectangle::new([(t0, lo - pad), (t1, hi + pad)], fill))
+                .collect();
+            if rects.is_empty() {
+                continue;
+            }
+            let drawn = chart.draw_series(rects)?;
+            if k == 0 {
+                drawn
+                    .label(format!("limit: {}", bound.name()))
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill));
+            }
+        }
         let mut mesh = chart.configure_mesh();
         mesh.y_desc(name)
             .label_style(("sans-serif", 15))
-            .light_line_style(WHITE);
-        if k == 3 {
+            .light_line_style(TRANSPARENT);
+        if k == last {
             mesh.x_desc("time (min)");
         }
         mesh.draw()?;
@@ -129,9 +198,14 @@ pub fn trajectories_png(
                 });
             }
         }
-        if k == 0 && series.len() > 1 {
+        if k == 0 && (series.len() > 1 || !phases.is_empty()) {
             chart
                 .configure_series_labels()
+                .position(if phases.is_empty() {
+                    SeriesLabelPosition::MiddleRight
+                } else {
+                    SeriesLabelPosition::LowerLeft
+                })
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .label_font(("sans-serif", 15))

@@ -11,8 +11,68 @@ pub struct Limits {
     pub v_max: f64,
     /// Temperature limit, K.
     pub t_max_k: f64,
+    /// Lower limit on the lithium-plating overpotential, V; `None`: not enforced.
+    pub min_plating_overpotential_v: Option<f64>,
     /// SOC at which the charge is complete.
     pub soc_target: f64,
+}
+
+impl Limits {
+    /// The first limit that end-of-step outputs `o` break, in the order V, T, plating.
+    fn broken_by(&self, o: &Outputs) -> Option<Bound> {
+        if o.voltage_v > self.v_max {
+            Some(Bound::Voltage)
+        } else if o.temp_k > self.t_max_k {
+            Some(Bound::Temperature)
+        } else if self.plating_violation_v(o.plating_overpotential_v) > 0.0 {
+            Some(Bound::Plating)
+        } else {
+            None
+        }
+    }
+
+    /// How far the plating overpotential `eta_v` lies below its limit, V (0 without one).
+    pub fn plating_violation_v(&self, eta_v: f64) -> f64 {
+        self.min_plating_overpotential_v
+            .map_or(0.0, |limit| (limit - eta_v).max(0.0))
+    }
+}
+
+/// What set the charging current of a step: the CSV's `limit` column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Bound {
+    /// The protocol's current (the maximum, or the profile's value) was applied.
+    Current,
+    /// A larger current would end the step above the voltage limit.
+    Voltage,
+    /// A larger current would end the step above the temperature limit.
+    Temperature,
+    /// A larger current would end the step below the plating-overpotential limit.
+    Plating,
+    /// A larger current would take the cell out of the model's physical domain (a fault).
+    Domain,
+}
+
+impl Bound {
+    /// Every bound, in the order of the CSV's documentation and the plot's legend.
+    pub const ALL: [Bound; 5] = [
+        Bound::Current,
+        Bound::Voltage,
+        Bound::Temperature,
+        Bound::Plating,
+        Bound::Domain,
+    ];
+
+    /// The name written to the CSV's `limit` column.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Current => "current",
+            Self::Voltage => "voltage",
+            Self::Temperature => "temperature",
+            Self::Plating => "plating",
+            Self::Domain => "domain",
+        }
+    }
 }
 
 /// How the charging current is chosen each control step.
@@ -22,7 +82,8 @@ pub enum Protocol {
     ConstantCurrent,
     /// Constant current, then the voltage held at its limit until the SOC target.
     ConstantCurrentConstantVoltage,
-    /// Largest current in [0, max] keeping V and T within limits at the end of each step.
+    /// Largest current in [0, max] keeping V and T within limits at the end of each step
+    /// and (if limited) the plating overpotential at both its ends.
     Governor,
     /// A piecewise-constant current profile: `(start time s, charging current A)`.
     Profile(Vec<(f64, f64)>),
@@ -74,6 +135,9 @@ pub struct Trajectory {
     pub samples: Vec<Sample>,
     /// Physical state vectors at each sample, when requested.
     pub states: Option<Vec<Vec<f64>>>,
+    /// What set the current of each sample (of the step that ends there; the first sample
+    /// shares the first step's).
+    pub bounds: Vec<Bound>,
     /// Why it ended.
     pub stop: StopReason,
 }
@@ -118,27 +182,49 @@ impl<'a> Runner<'a> {
         )
     }
 
-    /// Largest current in [lo, hi] whose end-of-step outputs satisfy `ok` (monotone in I).
-    fn largest_current(
-        &mut self,
-        lo: f64,
-        hi: f64,
-        dt_s: f64,
-        ok: impl Fn(&Outputs) -> bool,
-    ) -> f64 {
-        if self.try_step(hi, dt_s).is_ok_and(|o| ok(&o)) {
-            return hi;
-        }
-        let (mut lo, mut hi) = (lo, hi);
+    /// Which limit (if any) a step at `current_a` breaks; a fault breaks the model's domain.
+    ///
+    /// V and T are checked at the end of the step, where a charging step takes them
+    /// highest. The plating overpotential is checked at both ends: it does not simply fall
+    /// within a constant-current step. Replayed at 1/100 of a step
+    /// (`plating_between_the_governors_samples` in tests/physics.rs), the plating-limited
+    /// 1.8C charge from SOC 0.3 at 25 °C has it falling within only 370 of its 1168 1 s
+    /// steps; in the second half of its plating phase it rises within each step while the
+    /// current is raised from step to step, so each step starts (the higher current just
+    /// applied) up to 0.1 mV below where the previous one ended. With the start checked as
+    /// well, what is left between samples is 0.3 uV at 1 s steps (2.0 mV at 60 s steps,
+    /// where the overpotential turns inside a step).
+    fn probe(&mut self, current_a: f64, dt_s: f64, limits: &Limits) -> Option<Bound> {
+        let end = match self.try_step(current_a, dt_s) {
+            Ok(o) => o,
+            Err(_) => return Some(Bound::Domain),
+        };
+        limits.broken_by(&end).or_else(|| {
+            limits.min_plating_overpotential_v?;
+            let start = self
+                .model
+                .evaluate(&self.state, &self.cfg, current_a, &mut self.scratch);
+            let violation = limits.plating_violation_v(start.plating_overpotential_v);
+            (violation > 0.0).then_some(Bound::Plating)
+        })
+    }
+
+    /// Largest current in [0, hi] whose step keeps `limits` (see [`Runner::probe`]), by
+    /// bisection (every limit is monotone in the current), and what bounds it: `Current`
+    /// when `hi` itself is allowed, else the limit broken just above the answer.
+    fn largest_current(&mut self, hi: f64, dt_s: f64, limits: &Limits) -> (f64, Bound) {
+        let Some(mut bound) = self.probe(hi, dt_s, limits) else {
+            return (hi, Bound::Current);
+        };
+        let (mut lo, mut hi) = (0.0, hi);
         for _ in 0..SEARCH_ITERS {
             let mid = 0.5 * (lo + hi);
-            if self.try_step(mid, dt_s).is_ok_and(|o| ok(&o)) {
-                lo = mid;
-            } else {
-                hi = mid;
+            match self.probe(mid, dt_s, limits) {
+                None => lo = mid,
+                Some(b) => (hi, bound) = (mid, b),
             }
         }
-        lo
+        (lo, bound)
     }
 
     /// Plays `protocol` with control step `dt_s` until it stops or `max_time_s` passes.
@@ -152,6 +238,7 @@ impl<'a> Runner<'a> {
     ) -> Trajectory {
         let model = self.model;
         let mut samples = Vec::new();
+        let mut bounds = Vec::new();
         let mut states = record_states.then(Vec::new);
         let mut t = 0.0;
         let mut in_cv = false;
@@ -169,25 +256,26 @@ impl<'a> Runner<'a> {
             }
         };
         let stop = loop {
-            let (current, step_dt) = match protocol {
-                Protocol::ConstantCurrent => (limits.max_current_a, dt_s),
+            let (current, step_dt, bound) = match protocol {
+                Protocol::ConstantCurrent => (limits.max_current_a, dt_s, Bound::Current),
                 Protocol::ConstantCurrentConstantVoltage => {
                     // CC while the full current keeps V within its limit, then hold V at it.
-                    let v_max = limits.v_max;
-                    let i = self
-                        .largest_current(0.0, limits.max_current_a, dt_s, |o| o.voltage_v <= v_max);
+                    let voltage_only = Limits {
+                        t_max_k: f64::INFINITY,
+                        min_plating_overpotential_v: None,
+                        ..limits
+                    };
+                    let (i, bound) =
+                        self.largest_current(limits.max_current_a, dt_s, &voltage_only);
                     in_cv |= i < limits.max_current_a;
                     if in_cv && i < CV_CUTOFF_C * one_c {
                         break StopReason::CurrentCutoff;
                     }
-                    (i, dt_s)
+                    (i, dt_s, bound)
                 }
                 Protocol::Governor => {
-                    let (v_max, t_max) = (limits.v_max, limits.t_max_k);
-                    let i = self.largest_current(0.0, limits.max_current_a, dt_s, |o| {
-                        o.voltage_v <= v_max && o.temp_k <= t_max
-                    });
-                    (i, dt_s)
+                    let (i, bound) = self.largest_current(limits.max_current_a, dt_s, &limits);
+                    (i, dt_s, bound)
                 }
                 Protocol::Profile(points) => {
                     let k = points.partition_point(|p| p.0 <= t + 1e-9);
@@ -195,12 +283,13 @@ impl<'a> Runner<'a> {
                         break StopReason::ProfileEnd;
                     }
                     let until = points[k].0;
-                    (points[k - 1].1, (until - t).min(dt_s))
+                    (points[k - 1].1, (until - t).min(dt_s), Bound::Current)
                 }
             };
             if samples.is_empty() {
                 let o = model.evaluate(&self.state, &self.cfg, current, &mut self.scratch);
                 record(0.0, o, &self.state, &mut samples, &mut states);
+                bounds.push(bound);
             }
             match model.step(
                 &mut self.state,
@@ -212,6 +301,7 @@ impl<'a> Runner<'a> {
                 Ok(o) => {
                     t += step_dt;
                     record(t, o, &self.state, &mut samples, &mut states);
+                    bounds.push(bound);
                     let is_profile = matches!(protocol, Protocol::Profile(_));
                     if !is_profile && o.soc >= limits.soc_target {
                         break StopReason::SocTarget;
@@ -230,6 +320,7 @@ impl<'a> Runner<'a> {
         Trajectory {
             samples,
             states,
+            bounds,
             stop,
         }
     }
@@ -257,10 +348,34 @@ impl Trajectory {
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
-    /// The one-line summary `battery-sim simulate` prints.
-    pub fn summary(&self) -> String {
+    /// Lowest plating overpotential over the run, V.
+    pub fn min_plating_overpotential_v(&self) -> f64 {
+        self.samples
+            .iter()
+            .map(|s| s.outputs.plating_overpotential_v)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Simulated time during which each bound set the current, s (bounds that never did
+    /// are left out): each step counts for the bound of the sample that ends it.
+    pub fn time_by_bound_s(&self) -> Vec<(Bound, f64)> {
+        let mut time = [0.0; Bound::ALL.len()];
+        for (pair, bound) in self.samples.windows(2).zip(&self.bounds[1..]) {
+            time[*bound as usize] += pair[1].t_s - pair[0].t_s;
+        }
+        Bound::ALL
+            .into_iter()
+            .zip(time)
+            .filter(|&(_, t)| t > 0.0)
+            .collect()
+    }
+
+    /// The one-line summary `battery-sim simulate` prints; with a plating limit it adds the
+    /// lowest plating overpotential, the largest shortfall below the limit and the time
+    /// each bound set the current.
+    pub fn summary(&self, limits: &Limits) -> String {
         let last = self.samples.last().map(|s| s.outputs).unwrap_or_default();
-        format!(
+        let mut line = format!(
             "stop={} t_s={:.1} ({:.1} min) soc={:.4} max_voltage_v={:.4} max_temp_k={:.2}",
             self.stop,
             self.final_time_s(),
@@ -268,6 +383,19 @@ impl Trajectory {
             last.soc,
             self.max_voltage_v(),
             self.max_temp_k()
-        )
+        );
+        if limits.min_plating_overpotential_v.is_some() {
+            let min_eta = self.min_plating_overpotential_v();
+            line += &format!(
+                " min_plating_overpotential_v={min_eta:.5} max_plating_violation_v={:.5} limit_s={}",
+                limits.plating_violation_v(min_eta),
+                self.time_by_bound_s()
+                    .iter()
+                    .map(|(b, t)| format!("{}:{t:.0}", b.name()))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            );
+        }
+        line
     }
 }

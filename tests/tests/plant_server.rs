@@ -326,6 +326,44 @@ async fn bad_input_gets_a_status_that_names_the_problem() {
             "ageing",
         ),
     ];
+    let plating_limit = |v: f64| pb::CreatePackRequest {
+        constraints: Some(pb::Constraints {
+            min_plating_overpotential_v: Some(v),
+            ..Default::default()
+        }),
+        ..create(1)
+    };
+    let plating_weight = |w: f64| pb::CreatePackRequest {
+        reward: Some(pb::RewardWeights {
+            plating_weight_per_v: Some(w),
+            ..Default::default()
+        }),
+        ..create(1)
+    };
+    let ambient_range = |min: f64, max: f64| pb::CreatePackRequest {
+        ambient_temp_k_range: Some(pb::Range { min, max }),
+        ..create(1)
+    };
+    let invalid_requests = invalid_requests.into_iter().chain([
+        (
+            plating_limit(f64::NAN),
+            "constraints.min_plating_overpotential_v",
+        ),
+        (
+            plating_limit(0.6),
+            "constraints.min_plating_overpotential_v",
+        ),
+        (
+            plating_limit(f64::NEG_INFINITY),
+            "constraints.min_plating_overpotential_v",
+        ),
+        (plating_weight(f64::NAN), "reward.plating_weight_per_v"),
+        (plating_weight(100.0), "reward.plating_weight_per_v"),
+        (plating_weight(-1e7), "reward.plating_weight_per_v"),
+        (ambient_range(310.0, 290.0), "ambient_temp_k_range"),
+        (ambient_range(150.0, 300.0), "ambient_temp_k_range"),
+        (ambient_range(290.0, f64::INFINITY), "ambient_temp_k_range"),
+    ]);
     for (req, field) in invalid_requests {
         let e = c.create_pack(req).await.unwrap_err();
         assert_eq!(e.code(), Code::InvalidArgument, "{e:?}");
@@ -557,4 +595,119 @@ fn grpcurl_lists_and_describes_through_reflection() {
     assert!(created.contains("\"packId\""), "{created}");
     let health = grpcurl(&[&server.addr, "grpc.health.v1.Health/Check"]);
     assert!(health.contains("SERVING"), "{health}");
+}
+
+#[tokio::test]
+async fn plating_and_ambient_settings_round_trip_and_reach_the_telemetry() {
+    let server = Server::start(&[]);
+    let mut c = server.client().await;
+    let req = pb::CreatePackRequest {
+        observation: pb::ObservationMode::Outputs as i32,
+        observe_ambient: true,
+        ambient_temp_k_range: Some(pb::Range {
+            min: 283.15,
+            max: 313.15,
+        }),
+        constraints: Some(pb::Constraints {
+            min_plating_overpotential_v: Some(0.05),
+            ..Default::default()
+        }),
+        reward: Some(pb::RewardWeights {
+            plating_weight_per_v: Some(-200.0),
+            ..Default::default()
+        }),
+        initial: Some(pb::InitialConditions {
+            kind: Some(pb::initial_conditions::Kind::Random(pb::RandomInitial {
+                start: Some(pb::random_initial::Start::Soc(pb::Range {
+                    min: 0.3,
+                    max: 0.35,
+                })),
+                temp_k: None, // each cell starts at its drawn ambient
+            })),
+        }),
+        seed: 3,
+        ..create(4)
+    };
+    let mut local = in_process(&req);
+    let created = c.create_pack(req).await.unwrap().into_inner();
+    let info = created.info.clone().unwrap();
+    assert_eq!(info.min_plating_overpotential_v, Some(0.05));
+    assert_eq!(info.plating_weight_per_v, -200.0);
+    assert_eq!(
+        info.ambient_temp_k_range,
+        Some(pb::Range {
+            min: 283.15,
+            max: 313.15
+        })
+    );
+    assert!(info.observe_ambient);
+    assert_eq!(info.observation_size, 4);
+    let m = created.measurements.unwrap();
+    for i in 0..4 {
+        let ambient = m.ambient_temp_k[i];
+        assert!((283.15..=313.15).contains(&ambient));
+        assert_eq!(created.observations[i * 4 + 3], ambient, "observed last");
+        assert_eq!(m.temp_k[i], ambient, "starts at its ambient");
+    }
+
+    let id = info.pack_id.clone();
+    let mut watch = c
+        .watch_pack(pb::WatchPackRequest {
+            pack_id: id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let currents = vec![info.max_current_a, info.max_current_a, 10.0, 0.0];
+    let r = c
+        .step(step(&id, currents.clone()))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        r,
+        convert::step_response(&id, 4, local.step(&currents).unwrap())
+    );
+    let m = r.measurements.clone().unwrap();
+    for i in 0..4 {
+        let eta = m.plating_overpotential_v[i];
+        assert_eq!(m.plating_violation_v[i], (0.05 - eta).max(0.0));
+        let expected = -0.1
+            - 100.0 * m.voltage_violation_v[i]
+            - 5.0 * m.temp_violation_k[i]
+            - 200.0 * m.plating_violation_v[i];
+        assert!((r.rewards[i] - expected).abs() < 1e-12, "cell {i}");
+    }
+    assert!(m.plating_violation_v[0] > 0.0, "1.8C breaks a 50 mV limit");
+    assert_eq!(m.plating_violation_v[3], 0.0, "at rest it holds");
+    let t = tokio::time::timeout(Duration::from_secs(5), watch.message())
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let tm = t.measurements.unwrap();
+    assert_eq!(
+        (tm.plating_violation_v, tm.ambient_temp_k),
+        (m.plating_violation_v, m.ambient_temp_k)
+    );
+
+    // Without the new fields, PackInfo reports them unset and the violation is 0.
+    let plain = c.create_pack(create(1)).await.unwrap().into_inner();
+    let info = plain.info.unwrap();
+    assert_eq!(
+        (
+            info.min_plating_overpotential_v,
+            info.plating_weight_per_v,
+            info.ambient_temp_k_range,
+            info.observe_ambient,
+            info.observation_size
+        ),
+        (None, 0.0, None, false, 2)
+    );
+    let r = c
+        .step(step(&info.pack_id, vec![info.max_current_a]))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(r.measurements.unwrap().plating_violation_v, vec![0.0]);
 }

@@ -63,6 +63,8 @@ def _measurements(m: pb.Measurements) -> dict:
         "temp_violation_k": np.asarray(m.temp_violation_k, dtype=np.float64),
         "episode_time_s": np.asarray(m.episode_time_s, dtype=np.float64),
         "episode_steps": np.asarray(m.episode_steps, dtype=np.int64),
+        "plating_violation_v": np.asarray(m.plating_violation_v, dtype=np.float64),
+        "ambient_temp_k": np.asarray(m.ambient_temp_k, dtype=np.float64),
     }
 
 
@@ -91,8 +93,10 @@ def _initial(
     random_temp_k: Optional[tuple] = None,
 ) -> Optional[pb.InitialConditions]:
     if random_ocv_v is not None or random_soc is not None:
-        temp = random_temp_k or (298.15, 298.15)
-        r = pb.RandomInitial(temp_k=pb.Range(min=temp[0], max=temp[1]))
+        # Without random_temp_k each cell starts at its ambient temperature.
+        r = pb.RandomInitial()
+        if random_temp_k is not None:
+            r.temp_k.CopyFrom(pb.Range(min=random_temp_k[0], max=random_temp_k[1]))
         if random_ocv_v is not None:
             r.ocv_v.CopyFrom(pb.Range(min=random_ocv_v[0], max=random_ocv_v[1]))
         else:
@@ -228,17 +232,28 @@ class PlantClient:
         soc_target: Optional[float] = None,
         max_steps: Optional[int] = None,
         ambient_temp_k: Optional[float] = None,
+        ambient_temp_k_range: Optional[tuple] = None,
+        observe_ambient: bool = False,
+        min_plating_overpotential_v: Optional[float] = None,
+        plating_weight_per_v: Optional[float] = None,
         auto_reset: bool = False,
         seed: int = 0,
         ageing: Sequence[dict] = (),
     ) -> Pack:
-        """Creates a pack; every option not given takes the server's default (the paper's)."""
+        """Creates a pack; every option not given takes the server's default (the paper's).
+
+        `ambient_temp_k_range=(lo, hi)` draws each cell's ambient (K) at every reset, and a
+        cell without a start temperature starts at it; `observe_ambient` appends the
+        ambient to each observation. `min_plating_overpotential_v` (V) enforces a plating
+        limit; `plating_weight_per_v` (<= 0) weighs its shortfall in the reward.
+        """
         if observation not in OBSERVATION_MODES:
             raise ValueError(f"observation must be one of {sorted(OBSERVATION_MODES)}, got {observation!r}")
         req = pb.CreatePackRequest(
             num_cells=num_cells,
             observation=OBSERVATION_MODES[observation],
             auto_reset=auto_reset,
+            observe_ambient=observe_ambient,
             seed=seed,
             ageing=[pb.Ageing(**a) for a in ageing],
         )
@@ -265,6 +280,12 @@ class PlantClient:
             req.constraints.max_voltage_v = max_voltage_v
         if max_temp_k is not None:
             req.constraints.max_temp_k = max_temp_k
+        if min_plating_overpotential_v is not None:
+            req.constraints.min_plating_overpotential_v = min_plating_overpotential_v
+        if plating_weight_per_v is not None:
+            req.reward.plating_weight_per_v = plating_weight_per_v
+        if ambient_temp_k_range is not None:
+            req.ambient_temp_k_range.CopyFrom(pb.Range(min=ambient_temp_k_range[0], max=ambient_temp_k_range[1]))
         try:
             return Pack(self, self._stub.CreatePack(req))
         except grpc.RpcError as e:

@@ -1,9 +1,12 @@
 """Gymnasium environments over a battery-sim pack: one cell, or a vector of cells.
 
 Observations are the server's physical values (`reduced` = [soc, temp_k], `outputs` =
-[soc, voltage_v, temp_k], `full` = the 61 model states); actions are the charging current
-in amperes, in the pack's limits. `terminated` (SOC target reached or fault) and
-`truncated` (step cap) are passed on as the server says.
+[soc, voltage_v, temp_k], `full` = the 61 model states; with `observe_ambient=True` the
+cell's ambient temperature, K, is appended); actions are the charging current in amperes,
+in the pack's limits. `terminated` (SOC target reached or fault) and `truncated` (step
+cap) are passed on as the server says. Every other keyword (`min_plating_overpotential_v`,
+`plating_weight_per_v`, `ambient_temp_k_range`, ...) goes to `PlantClient.create_pack`;
+`info` carries the measurements, `plating_violation_v` and `ambient_temp_k` included.
 """
 
 from __future__ import annotations
@@ -18,9 +21,10 @@ from gymnasium.vector.utils import batch_space
 from battery_sim.client import PlantClient
 
 # Bounds wide enough for noisy observations; the physical ranges are far inside them.
+_TEMP_BOUNDS_K = (150.0, 450.0)
 _BOUNDS = {
-    "reduced": (np.array([-1.0, 150.0]), np.array([2.0, 450.0])),
-    "outputs": (np.array([-1.0, 0.0, 150.0]), np.array([2.0, 6.0, 450.0])),
+    "reduced": (np.array([-1.0, _TEMP_BOUNDS_K[0]]), np.array([2.0, _TEMP_BOUNDS_K[1]])),
+    "outputs": (np.array([-1.0, 0.0, _TEMP_BOUNDS_K[0]]), np.array([2.0, 6.0, _TEMP_BOUNDS_K[1]])),
 }
 
 # The authors' training draws: open-circuit voltage and temperature per episode.
@@ -28,10 +32,14 @@ AUTHORS_OCV_V = (3.5, 3.7)
 AUTHORS_TEMP_K = (298.0, 305.0)
 
 
-def _observation_space(observation: str, size: int) -> gym.spaces.Box:
+def _observation_space(observation: str, size: int, observe_ambient: bool) -> gym.spaces.Box:
     if observation == "full":
         return gym.spaces.Box(low=-np.inf, high=np.inf, shape=(size,), dtype=np.float64)
     lo, hi = _BOUNDS[observation]
+    if observe_ambient:
+        lo, hi = np.append(lo, _TEMP_BOUNDS_K[0]), np.append(hi, _TEMP_BOUNDS_K[1])
+    if lo.shape != (size,):
+        raise RuntimeError(f"the server's observation size {size} does not fit {observation!r} observations")
     return gym.spaces.Box(low=lo, high=hi, dtype=np.float64)
 
 
@@ -68,7 +76,7 @@ class ChargingEnv(gym.Env):
         self._options = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
         self._pack = self._client.create_pack(1, **self._options)
         info = self._pack.info
-        self.observation_space = _observation_space(observation, info.observation_size)
+        self.observation_space = _observation_space(observation, info.observation_size, info.observe_ambient)
         self.action_space = gym.spaces.Box(
             low=np.float32(info.min_current_a), high=np.float32(info.max_current_a), shape=(1,), dtype=np.float32
         )
@@ -131,7 +139,7 @@ class VectorChargingEnv(VectorEnv):
         self._options["auto_reset"] = True
         self._open(self._options.get("seed", 0))
         info = self._pack.info
-        self.single_observation_space = _observation_space(observation, info.observation_size)
+        self.single_observation_space = _observation_space(observation, info.observation_size, info.observe_ambient)
         self.single_action_space = gym.spaces.Box(
             low=np.float32(info.min_current_a), high=np.float32(info.max_current_a), shape=(1,), dtype=np.float32
         )

@@ -117,3 +117,58 @@ def test_results_equal_the_rust_model(server, battery_sim_bin, tmp_path):
 def test_package_registers_its_env():
     assert "battery_sim/FastCharge-v0" in gymnasium.registry
     assert battery_sim.ChargingEnv is ChargingEnv
+
+
+def test_envs_pass_the_plating_and_ambient_options_through(server):
+    options = dict(
+        min_plating_overpotential_v=0.05,
+        plating_weight_per_v=-200.0,
+        ambient_temp_k_range=(283.15, 313.15),
+        observe_ambient=True,
+        random_temp_k=None,  # start each cell at its drawn ambient
+    )
+    env = ChargingEnv(server, observation="outputs", **options)
+    info = env.pack.info
+    assert info.min_plating_overpotential_v == 0.05 and info.plating_weight_per_v == -200.0
+    assert (info.ambient_temp_k_range.min, info.ambient_temp_k_range.max) == (283.15, 313.15)
+    assert info.observe_ambient and env.observation_space.shape == (4,)
+    obs, reset_info = env.reset(seed=4)
+    assert env.observation_space.contains(obs)
+    assert obs[3] == reset_info["ambient_temp_k"] == obs[2]  # observed, and the start temperature
+    assert 283.15 <= obs[3] <= 313.15
+    # The full current breaks a 50 mV plating limit within the first minute.
+    obs, reward, terminated, truncated, step_info = env.step(np.array([info.max_current_a], dtype=np.float32))
+    violation = step_info["plating_violation_v"]
+    assert violation == pytest.approx(0.05 - step_info["plating_overpotential_v"], abs=1e-15) and violation > 0
+    expected = -0.1 - 100 * step_info["voltage_violation_v"] - 5 * step_info["temp_violation_k"] - 200 * violation
+    assert reward == pytest.approx(expected, abs=1e-12)
+    env.close()
+
+    venv = VectorChargingEnv(3, address=server, **options)
+    assert venv.single_observation_space.shape == (3,) and venv.pack.info.observe_ambient
+    obs, _ = venv.reset(seed=5)
+    obs, rewards, _, _, vinfo = venv.step(np.full((3, 1), venv.pack.info.max_current_a, dtype=np.float32))
+    np.testing.assert_array_equal(obs[:, 2], vinfo["ambient_temp_k"])
+    assert (vinfo["plating_violation_v"] > 0).all()
+    np.testing.assert_allclose(rewards, -0.1 - 100 * vinfo["voltage_violation_v"] - 200 * vinfo["plating_violation_v"]
+                               - 5 * vinfo["temp_violation_k"], atol=1e-12)
+    venv.close()
+
+
+def test_new_options_unset_change_nothing_and_bad_ones_name_their_field(server):
+    import grpc
+
+    with PlantClient(server) as c:
+        pack = c.create_pack(1, soc=0.3)
+        assert not pack.info.HasField("min_plating_overpotential_v") and not pack.info.observe_ambient
+        r = pack.step([100.0])
+        assert r.measurements["plating_violation_v"].tolist() == [0.0]
+        assert r.measurements["ambient_temp_k"].tolist() == [298.15]
+        for kwargs, field in (
+            (dict(min_plating_overpotential_v=float("nan")), "constraints.min_plating_overpotential_v"),
+            (dict(plating_weight_per_v=5.0), "reward.plating_weight_per_v"),
+            (dict(ambient_temp_k_range=(310.0, 290.0)), "ambient_temp_k_range"),
+        ):
+            with pytest.raises(BatterySimError) as e:
+                c.create_pack(1, **kwargs)
+            assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and field in e.value.details

@@ -55,7 +55,7 @@ fn phase_color(bound: Bound) -> RGBColor {
     match bound {
         Bound::Current => RGBColor(222, 235, 247),
         Bound::Voltage => RGBColor(253, 224, 191),
-        Bound::Temperature => RGBColor(250, 200, 200),
+        Bound::Temperature => RGBColor(251, 212, 212),
         Bound::Plating => RGBColor(210, 238, 205),
         Bound::Domain => RGBColor(225, 225, 225),
     }
@@ -163,7 +163,8 @@ fn draw(
                 continue;
             }
             let drawn = chart.draw_series(rects)?;
-            if k == 0 {
+            // The phase legend goes on the SOC panel, whose upper left a charge leaves empty.
+            if k == last {
                 drawn
                     .label(format!("limit: {}", bound.name()))
                     .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill));
@@ -198,14 +199,15 @@ fn draw(
                 });
             }
         }
-        if k == 0 && (series.len() > 1 || !phases.is_empty()) {
+        let legend = match (k == 0 && series.len() > 1, k == last && !phases.is_empty()) {
+            (true, _) => Some(SeriesLabelPosition::MiddleRight),
+            (_, true) => Some(SeriesLabelPosition::UpperLeft),
+            _ => None,
+        };
+        if let Some(position) = legend {
             chart
                 .configure_series_labels()
-                .position(if phases.is_empty() {
-                    SeriesLabelPosition::MiddleRight
-                } else {
-                    SeriesLabelPosition::LowerLeft
-                })
+                .position(position)
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .label_font(("sans-serif", 15))

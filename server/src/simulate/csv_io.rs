@@ -6,7 +6,8 @@ use anyhow::{bail, Context, Result};
 use std::path::Path;
 
 /// Column names of a trajectory file, in order; the first five are fixed by the CLI contract.
-pub const COLUMNS: [&str; 18] = [
+/// `limit` names what set the row's current (`Bound::name`); every other column is a number.
+pub const COLUMNS: [&str; 19] = [
     "t_s",
     "current_a",
     "voltage_v",
@@ -25,7 +26,11 @@ pub const COLUMNS: [&str; 18] = [
     "ce_separator_cathode_mol_m3",
     "ce_cathode_collector_mol_m3",
     "plating_overpotential_v",
+    "limit",
 ];
+
+/// The numeric columns: all but `limit`.
+const NUMBERS: usize = COLUMNS.len() - 1;
 
 /// Writes a trajectory; with recorded states, columns `state_0..` follow the outputs.
 pub fn write_trajectory(traj: &Trajectory, path: &Path) -> Result<()> {
@@ -39,19 +44,23 @@ pub fn write_trajectory(traj: &Trajectory, path: &Path) -> Result<()> {
     let mut header: Vec<String> = COLUMNS.iter().map(|s| s.to_string()).collect();
     header.extend((0..n_states).map(|i| format!("state_{i}")));
     w.write_record(&header)?;
-    for (k, s) in traj.samples.iter().enumerate() {
-        let mut row = row_of(s).to_vec();
-        if let Some(states) = &traj.states {
-            row.extend_from_slice(&states[k]);
-        }
-        w.write_record(row.iter().map(|v| format!("{v:.9}")))?;
+    for (k, (s, bound)) in traj.samples.iter().zip(&traj.bounds).enumerate() {
+        let states = traj.states.as_ref().map_or(&[][..], |s| &s[k]);
+        let number = |v: &f64| format!("{v:.9}");
+        let numbers = row_of(s);
+        let row = numbers
+            .iter()
+            .map(number)
+            .chain([bound.name().to_string()])
+            .chain(states.iter().map(number));
+        w.write_record(row)?;
     }
     w.flush()?;
     Ok(())
 }
 
-/// A sample as the values of [`COLUMNS`], in order.
-fn row_of(s: &Sample) -> [f64; COLUMNS.len()] {
+/// A sample as the values of the numeric [`COLUMNS`], in order.
+fn row_of(s: &Sample) -> [f64; NUMBERS] {
     let o = &s.outputs;
     [
         s.t_s,
@@ -76,7 +85,7 @@ fn row_of(s: &Sample) -> [f64; COLUMNS.len()] {
 }
 
 /// The inverse of [`row_of`].
-fn sample_of(v: [f64; COLUMNS.len()]) -> Sample {
+fn sample_of(v: [f64; NUMBERS]) -> Sample {
     Sample {
         t_s: v[0],
         outputs: Outputs {
@@ -101,13 +110,14 @@ fn sample_of(v: [f64; COLUMNS.len()]) -> Sample {
     }
 }
 
-/// Reads the samples back from a file of [`write_trajectory`] (columns by name; any state
-/// columns are ignored), e.g. to draw an earlier run beside a new one.
+/// Reads the samples back from a file of [`write_trajectory`] (numeric columns by name;
+/// `limit` and any state columns are ignored), e.g. to draw an earlier run beside a new one.
 pub fn read_trajectory(path: &Path) -> Result<Vec<Sample>> {
     let mut r = csv::Reader::from_path(path)
         .with_context(|| format!("cannot read trajectory {}", path.display()))?;
     let headers = r.headers()?.clone();
-    let index = COLUMNS.map(|name| headers.iter().position(|h| h.trim() == name));
+    let index: [Option<usize>; NUMBERS] =
+        std::array::from_fn(|k| headers.iter().position(|h| h.trim() == COLUMNS[k]));
     if let Some(k) = index.iter().position(Option::is_none) {
         bail!(
             "trajectory {} has no `{}` column",
@@ -118,7 +128,7 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<Sample>> {
     let mut samples = Vec::new();
     for (line, rec) in r.records().enumerate() {
         let rec = rec?;
-        let mut v = [0.0; COLUMNS.len()];
+        let mut v = [0.0; NUMBERS];
         for (k, i) in index.iter().flatten().enumerate() {
             v[k] = rec.get(*i).unwrap_or("").trim().parse().with_context(|| {
                 format!(

@@ -594,3 +594,31 @@ fn at_35_c_the_governor_holds_the_temperature_limit() {
         }
     }
 }
+
+#[test]
+fn a_current_that_would_fault_the_model_is_bounded_by_its_domain() {
+    // With limits out of reach, 20C for a minute from SOC 0.9 would overfill the anode
+    // surface: the governor takes the largest current that does not fault the model.
+    let m = Model::nmc_pouch();
+    let limits = Limits {
+        max_current_a: 20.0 * m.one_c_a(),
+        v_max: 10.0,
+        t_max_k: 400.0,
+        min_plating_overpotential_v: None,
+        soc_target: 0.99,
+    };
+    let traj = Runner::new(&m, fresh(), 0.9, T_AMB_K).unwrap().run(
+        &Protocol::Governor,
+        limits,
+        60.0,
+        300.0,
+        false,
+    );
+    assert_eq!(traj.bounds[1], Bound::Domain, "{:?}", traj.samples[1]);
+    assert!(traj.samples[1].outputs.current_a < limits.max_current_a);
+    assert!(
+        !matches!(traj.stop, StopReason::Fault(_)),
+        "{:?}",
+        traj.stop
+    );
+}

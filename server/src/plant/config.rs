@@ -218,12 +218,6 @@ impl PackConfig {
         mode + usize::from(self.observe_ambient)
     }
 
-    /// The plating overpotential's shortfall below its limit, V (0 when not enforced).
-    pub fn plating_violation_v(&self, plating_overpotential_v: f64) -> f64 {
-        self.min_plating_overpotential_v
-            .map_or(0.0, |limit| (limit - plating_overpotential_v).max(0.0))
-    }
-
     /// Checks every setting, naming the first that is out of range.
     pub fn validate(&self) -> Result<(), String> {
         let finite = |name: &str, v: f64| {
@@ -352,6 +346,15 @@ impl PackConfig {
         }
         validate_initial(&self.initial, self.num_cells)
     }
+}
+
+/// How far `plating_overpotential_v` lies below `min_plating_overpotential_v`, V: 0 when
+/// it does not, or when there is no limit.
+pub fn plating_violation_v(
+    min_plating_overpotential_v: Option<f64>,
+    plating_overpotential_v: f64,
+) -> f64 {
+    min_plating_overpotential_v.map_or(0.0, |limit| (limit - plating_overpotential_v).max(0.0))
 }
 
 /// Whether `t` is a finite temperature the model accepts, K.

@@ -1,6 +1,8 @@
 //! A pack: a batch of cells run as episodes, with rewards and observations.
 
-use super::config::{CellStart, InitialSpec, ObservationMode, PackConfig, Start};
+use super::config::{
+    plating_violation_v, CellStart, InitialSpec, ObservationMode, PackConfig, Start,
+};
 use crate::model::{Ageing, Batch, CellConfig, Outputs};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -181,6 +183,7 @@ impl Pack {
     pub fn measurements(&self, cells: &[usize]) -> Measurements {
         let mut m = Measurements::default();
         let dt = self.config.control_step_s;
+        let limit = self.config.min_plating_overpotential_v;
         for &i in cells {
             let o: &Outputs = &self.batch.outputs()[i];
             m.voltage_v.push(o.voltage_v);
@@ -189,7 +192,7 @@ impl Pack {
             m.current_a.push(o.current_a);
             m.plating_overpotential_v.push(o.plating_overpotential_v);
             m.plating_violation_v
-                .push(self.config.plating_violation_v(o.plating_overpotential_v));
+                .push(plating_violation_v(limit, o.plating_overpotential_v));
             m.ambient_temp_k
                 .push(self.batch.configs()[i].ambient_temp_k);
             m.voltage_violation_v
@@ -299,8 +302,11 @@ impl Pack {
                 + w.temp_weight_per_k * (o.temp_k - cfg.max_temp_k).max(0.0);
             // Only with a limit, so that rewards without one stay bit-identical (-0.0 + 0.0).
             if cfg.min_plating_overpotential_v.is_some() {
-                reward +=
-                    w.plating_weight_per_v * cfg.plating_violation_v(o.plating_overpotential_v);
+                reward += w.plating_weight_per_v
+                    * plating_violation_v(
+                        cfg.min_plating_overpotential_v,
+                        o.plating_overpotential_v,
+                    );
             }
             if o.soc < cfg.soc_target {
                 reward += w.step_reward;

@@ -1,6 +1,7 @@
 //! Charging protocols played against one cell: CC, CC-CV, the model-based governor, a profile.
 
 use crate::model::{CellConfig, Fault, Model, Outputs, Scratch};
+use crate::plant::config::plating_violation_v;
 
 /// Limits a charge must respect and the SOC at which it is done.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,13 +34,12 @@ impl Limits {
 
     /// How far the plating overpotential `eta_v` lies below its limit, V (0 without one).
     pub fn plating_violation_v(&self, eta_v: f64) -> f64 {
-        self.min_plating_overpotential_v
-            .map_or(0.0, |limit| (limit - eta_v).max(0.0))
+        plating_violation_v(self.min_plating_overpotential_v, eta_v)
     }
 }
 
 /// What set the charging current of a step: the CSV's `limit` column.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Bound {
     /// The protocol's current (the maximum, or the profile's value) was applied.
     Current,
@@ -47,7 +47,8 @@ pub enum Bound {
     Voltage,
     /// A larger current would end the step above the temperature limit.
     Temperature,
-    /// A larger current would end the step below the plating-overpotential limit.
+    /// A larger current would take the plating overpotential below its limit (the governor
+    /// checks both ends of the step).
     Plating,
     /// A larger current would take the cell out of the model's physical domain (a fault).
     Domain,

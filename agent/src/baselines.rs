@@ -19,6 +19,8 @@ pub struct BaselineRun {
     pub max_voltage_violation_v: f64,
     /// Largest temperature excess, K.
     pub max_temp_violation_k: f64,
+    /// Largest plating violation (volts below the limit), V.
+    pub max_plating_violation_v: f64,
     /// The trajectory.
     pub trajectory: Vec<[f64; 5]>,
 }
@@ -44,6 +46,7 @@ pub async fn cccv(env: &mut PackEnv) -> Result<BaselineRun> {
         charge_time_s: f64::NAN,
         max_voltage_violation_v: 0.0,
         max_temp_violation_k: 0.0,
+        max_plating_violation_v: 0.0,
         trajectory: vec![[0.0, 0.0, m0.voltage_v[0], m0.temp_k[0], m0.soc[0]]],
     };
     let mut current = i_max;
@@ -56,6 +59,7 @@ pub async fn cccv(env: &mut PackEnv) -> Result<BaselineRun> {
         run.episode_return += r.rewards[0];
         run.max_voltage_violation_v = run.max_voltage_violation_v.max(m.voltage_violation_v[0]);
         run.max_temp_violation_k = run.max_temp_violation_k.max(m.temp_violation_k[0]);
+        run.max_plating_violation_v = run.max_plating_violation_v.max(m.plating_violation_v[0]);
         run.trajectory.push([
             m.episode_time_s[0],
             m.current_a[0],
@@ -106,6 +110,7 @@ pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Resu
         },
         max_voltage_violation_v: (traj.max_voltage_v() - info.max_voltage_v).max(0.0),
         max_temp_violation_k: (traj.max_temp_k() - info.max_temp_k).max(0.0),
+        max_plating_violation_v: 0.0,
         trajectory: Vec::new(),
     };
     for (k, s) in traj.samples.iter().enumerate() {
@@ -119,8 +124,13 @@ pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Resu
         run.trajectory
             .push([s.t_s, current, voltage, o.temp_k, o.soc]);
         if k > 0 {
-            run.episode_return += info.voltage_weight_per_v
-                * (o.voltage_v - info.max_voltage_v).max(0.0)
+            let plating = battery_sim::plant::config::plating_violation_v(
+                info.min_plating_overpotential_v,
+                o.plating_overpotential_v,
+            );
+            run.max_plating_violation_v = run.max_plating_violation_v.max(plating);
+            run.episode_return += info.plating_weight_per_v * plating
+                + info.voltage_weight_per_v * (o.voltage_v - info.max_voltage_v).max(0.0)
                 + info.temp_weight_per_k * (o.temp_k - info.max_temp_k).max(0.0)
                 + if o.soc < info.soc_target {
                     info.step_reward

@@ -63,6 +63,46 @@ pub struct TrainConfig {
     pub validation_ocv_v: f64,
     /// Validation start: temperature, K (27 °C).
     pub validation_temp_k: f64,
+    /// Lower limit on the lithium-plating overpotential, V (unset: not enforced).
+    pub plating_limit_v: Option<f64>,
+    /// Reward per volt below the plating limit (the authors' plating variant: -100).
+    pub plating_weight_per_v: f64,
+    /// Per-episode random ambient range, K: training cells start at their ambient, and
+    /// the ambient is observed (as a BMS measures it).
+    pub ambient_k_range: Option<[f64; 2]>,
+}
+
+impl TrainConfig {
+    /// Checks the settings the plant would refuse, so that a run fails before it starts.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.episodes >= 1 && self.cells >= 1 && self.eval_every >= 1,
+            "episodes, cells and eval_every must be >= 1"
+        );
+        if let Some(v) = self.plating_limit_v {
+            anyhow::ensure!(
+                (-0.5..=0.5).contains(&v),
+                "plating_limit_v must lie in [-0.5, 0.5] V, got {v}"
+            );
+        }
+        let w = self.plating_weight_per_v;
+        anyhow::ensure!(
+            (-1e6..=0.0).contains(&w),
+            "plating_weight_per_v must lie in [-1e6, 0] per V, got {w}"
+        );
+        if let Some([lo, hi]) = self.ambient_k_range {
+            anyhow::ensure!(
+                (200.0..=400.0).contains(&lo) && (200.0..=400.0).contains(&hi) && lo <= hi,
+                "ambient_k_range must satisfy 200 <= LO <= HI <= 400 K, got {lo},{hi}"
+            );
+        }
+        Ok(())
+    }
+
+    /// Whether observations end with the cell's ambient temperature.
+    pub fn observe_ambient(&self) -> bool {
+        self.ambient_k_range.is_some()
+    }
 }
 
 impl Default for TrainConfig {
@@ -83,6 +123,9 @@ impl Default for TrainConfig {
             eval_random_cells: 4,
             validation_ocv_v: 3.6,
             validation_temp_k: 300.15,
+            plating_limit_v: None,
+            plating_weight_per_v: -100.0,
+            ambient_k_range: None,
         }
     }
 }

@@ -79,52 +79,48 @@ pub struct Observer {
     pub mode: ObsMode,
     /// Full-state layout (used by `ObsMode::Full`).
     pub layout: FullLayout,
+    /// Whether each observation ends with the cell's ambient temperature, K.
+    pub ambient: bool,
 }
 
 impl Observer {
     /// The observer for `mode` on the agent's cell model (nmc-pouch on the default grid).
-    pub fn new(mode: ObsMode) -> Self {
+    pub fn new(mode: ObsMode, ambient: bool) -> Self {
         Self {
             mode,
             layout: FullLayout::of(&battery_sim::model::Model::nmc_pouch()),
+            ambient,
         }
     }
 
     /// Length of one observation vector.
     pub fn dim(&self) -> usize {
-        match self.mode {
+        let cell = match self.mode {
             ObsMode::Reduced => 2,
             ObsMode::Outputs => 3,
             ObsMode::Full => self.layout.len(),
-        }
+        };
+        cell + usize::from(self.ambient)
     }
 
     /// Scales observations (row-major) into roughly [-1, 1], appending to `out`, as the
     /// authors' code does for [SOC, V, T]: `SOC - 0.5`, `(V - 3.5) / 1.2`, `(T - 308) / 22`.
     /// Full states: solid concentrations `c / c_max - 0.5`, electrolyte `c / c_e0 - 1`, T.
+    /// The ambient, when observed, is scaled like the cell temperature.
     pub fn normalise(&self, raw: &[f64], out: &mut Vec<f32>) {
         let t = |k: f64| ((k - 308.0) / 22.0) as f32;
-        match self.mode {
-            ObsMode::Reduced => {
-                for o in raw.chunks_exact(2) {
-                    out.extend_from_slice(&[(o[0] - 0.5) as f32, t(o[1])]);
-                }
-            }
-            ObsMode::Outputs => {
-                for o in raw.chunks_exact(3) {
-                    out.extend_from_slice(&[
-                        (o[0] - 0.5) as f32,
-                        ((o[1] - 3.5) / 1.2) as f32,
-                        t(o[2]),
-                    ]);
-                }
-            }
-            ObsMode::Full => {
-                let l = &self.layout;
-                let (na, nc) = (l.anode_nodes, l.cathode_nodes);
-                for o in raw.chunks_exact(l.len()) {
-                    let (anode, rest) = o.split_at(na);
-                    let (cathode, rest) = rest.split_at(nc);
+        let l = &self.layout;
+        for o in raw.chunks_exact(self.dim()) {
+            match self.mode {
+                ObsMode::Reduced => out.extend_from_slice(&[(o[0] - 0.5) as f32, t(o[1])]),
+                ObsMode::Outputs => out.extend_from_slice(&[
+                    (o[0] - 0.5) as f32,
+                    ((o[1] - 3.5) / 1.2) as f32,
+                    t(o[2]),
+                ]),
+                ObsMode::Full => {
+                    let (anode, rest) = o.split_at(l.anode_nodes);
+                    let (cathode, rest) = rest.split_at(l.cathode_nodes);
                     let (electrolyte, temp) = rest.split_at(l.electrolyte_nodes);
                     out.extend(anode.iter().map(|c| (c / l.anode_max_mol_m3 - 0.5) as f32));
                     out.extend(
@@ -139,6 +135,9 @@ impl Observer {
                     );
                     out.push(t(temp[0]));
                 }
+            }
+            if self.ambient {
+                out.push(t(o[o.len() - 1]));
             }
         }
     }
@@ -178,7 +177,7 @@ impl PackEnv {
             .map_err(|s| anyhow::anyhow!("CreatePack: {}", s.message()))?
             .into_inner();
         let info = created.info.context("CreatePack returned no info")?;
-        let expected = Observer::new(ObsMode::Full).dim();
+        let expected = Observer::new(ObsMode::Full, info.observe_ambient).dim();
         if info.observation == pb::ObservationMode::Full as i32
             && info.observation_size as usize != expected
         {
@@ -274,6 +273,19 @@ pub fn authors_random_initial() -> pb::InitialConditions {
     }
 }
 
+/// Training over a range of ambients: OCV ~ U(3.5, 3.7) V, each cell starting at its ambient.
+pub fn random_ocv_at_ambient() -> pb::InitialConditions {
+    pb::InitialConditions {
+        kind: Some(pb::initial_conditions::Kind::Random(pb::RandomInitial {
+            start: Some(pb::random_initial::Start::OcvV(pb::Range {
+                min: 3.5,
+                max: 3.7,
+            })),
+            temp_k: None,
+        })),
+    }
+}
+
 /// Fixed initial conditions, one `(ocv_v, temp_k)` per cell.
 pub fn fixed_initial(cells: &[(f64, f64)]) -> pb::InitialConditions {
     pb::InitialConditions {
@@ -296,17 +308,23 @@ mod tests {
     #[test]
     fn normalisation_matches_the_authors_scaling() {
         let mut out = Vec::new();
-        Observer::new(ObsMode::Outputs).normalise(&[0.8, 4.1, 330.0], &mut out);
+        Observer::new(ObsMode::Outputs, false).normalise(&[0.8, 4.1, 330.0], &mut out);
         assert_eq!(out, vec![0.3f32, 0.5, 1.0]);
         out.clear();
-        Observer::new(ObsMode::Reduced).normalise(&[0.3, 286.0, 0.5, 308.0], &mut out);
+        Observer::new(ObsMode::Reduced, false).normalise(&[0.3, 286.0, 0.5, 308.0], &mut out);
         assert_eq!(out, vec![-0.2f32, -1.0, 0.0, 0.0]);
+        out.clear();
+        // The ambient comes last and is scaled like the cell temperature.
+        let with_ambient = Observer::new(ObsMode::Reduced, true);
+        assert_eq!(with_ambient.dim(), 3);
+        with_ambient.normalise(&[0.3, 286.0, 330.0, 0.5, 308.0, 286.0], &mut out);
+        assert_eq!(out, vec![-0.2f32, -1.0, 1.0, 0.0, 0.0, -1.0]);
     }
 
     #[test]
     fn the_full_layout_follows_the_models_grid() {
         use battery_sim::model::{Grid, Model, ParameterSet};
-        let default = Observer::new(ObsMode::Full);
+        let default = Observer::new(ObsMode::Full, false);
         assert_eq!(default.dim(), 61);
         let grid = Grid {
             particle_n: 10,
@@ -331,6 +349,7 @@ mod tests {
         Observer {
             mode: ObsMode::Full,
             layout: l,
+            ambient: false,
         }
         .normalise(&raw, &mut out);
         assert_eq!(out.len(), 36);

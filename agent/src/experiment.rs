@@ -6,8 +6,11 @@ use crate::config::{CellPreset, TrainConfig};
 use crate::ddpg::learner::Learner;
 use crate::env::{self, PackEnv};
 use crate::plots;
-use crate::train::{self, evaluate, pack_request, write_json, Evaluation, RunPaths, Summary};
+use crate::train::{
+    self, evaluate, pack_request, write_json, Ambient, Evaluation, RunPaths, Summary,
+};
 use anyhow::Result;
+use battery_proto::v1 as pb;
 use battery_sim::model::{Ageing, CellConfig};
 use battery_sim::simulate::Limits;
 use std::path::Path;
@@ -37,51 +40,97 @@ pub fn model_ageing(preset: CellPreset) -> Ageing {
     }
 }
 
-async fn validation_pack(cfg: &TrainConfig, endpoint: &str, v0: f64, t0_k: f64) -> Result<PackEnv> {
+/// Where a single-cell evaluation starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalStart {
+    /// Relaxed at this open-circuit voltage (V), or else at this SOC.
+    pub begin: Begin,
+    /// Initial temperature, K.
+    pub temp_k: f64,
+    /// The cell's ambient.
+    pub ambient: Ambient,
+}
+
+/// How a cell starts: at an open-circuit voltage or at an SOC.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Begin {
+    /// Open-circuit voltage, V.
+    OcvV(f64),
+    /// Anode state of charge.
+    Soc(f64),
+}
+
+impl EvalStart {
+    /// The paper's validation start (3.6 V, 27 °C) at the plant's default ambient.
+    pub fn validation(cfg: &TrainConfig) -> Self {
+        Self {
+            begin: Begin::OcvV(cfg.validation_ocv_v),
+            temp_k: cfg.validation_temp_k,
+            ambient: Ambient::Default,
+        }
+    }
+
+    fn initial(&self) -> pb::InitialConditions {
+        let start = match self.begin {
+            Begin::OcvV(v) => pb::cell_initial::Start::OcvV(v),
+            Begin::Soc(s) => pb::cell_initial::Start::Soc(s),
+        };
+        pb::InitialConditions {
+            kind: Some(pb::initial_conditions::Kind::Fixed(pb::FixedInitial {
+                cells: vec![pb::CellInitial {
+                    start: Some(start),
+                    temp_k: Some(self.temp_k),
+                }],
+            })),
+        }
+    }
+}
+
+async fn validation_pack(cfg: &TrainConfig, endpoint: &str, start: &EvalStart) -> Result<PackEnv> {
     let client = env::connect(endpoint).await?;
-    let req = pack_request(cfg, 1, env::fixed_initial(&[(v0, t0_k)]), false, cfg.seed);
+    let req = pack_request(cfg, 1, start.initial(), false, cfg.seed, start.ambient);
     Ok(PackEnv::create(client, req).await?.0)
 }
 
-/// Runs a baseline from the validation start.
+/// Runs a baseline from `start` with the run's limits.
 pub async fn baseline(
     cfg: &TrainConfig,
     endpoint: &str,
     which: BaselineKind,
+    start: &EvalStart,
 ) -> Result<BaselineRun> {
-    let mut pack =
-        validation_pack(cfg, endpoint, cfg.validation_ocv_v, cfg.validation_temp_k).await?;
+    let mut pack = validation_pack(cfg, endpoint, start).await?;
     let run = match which {
         BaselineKind::Cccv => baselines::cccv(&mut pack).await?,
         BaselineKind::Governor => {
             let ageing = model_ageing(cfg.cell);
             let model = battery_sim::model::Model::nmc_pouch();
-            let soc0 = model
-                .soc_at_ocv(cfg.validation_ocv_v, &ageing)
-                .map_err(anyhow::Error::msg)?;
+            let soc0 = match start.begin {
+                Begin::OcvV(v) => model.soc_at_ocv(v, &ageing).map_err(anyhow::Error::msg)?,
+                Begin::Soc(s) => s,
+            };
             let cell = CellConfig {
                 ageing,
                 ambient_temp_k: pack.info.ambient_temp_k,
             };
-            baselines::governor(&pack, soc0, cfg.validation_temp_k, cell)?
+            baselines::governor(&pack, soc0, start.temp_k, cell)?
         }
     };
     pack.close().await?;
     Ok(run)
 }
 
-/// Evaluates an actor checkpoint without noise from `(v0, t0_k)`.
+/// Evaluates an actor checkpoint without noise from `start`.
 pub async fn eval_checkpoint(
     cfg: &TrainConfig,
     endpoint: &str,
     checkpoint: &Path,
-    v0: f64,
-    t0_k: f64,
+    start: &EvalStart,
 ) -> Result<Evaluation> {
-    let observer = env::Observer::new(cfg.obs);
+    let observer = env::Observer::new(cfg.obs, cfg.observe_ambient());
     let mut learner = Learner::new(cfg.learner, observer.dim())?;
     learner.load_actor(checkpoint)?;
-    let mut pack = validation_pack(cfg, endpoint, v0, t0_k).await?;
+    let mut pack = validation_pack(cfg, endpoint, start).await?;
     let ev = evaluate(&learner, &mut pack, &observer).await?;
     pack.close().await?;
     Ok(ev)
@@ -90,8 +139,9 @@ pub async fn eval_checkpoint(
 /// Trains, runs both baselines from the validation start, and draws the run's plots.
 pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Summary> {
     let (summary, validation) = train::train(cfg, paths).await?;
-    let cccv = baseline(cfg, &paths.endpoint, BaselineKind::Cccv).await?;
-    let governor = baseline(cfg, &paths.endpoint, BaselineKind::Governor).await?;
+    let start = EvalStart::validation(cfg);
+    let cccv = baseline(cfg, &paths.endpoint, BaselineKind::Cccv, &start).await?;
+    let governor = baseline(cfg, &paths.endpoint, BaselineKind::Governor, &start).await?;
     write_json(&paths.out.join("baselines.json"), &[&cccv, &governor])?;
     let rows = plots::read_metrics(&paths.out.join("metrics.csv"))?;
     let label = format!("{:?} state", cfg.obs).to_lowercase();

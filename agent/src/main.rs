@@ -52,11 +52,36 @@ struct TrainFlags {
     /// Cell preset.
     #[arg(long, value_enum)]
     cell: Option<CellPreset>,
+    /// Lower limit on the plating overpotential, V (0: plating possible below it); adds
+    /// the plating penalty (`plating_weight_per_v`, default -100 per V) to the reward.
+    #[arg(long)]
+    plating_limit_v: Option<f64>,
+    /// Train over random ambients: each episode draws every cell's ambient from LO,HI (K),
+    /// the cell starts at it, and the policy observes it.
+    #[arg(long, value_parser = parse_range_k)]
+    ambient_k_range: Option<[f64; 2]>,
+}
+
+fn parse_range_k(s: &str) -> Result<[f64; 2], String> {
+    let bad = || format!("expected LO,HI in K (e.g. 283.15,313.15), got '{s}'");
+    let (lo, hi) = s.split_once(',').ok_or_else(bad)?;
+    let (lo, hi): (f64, f64) = (
+        lo.trim().parse().map_err(|_| bad())?,
+        hi.trim().parse().map_err(|_| bad())?,
+    );
+    Ok([lo, hi])
 }
 
 impl TrainFlags {
     fn config(&self) -> Result<TrainConfig> {
-        let mut cfg = match &self.config {
+        self.config_or(None)
+    }
+
+    /// The configuration from --config, else from `fallback` (a run's config.toml) when it
+    /// exists, else the defaults; then the flags on top.
+    fn config_or(&self, fallback: Option<PathBuf>) -> Result<TrainConfig> {
+        let file = self.config.clone().or(fallback.filter(|p| p.exists()));
+        let mut cfg = match &file {
             Some(p) => toml::from_str(
                 &std::fs::read_to_string(p)
                     .with_context(|| format!("cannot read {}", p.display()))?,
@@ -82,10 +107,13 @@ impl TrainFlags {
         if let Some(v) = self.cell {
             cfg.cell = v;
         }
-        anyhow::ensure!(
-            cfg.episodes >= 1 && cfg.cells >= 1 && cfg.eval_every >= 1,
-            "episodes, cells and eval_every must be >= 1"
-        );
+        if let Some(v) = self.plating_limit_v {
+            cfg.plating_limit_v = Some(v);
+        }
+        if let Some(v) = self.ambient_k_range {
+            cfg.ambient_k_range = Some(v);
+        }
+        cfg.validate()?;
         Ok(cfg)
     }
 }
@@ -106,19 +134,25 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Evaluate a checkpoint without noise from one start (default: the validation start).
+    /// Evaluate a checkpoint without noise from one start (default: the validation start,
+    /// 3.6 V and 27 °C) beside the governor from the same start, limits, ambient and control
+    /// step; ends with one JSON line. The run's config.toml beside the checkpoint is used
+    /// unless --config is given.
     Eval {
         #[command(flatten)]
         flags: TrainFlags,
         /// Actor checkpoint (runs/NAME/actor.ot).
         #[arg(long)]
         checkpoint: PathBuf,
-        /// Initial open-circuit voltage, V.
-        #[arg(long, default_value_t = 3.6)]
-        v0: f64,
-        /// Initial temperature, K.
-        #[arg(long, default_value_t = 300.15)]
-        t0_k: f64,
+        /// Initial open-circuit voltage, V (default 3.6, or SOC 0.3 with --ambient-k).
+        #[arg(long)]
+        v0: Option<f64>,
+        /// Initial temperature, K (default 300.15, or the ambient with --ambient-k).
+        #[arg(long)]
+        t0_k: Option<f64>,
+        /// Ambient temperature, K (default: the plant's, 298.15).
+        #[arg(long)]
+        ambient_k: Option<f64>,
     },
     /// Run a baseline over the same protocol from the validation start.
     Baseline {
@@ -208,23 +242,49 @@ async fn run(command: Command) -> Result<()> {
             checkpoint,
             v0,
             t0_k,
+            ambient_k,
         } => {
-            let cfg = flags.config()?;
+            let cfg = flags.config_or(checkpoint.parent().map(|d| d.join("config.toml")))?;
+            if let Some(k) = ambient_k {
+                anyhow::ensure!(
+                    (200.0..=400.0).contains(&k),
+                    "--ambient-k must lie in [200, 400] K, got {k}"
+                );
+            }
+            let start = experiment::EvalStart {
+                begin: match (v0, ambient_k) {
+                    (Some(v), _) => experiment::Begin::OcvV(v),
+                    (None, Some(_)) => experiment::Begin::Soc(0.3),
+                    (None, None) => experiment::Begin::OcvV(cfg.validation_ocv_v),
+                },
+                temp_k: t0_k.or(ambient_k).unwrap_or(cfg.validation_temp_k),
+                ambient: ambient_k.map_or(train::Ambient::Default, train::Ambient::Fixed),
+            };
             let ev =
-                experiment::eval_checkpoint(&cfg, &flags.endpoint, &checkpoint, v0, t0_k).await?;
+                experiment::eval_checkpoint(&cfg, &flags.endpoint, &checkpoint, &start).await?;
+            let governor = experiment::baseline(
+                &cfg,
+                &flags.endpoint,
+                experiment::BaselineKind::Governor,
+                &start,
+            )
+            .await?;
             println!(
                 "{}",
                 serde_json::json!({
-                    "return": ev.returns[0],
                     "charge_time_s": ev.charge_time_s,
+                    "governor_charge_time_s": governor.charge_time_s,
                     "max_voltage_violation_v": ev.max_voltage_violation_v,
                     "max_temp_violation_k": ev.max_temp_violation_k,
+                    "max_plating_violation_v": ev.max_plating_violation_v,
+                    "test_return": ev.returns[0],
                 })
             );
         }
         Command::Baseline { which, flags } => {
             let cfg = flags.config()?;
-            let run = experiment::baseline(&cfg, &flags.endpoint, which).await?;
+            let start = experiment::EvalStart::validation(&cfg);
+            let run = experiment::baseline(&cfg, &flags.endpoint, which, &start).await?;
             println!(
                 "{}",
                 serde_json::json!({

@@ -5,7 +5,7 @@
 
 use crate::config::{CellPreset, TrainConfig};
 use crate::env::ObsMode;
-use crate::experiment::{eval_checkpoint, train_and_report};
+use crate::experiment::{eval_checkpoint, train_and_report, EvalStart};
 use crate::plots::{self, mean_ci};
 use crate::train::{write_json, EpisodeRow, RunPaths};
 use anyhow::{bail, Context, Result};
@@ -76,8 +76,7 @@ async fn trial(
         &aged_cfg,
         endpoint,
         &dir.join("actor.ot"),
-        cfg.validation_ocv_v,
-        cfg.validation_temp_k,
+        &EvalStart::validation(&cfg),
     )
     .await?;
     write_json(&dir.join(FRESH_ON_AGED), &before)?;

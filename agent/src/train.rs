@@ -46,6 +46,8 @@ pub struct EpisodeRow {
     pub max_voltage_violation_v: f64,
     /// Largest temperature excess over the evaluation set, K.
     pub max_temp_violation_k: f64,
+    /// Largest plating violation (volts below the limit) over the evaluation set, V.
+    pub max_plating_violation_v: f64,
     /// Validation charge time, s (NaN when the target was not reached).
     pub charge_time_s: f64,
     /// Mean critic loss over the updates since the previous evaluation.
@@ -73,6 +75,8 @@ pub struct Evaluation {
     pub max_voltage_violation_v: f64,
     /// Largest temperature excess of any cell, K.
     pub max_temp_violation_k: f64,
+    /// Largest plating violation (volts below the limit) of any cell, V.
+    pub max_plating_violation_v: f64,
     /// Validation charge time, s (NaN if not reached).
     pub charge_time_s: f64,
     /// Validation trajectory: t_s, current_a, voltage_v, temp_k, soc per step (t = 0 first).
@@ -89,6 +93,7 @@ impl Evaluation {
             mean_return: f64::NAN,
             max_voltage_violation_v: f64::NAN,
             max_temp_violation_k: f64::NAN,
+            max_plating_violation_v: f64::NAN,
             charge_time_s: f64::NAN,
             ..Default::default()
         }
@@ -108,6 +113,8 @@ pub struct Summary {
     pub max_voltage_violation_v: f64,
     /// Largest temperature excess over the evaluation set, K.
     pub max_temp_violation_k: f64,
+    /// Largest plating violation (volts below the limit) over the evaluation set, V.
+    pub max_plating_violation_v: f64,
     /// Training episodes.
     pub episodes: usize,
     /// Wall-clock time of the run, s.
@@ -120,15 +127,33 @@ pub struct Summary {
     pub env_step_ms: f64,
 }
 
-/// The pack request of a run: `cells` cells of the configured preset and observation.
+/// The pack request of a run: `cells` cells of the configured preset, limits and
+/// observation; `ambient` is the random ambient range (training) or a fixed ambient, K.
 pub fn pack_request(
     cfg: &TrainConfig,
     cells: u32,
     initial: pb::InitialConditions,
     auto_reset: bool,
     seed: u64,
+    ambient: Ambient,
 ) -> pb::CreatePackRequest {
+    let (ambient_temp_k, ambient_temp_k_range) = match ambient {
+        Ambient::Default => (None, None),
+        Ambient::Fixed(k) => (Some(k), None),
+        Ambient::Random([min, max]) => (None, Some(pb::Range { min, max })),
+    };
     pb::CreatePackRequest {
+        ambient_temp_k,
+        ambient_temp_k_range,
+        observe_ambient: cfg.observe_ambient(),
+        constraints: cfg.plating_limit_v.map(|v| pb::Constraints {
+            min_plating_overpotential_v: Some(v),
+            ..Default::default()
+        }),
+        reward: cfg.plating_limit_v.map(|_| pb::RewardWeights {
+            plating_weight_per_v: Some(cfg.plating_weight_per_v),
+            ..Default::default()
+        }),
         num_cells: cells,
         initial: Some(initial),
         ageing: match cfg.cell {
@@ -141,6 +166,17 @@ pub fn pack_request(
         seed,
         ..Default::default()
     }
+}
+
+/// The ambient temperature of a pack.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Ambient {
+    /// The plant's default (25 °C).
+    Default,
+    /// One ambient for every cell, K.
+    Fixed(f64),
+    /// Drawn per cell and episode from `[min, max]`, K.
+    Random([f64; 2]),
 }
 
 /// The fixed evaluation set: the validation start, then `n` starts drawn once from the seed.
@@ -201,6 +237,9 @@ pub async fn evaluate(
             ev.returns[i] += r.rewards[i];
             ev.max_voltage_violation_v = ev.max_voltage_violation_v.max(m.voltage_violation_v[i]);
             ev.max_temp_violation_k = ev.max_temp_violation_k.max(m.temp_violation_k[i]);
+            if let Some(&p) = m.plating_violation_v.get(i) {
+                ev.max_plating_violation_v = ev.max_plating_violation_v.max(p);
+            }
             if i == 0 {
                 ev.trajectory.push([
                     m.episode_time_s[0],
@@ -230,7 +269,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     std::fs::create_dir_all(&paths.out)
         .with_context(|| format!("cannot create {}", paths.out.display()))?;
     let mut start_episode = 0usize;
-    let observer = Observer::new(cfg.obs);
+    let observer = Observer::new(cfg.obs, cfg.observe_ambient());
     let mut learner = {
         tch::manual_seed(cfg.seed as i64);
         Learner::new(cfg.learner, observer.dim())?
@@ -247,12 +286,18 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     std::fs::write(paths.out.join("config.toml"), toml::to_string_pretty(cfg)?)?;
 
     let client = env::connect(&paths.endpoint).await?;
+    // Over an ambient range each cell starts at its ambient; otherwise at the authors' T0.
+    let (initial, ambient) = match cfg.ambient_k_range {
+        Some(range) => (env::random_ocv_at_ambient(), Ambient::Random(range)),
+        None => (env::authors_random_initial(), Ambient::Default),
+    };
     let train_req = pack_request(
         cfg,
         cfg.cells,
-        env::authors_random_initial(),
+        initial,
         true,
         cfg.seed.wrapping_add(start_episode as u64),
+        ambient,
     );
     let (mut pack, mut raw) = PackEnv::create(client.clone(), train_req).await?;
     let eval_req = pack_request(
@@ -261,6 +306,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         env::fixed_initial(&evaluation_starts(cfg)),
         false,
         cfg.seed,
+        Ambient::Default,
     );
     let (mut eval_pack, _) = PackEnv::create(client, eval_req).await?;
 
@@ -371,6 +417,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     validation_return: last_eval.returns.first().copied().unwrap_or(f64::NAN),
                     max_voltage_violation_v: last_eval.max_voltage_violation_v,
                     max_temp_violation_k: last_eval.max_temp_violation_k,
+                    max_plating_violation_v: last_eval.max_plating_violation_v,
                     charge_time_s: last_eval.charge_time_s,
                     critic_loss: last_critic_loss,
                     pre_tanh_mean: last_probe.pre_tanh_mean,
@@ -418,6 +465,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         mean_test_return: final_eval.mean_return,
         max_voltage_violation_v: final_eval.max_voltage_violation_v,
         max_temp_violation_k: final_eval.max_temp_violation_k,
+        max_plating_violation_v: final_eval.max_plating_violation_v,
         episodes,
         wall_s: started.elapsed().as_secs_f64(),
         updates,

@@ -96,7 +96,152 @@ fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
     let (first, second) = (eval(), eval());
     assert_eq!(first, second, "a noise-free evaluation is deterministic");
     let e: serde_json::Value = serde_json::from_str(first.trim()).unwrap();
-    assert!(e["return"].as_f64().unwrap() < 0.0);
+    assert!(e["test_return"].as_f64().unwrap() < 0.0, "{e}");
+    let governor = e["governor_charge_time_s"].as_f64().unwrap();
+    assert!(governor > 600.0 && governor < 3600.0, "{e}");
+    for key in [
+        "charge_time_s",
+        "max_voltage_violation_v",
+        "max_temp_violation_k",
+        "max_plating_violation_v",
+    ] {
+        assert!(e.get(key).is_some(), "eval's JSON line lacks {key}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Runs ddpg-agent expecting it to fail; returns its stderr.
+fn agent_fails(args: &[&str]) -> String {
+    let out = Command::new(binary("ddpg-agent"))
+        .args(args)
+        .env("OPENBLAS_NUM_THREADS", "1")
+        .output()
+        .expect("run ddpg-agent");
+    assert!(!out.status.success(), "ddpg-agent {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn plating_and_ambient_flags_reach_the_plant_and_the_records() {
+    let server = Server::start(&[]);
+    let dir = scratch_dir("limits");
+    let out = dir.to_str().unwrap();
+    let common = [
+        "--endpoint",
+        server.endpoint.as_str(),
+        "--plating-limit-v",
+        "0",
+        "--ambient-k-range",
+        "283.15,313.15",
+    ];
+    let mut args = vec!["train", "--episodes", "20", "--cells", "4", "--out", out];
+    args.extend(common);
+    agent(&args);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["max_plating_violation_v"].as_f64().is_some(),
+        "{summary}"
+    );
+    let header = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert!(header
+        .lines()
+        .next()
+        .unwrap()
+        .contains("max_plating_violation_v"));
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(
+        config.contains("plating_limit_v = 0.0") && config.contains("ambient_k_range"),
+        "{config}"
+    );
+
+    // eval takes the run's config (ambient observed, plating limit) from beside the checkpoint.
+    let checkpoint = dir.join("actor.ot");
+    let eval = agent(&[
+        "eval",
+        "--endpoint",
+        &server.endpoint,
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+        "--ambient-k",
+        "308.15",
+    ]);
+    let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
+    assert!(e["max_plating_violation_v"].as_f64().unwrap() >= 0.0, "{e}");
+    // The plating-aware governor at 35 °C from SOC 0.3 still charges.
+    let g = e["governor_charge_time_s"].as_f64().unwrap();
+    assert!(g > 600.0 && g < 3600.0, "{e}");
+
+    for (flag, value, named) in [
+        ("--plating-limit-v", "2", "plating_limit_v"),
+        ("--plating-limit-v", "NaN", "plating_limit_v"),
+        ("--ambient-k-range", "320,300", "ambient_k_range"),
+        ("--ambient-k-range", "100,300", "ambient_k_range"),
+    ] {
+        let err = agent_fails(&[
+            "train",
+            "--endpoint",
+            &server.endpoint,
+            flag,
+            value,
+            "--out",
+            out,
+        ]);
+        assert!(err.contains(named), "{flag} {value}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_small_study_writes_every_figure_and_table() {
+    let server = Server::start(&[]);
+    let dir = scratch_dir("study");
+    let out = dir.to_str().unwrap();
+    agent(&[
+        "experiment",
+        "--endpoint",
+        &server.endpoint,
+        "--seeds",
+        "2",
+        "--episodes",
+        "20",
+        "--aged-episodes",
+        "10",
+        "--cells",
+        "4",
+        "--jobs",
+        "2",
+        "--out",
+        out,
+    ]);
+    for file in [
+        "report.md",
+        "fresh_curves.png",
+        "aged_curves.png",
+        "validation_fresh.png",
+        "validation_aged.png",
+        "timing.json",
+        "config.toml",
+    ] {
+        assert!(dir.join(file).exists(), "{file} missing from the study");
+    }
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for section in [
+        "| validation charge time, min |",
+        "| fresh policy on the aged cell: return |",
+        "| charge time aged / fresh |",
+        "## Does the full-state network adapt faster?",
+        "| full-seed1 |",
+    ] {
+        assert!(
+            report.contains(section),
+            "report.md lacks {section}:\n{report}"
+        );
+    }
+    // A missing run is named, not drawn as an empty band.
+    std::fs::remove_dir_all(dir.join("full-seed1-aged")).unwrap();
+    let err = agent_fails(&["report", out]);
+    assert!(err.contains("full-seed1-aged"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -203,6 +203,10 @@ mod tests {
         let traj = Trajectory {
             samples: vec![sample(0.0), sample(1.0)],
             states: Some(vec![vec![7.0; 3]; 2]),
+            bounds: vec![
+                crate::simulate::Bound::Current,
+                crate::simulate::Bound::Plating,
+            ],
             stop: StopReason::SocTarget,
         };
         let path = std::env::temp_dir().join(format!("traj-{}.csv", std::process::id()));

@@ -232,7 +232,8 @@ const NO_VOLTAGE_VIOLATION_V: f64 = 1e-3;
 const NO_TEMP_VIOLATION_K: f64 = 0.1;
 
 /// Episodes until the testing return stays within `band` (relative) of its final value with
-/// no violation from then on; NaN when the final evaluation itself violates a limit.
+/// no violation from then on; NaN when the final policy violates a limit or does not charge
+/// (a policy that settles at no current has not adapted).
 pub fn episodes_to_settle(rows: &[EpisodeRow], band: f64) -> f64 {
     let Some(last) = rows.last() else {
         return f64::NAN;
@@ -242,7 +243,7 @@ pub fn episodes_to_settle(rows: &[EpisodeRow], band: f64) -> f64 {
             && r.max_voltage_violation_v <= NO_VOLTAGE_VIOLATION_V
             && r.max_temp_violation_k <= NO_TEMP_VIOLATION_K
     };
-    if !settled(last) {
+    if !settled(last) || !last.charge_time_s.is_finite() {
         return f64::NAN;
     }
     let first_settled = rows.iter().rposition(|r| !settled(r)).map_or(0, |k| k + 1);
@@ -394,10 +395,12 @@ pub fn write_report(out: &Path) -> Result<()> {
 
     let mut md =
         String::from("# The paper's study: full vs reduced state, and adaptation to ageing\n\n");
+    let commit = timing
+        .as_ref()
+        .map_or_else(|| "unknown (no timing.json)".to_string(), |t| t.commit.clone());
     writeln!(
         md,
-        "Made by `bash scripts/study.sh` (see the README); commit `{}`.",
-        git_commit()
+        "Made by `bash scripts/study.sh` (see the README) from commit `{commit}`."
     )?;
     writeln!(
         md,
@@ -629,7 +632,7 @@ pub fn write_report(out: &Path) -> Result<()> {
     )?;
 
     writeln!(md, "## Does the full-state network adapt faster?\n")?;
-    writeln!(md, "Measure: the training episode on the aged cell from which the testing return stays within 10 % of its final value with no violation (1 mV, 0.1 K) at every later evaluation; a seed whose final policy violates a limit has no value.\n")?;
+    writeln!(md, "Measure: the training episode on the aged cell from which the testing return stays within 10 % of its final value with no violation (1 mV, 0.1 K) at every later evaluation; a seed whose final policy violates a limit or does not charge has no value (n/a).\n")?;
     let settle: Vec<Vec<f64>> = aged
         .iter()
         .map(|rs| {
@@ -719,6 +722,7 @@ mod tests {
             .map(|(k, (&t, &v))| EpisodeRow {
                 episode: (k + 1) * 10,
                 test_return: t,
+                charge_time_s: if t > -24.0 { 60.0 * -t * 10.0 } else { f64::NAN },
                 max_voltage_violation_v: v,
                 max_temp_violation_k: 0.0,
                 ..Default::default()
@@ -734,8 +738,10 @@ mod tests {
         // A violation late on moves it after the violation.
         let r = rows(&[-24.0, -3.0, -3.0, -3.0], &[0.0, 0.0, 0.002, 0.0]);
         assert_eq!(episodes_to_settle(&r, 0.1), 40.0);
-        // A final policy that violates a limit has not adapted.
+        // A final policy that violates a limit has not adapted, nor one that stays idle.
         let r = rows(&[-3.0, -3.0], &[0.0, 0.01]);
+        assert!(episodes_to_settle(&r, 0.1).is_nan());
+        let r = rows(&[-3.0, -24.0, -24.0], &[0.0; 3]);
         assert!(episodes_to_settle(&r, 0.1).is_nan());
     }
 

@@ -46,7 +46,9 @@ pub struct EpisodeRow {
     pub max_voltage_violation_v: f64,
     /// Largest temperature excess over the evaluation set, K.
     pub max_temp_violation_k: f64,
-    /// Largest plating violation (volts below the limit) over the evaluation set, V.
+    /// Largest plating violation (volts below the limit) over the evaluation set, V
+    /// (NaN when read from a metrics.csv written before the column existed).
+    #[serde(default = "nan")]
     pub max_plating_violation_v: f64,
     /// Validation charge time, s (NaN when the target was not reached).
     pub charge_time_s: f64,
@@ -62,6 +64,10 @@ pub struct EpisodeRow {
     pub dq_da_mean: f64,
     /// Wall-clock time since the start, s.
     pub wall_s: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// The outcome of one noise-free evaluation.

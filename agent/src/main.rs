@@ -153,6 +153,10 @@ enum Command {
         /// Ambient temperature, K (default: the plant's, 298.15).
         #[arg(long)]
         ambient_k: Option<f64>,
+        /// Also write the trajectory (evaluation.json) and its plot beside the governor's
+        /// (evaluation.png) into this directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Run a baseline over the same protocol from the validation start.
     Baseline {
@@ -243,6 +247,7 @@ async fn run(command: Command) -> Result<()> {
             v0,
             t0_k,
             ambient_k,
+            out,
         } => {
             let cfg = flags.config_or(checkpoint.parent().map(|d| d.join("config.toml")))?;
             if let Some(k) = ambient_k {
@@ -269,6 +274,24 @@ async fn run(command: Command) -> Result<()> {
                 &start,
             )
             .await?;
+            if let Some(dir) = out {
+                std::fs::create_dir_all(&dir)?;
+                train::write_json(&dir.join("evaluation.json"), &ev)?;
+                plots::validation_png(
+                    &dir.join("evaluation.png"),
+                    &format!(
+                        "{} from {:.2} K, ambient {:.2} K",
+                        checkpoint.display(),
+                        start.temp_k,
+                        ambient_k.unwrap_or(battery_sim::plant::config::DEFAULT_AMBIENT_K)
+                    ),
+                    &[
+                        ("DDPG policy", &ev.trajectory),
+                        (&governor.name, &governor.trajectory),
+                    ],
+                    experiment::default_limits(),
+                )?;
+            }
             println!(
                 "{}",
                 serde_json::json!({

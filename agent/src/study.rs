@@ -395,9 +395,10 @@ pub fn write_report(out: &Path) -> Result<()> {
 
     let mut md =
         String::from("# The paper's study: full vs reduced state, and adaptation to ageing\n\n");
-    let commit = timing
-        .as_ref()
-        .map_or_else(|| "unknown (no timing.json)".to_string(), |t| t.commit.clone());
+    let commit = timing.as_ref().map_or_else(
+        || "unknown (no timing.json)".to_string(),
+        |t| t.commit.clone(),
+    );
     writeln!(
         md,
         "Made by `bash scripts/study.sh` (see the README) from commit `{commit}`."
@@ -722,7 +723,11 @@ mod tests {
             .map(|(k, (&t, &v))| EpisodeRow {
                 episode: (k + 1) * 10,
                 test_return: t,
-                charge_time_s: if t > -24.0 { 60.0 * -t * 10.0 } else { f64::NAN },
+                charge_time_s: if t > -24.0 {
+                    60.0 * -t * 10.0
+                } else {
+                    f64::NAN
+                },
                 max_voltage_violation_v: v,
                 max_temp_violation_k: 0.0,
                 ..Default::default()

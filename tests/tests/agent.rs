@@ -268,3 +268,62 @@ fn baselines_run_over_the_protocol() {
         "governor {g} s, cccv {c} s"
     );
 }
+
+/// Full state on the aged cell from a fresh checkpoint: the collapse to no current that the
+/// paper's DDPG showed (return -24, the step cap, at 16 of 20 evaluations for seed 0 with
+/// one critic; see docs/study/report.md) must not come back. With clipped double Q the same
+/// run sits at the cap for 2 of 20 evaluations and ends charging.
+#[test]
+fn full_state_adaptation_to_the_aged_cell_does_not_collapse() {
+    let server = Server::start(&[]);
+    let dir = scratch_dir("collapse");
+    let (fresh, aged) = (dir.join("fresh"), dir.join("aged"));
+    let run = |extra: &[&str], out: &std::path::Path| {
+        let mut args = vec![
+            "train",
+            "--endpoint",
+            server.endpoint.as_str(),
+            "--obs",
+            "full",
+        ];
+        args.extend_from_slice(extra);
+        args.extend(["--seed", "0", "--out", out.to_str().unwrap()]);
+        agent(&args);
+    };
+    run(&["--episodes", "1000"], &fresh);
+    run(
+        &[
+            "--cell",
+            "aged",
+            "--episodes",
+            "200",
+            "--init-from",
+            fresh.to_str().unwrap(),
+        ],
+        &aged,
+    );
+    let mut r = csv::Reader::from_path(aged.join("metrics.csv")).unwrap();
+    let headers = r.headers().unwrap().clone();
+    let col = |name: &str| headers.iter().position(|h| h == name).unwrap();
+    let (episode, test_return) = (col("episode"), col("test_return"));
+    let evaluations: Vec<f64> = r
+        .records()
+        .map(|rec| rec.unwrap())
+        .filter(|rec| rec[episode].parse::<usize>().unwrap() % 10 == 0)
+        .map(|rec| rec[test_return].parse().unwrap())
+        .collect();
+    assert_eq!(evaluations.len(), 20);
+    // The step cap costs 240 steps x -0.1; an idle policy's test return is -24.
+    let idle = evaluations.iter().filter(|&&t| t <= -23.9).count();
+    assert!(
+        idle <= 5,
+        "idle at {idle} of 20 evaluations: {evaluations:?}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(aged.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["charge_time_s"].as_f64().is_some(),
+        "the adapted policy does not charge: {summary}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

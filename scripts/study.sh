@@ -9,12 +9,7 @@ bash scripts/setup.sh
 cargo build --release -p battery-sim -p ddpg-agent
 export OPENBLAS_NUM_THREADS=1   # one BLAS thread per learner: more only contend
 out=${1:-runs/study}
-mkdir -p "$out"
-target/release/battery-sim serve --addr 127.0.0.1:0 > "$out/server.addr" 2> "$out/server.log" &
-server=$!
-trap 'kill $server 2>/dev/null || true' EXIT
-for _ in $(seq 100); do grep -q "listening on" "$out/server.addr" 2>/dev/null && break; sleep 0.1; done
-endpoint="http://$(sed -n 's/^listening on //p' "$out/server.addr")"
+source scripts/serve-loopback.sh "$out"
 target/release/ddpg-agent experiment --endpoint "$endpoint" --seeds "${SEEDS:-5}" --jobs "${JOBS:-2}" --out "$out"
 mkdir -p docs/study
 cp "$out"/report.md "$out"/*.png "$out"/timing.json "$out"/config.toml docs/study/

@@ -257,34 +257,23 @@ impl PackEnv {
     }
 }
 
-/// Initial conditions drawn as in the authors' training: OCV ~ U(3.5, 3.7) V, T0 ~ U(298, 305) K.
-pub fn authors_random_initial() -> pb::InitialConditions {
+/// Initial conditions drawn as in the authors' training: OCV ~ U(3.5, 3.7) V and, with
+/// `temp_k` (the authors': U(298, 305) K), the start temperature; without it each cell
+/// starts at its ambient.
+pub fn random_ocv_initial(temp_k: Option<(f64, f64)>) -> pb::InitialConditions {
     pb::InitialConditions {
         kind: Some(pb::initial_conditions::Kind::Random(pb::RandomInitial {
             start: Some(pb::random_initial::Start::OcvV(pb::Range {
                 min: 3.5,
                 max: 3.7,
             })),
-            temp_k: Some(pb::Range {
-                min: 298.0,
-                max: 305.0,
-            }),
+            temp_k: temp_k.map(|(min, max)| pb::Range { min, max }),
         })),
     }
 }
 
-/// Training over a range of ambients: OCV ~ U(3.5, 3.7) V, each cell starting at its ambient.
-pub fn random_ocv_at_ambient() -> pb::InitialConditions {
-    pb::InitialConditions {
-        kind: Some(pb::initial_conditions::Kind::Random(pb::RandomInitial {
-            start: Some(pb::random_initial::Start::OcvV(pb::Range {
-                min: 3.5,
-                max: 3.7,
-            })),
-            temp_k: None,
-        })),
-    }
-}
+/// The authors' start temperatures, K.
+pub const AUTHORS_T0_K: (f64, f64) = (298.0, 305.0);
 
 /// Fixed initial conditions, one `(ocv_v, temp_k)` per cell.
 pub fn fixed_initial(cells: &[(f64, f64)]) -> pb::InitialConditions {

@@ -294,8 +294,11 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let client = env::connect(&paths.endpoint).await?;
     // Over an ambient range each cell starts at its ambient; otherwise at the authors' T0.
     let (initial, ambient) = match cfg.ambient_k_range {
-        Some(range) => (env::random_ocv_at_ambient(), Ambient::Random(range)),
-        None => (env::authors_random_initial(), Ambient::Default),
+        Some(range) => (env::random_ocv_initial(None), Ambient::Random(range)),
+        None => (
+            env::random_ocv_initial(Some(env::AUTHORS_T0_K)),
+            Ambient::Default,
+        ),
     };
     let train_req = pack_request(
         cfg,

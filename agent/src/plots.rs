@@ -194,12 +194,11 @@ pub fn learning_curves_png(
         let pad = (hi - lo) * 0.05;
         // Keep the axis inside the quantity's range too (no negative violations).
         let (lo, hi) = ((lo - pad).max(range.0), (hi + pad).min(range.1));
-        let pad = 0.0;
         let mut chart = ChartBuilder::on(area)
             .margin(8)
             .x_label_area_size(if k == 4 { 40 } else { 20 })
             .y_label_area_size(70)
-            .build_cartesian_2d(1.0..episodes as f64, (lo - pad)..(hi + pad))?;
+            .build_cartesian_2d(1.0..episodes as f64, lo..hi)?;
         let mut mesh = chart.configure_mesh();
         mesh.y_desc(name)
             .label_style(("sans-serif", 14))

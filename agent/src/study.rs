@@ -250,6 +250,24 @@ pub fn episodes_to_settle(rows: &[EpisodeRow], band: f64) -> f64 {
     rows[first_settled].episode as f64
 }
 
+/// One table row: a statistic over seeds for each variant, beside the paper's values.
+fn table_row(
+    md: &mut String,
+    name: &str,
+    values: [Vec<f64>; 2],
+    digits: usize,
+    paper: (&str, &str),
+) {
+    let _ = writeln!(
+        md,
+        "| {name} | {} | {} | {} | {} |",
+        pm(&values[0], digits),
+        pm(&values[1], digits),
+        paper.0,
+        paper.1
+    );
+}
+
 fn view(c: &[(String, Vec<Vec<EpisodeRow>>)]) -> Vec<(&str, Vec<Vec<EpisodeRow>>)> {
     c.iter().map(|(l, r)| (l.as_str(), r.clone())).collect()
 }
@@ -426,19 +444,10 @@ pub fn write_report(out: &Path) -> Result<()> {
         "| | reduced state (SOC, T) | full state (61) | paper, reduced | paper, full |"
     )?;
     writeln!(md, "|---|---|---|---|---|")?;
-    let col = |runs: &[Run], f: &dyn Fn(&Run) -> f64, d: usize| {
-        pm(&runs.iter().map(f).collect::<Vec<_>>(), d)
-    };
     let row =
         |md: &mut String, name: &str, f: &dyn Fn(&Run) -> f64, d: usize, paper: (&str, &str)| {
-            let _ = writeln!(
-                md,
-                "| {name} | {} | {} | {} | {} |",
-                col(&fresh[0], f, d),
-                col(&fresh[1], f, d),
-                paper.0,
-                paper.1
-            );
+            let values = [0, 1].map(|k| fresh[k].iter().map(f).collect());
+            table_row(md, name, values, d, paper);
         };
     row(
         &mut md,
@@ -507,48 +516,33 @@ pub fn write_report(out: &Path) -> Result<()> {
         "| | reduced state | full state | paper, reduced | paper, full |"
     )?;
     writeln!(md, "|---|---|---|---|---|")?;
-    let ev = |k: usize, f: &dyn Fn(&Value) -> f64, d: usize| {
-        pm(&before[k].iter().map(f).collect::<Vec<_>>(), d)
-    };
     let first_return = |v: &Value| {
         v["returns"]
             .get(0)
             .and_then(Value::as_f64)
             .unwrap_or(f64::NAN)
     };
-    writeln!(
-        md,
-        "| fresh policy on the aged cell: return | {} | {} | -81.78 | -82.16 |",
-        ev(0, &first_return, 1),
-        ev(1, &first_return, 1)
-    )?;
     let mv = |v: &Value| num(v, "max_voltage_violation_v") * 1e3;
     let tk = |v: &Value| num(v, "max_temp_violation_k");
-    writeln!(
-        md,
-        "| fresh policy: largest V excess, mV | {} | {} | > 0 | > 0 |",
-        ev(0, &mv, 1),
-        ev(1, &mv, 1)
-    )?;
-    writeln!(
-        md,
-        "| fresh policy: largest T excess, K | {} | {} | > 0 | > 0 |",
-        ev(0, &tk, 1),
-        ev(1, &tk, 1)
-    )?;
+    for (name, f, paper) in [
+        (
+            "fresh policy on the aged cell: return",
+            &first_return as &dyn Fn(&Value) -> f64,
+            ("-81.78", "-82.16"),
+        ),
+        ("fresh policy: largest V excess, mV", &mv, ("> 0", "> 0")),
+        ("fresh policy: largest T excess, K", &tk, ("> 0", "> 0")),
+    ] {
+        let values = [0, 1].map(|k| before[k].iter().map(f).collect());
+        table_row(&mut md, name, values, 1, paper);
+    }
     let arow = |md: &mut String,
                 name: &str,
                 f: &dyn Fn(usize, usize) -> f64,
                 d: usize,
                 paper: (&str, &str)| {
-        let cells: Vec<String> = (0..2)
-            .map(|k| pm(&(0..n).map(|s| f(k, s)).collect::<Vec<_>>(), d))
-            .collect();
-        let _ = writeln!(
-            md,
-            "| {name} | {} | {} | {} | {} |",
-            cells[0], cells[1], paper.0, paper.1
-        );
+        let values = [0, 1].map(|k| (0..n).map(|s| f(k, s)).collect());
+        table_row(md, name, values, d, paper);
     };
     arow(
         &mut md,

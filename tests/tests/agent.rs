@@ -15,12 +15,16 @@ fn scratch_dir(name: &str) -> PathBuf {
     dir
 }
 
-fn agent(args: &[&str]) -> String {
-    let out = Command::new(binary("ddpg-agent"))
+fn run_agent(args: &[&str]) -> std::process::Output {
+    Command::new(binary("ddpg-agent"))
         .args(args)
         .env("OPENBLAS_NUM_THREADS", "1")
         .output()
-        .expect("run ddpg-agent");
+        .expect("run ddpg-agent")
+}
+
+fn agent(args: &[&str]) -> String {
+    let out = run_agent(args);
     assert!(
         out.status.success(),
         "ddpg-agent {args:?} failed:\n{}",
@@ -112,11 +116,7 @@ fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
 
 /// Runs ddpg-agent expecting it to fail; returns its stderr.
 fn agent_fails(args: &[&str]) -> String {
-    let out = Command::new(binary("ddpg-agent"))
-        .args(args)
-        .env("OPENBLAS_NUM_THREADS", "1")
-        .output()
-        .expect("run ddpg-agent");
+    let out = run_agent(args);
     assert!(!out.status.success(), "ddpg-agent {args:?} should fail");
     String::from_utf8_lossy(&out.stderr).into_owned()
 }

@@ -37,6 +37,19 @@ async fn new_pack(
         .pack_id
 }
 
+/// Opens the telemetry stream of a pack.
+async fn watch(
+    c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
+    pack_id: &str,
+) -> tonic::Streaming<pb::PackTelemetry> {
+    c.watch_pack(pb::WatchPackRequest {
+        pack_id: pack_id.to_string(),
+    })
+    .await
+    .unwrap()
+    .into_inner()
+}
+
 /// The same request stepped in-process: what the server must answer, bit for bit.
 fn in_process(req: &pb::CreatePackRequest) -> Pack {
     let reg = registry::Registry::new(registry::Limits::default());
@@ -86,13 +99,7 @@ async fn every_rpc_works() {
     assert!((created.observations[4] - 3.6).abs() < 1e-9 && created.observations[5] == 300.15);
 
     let id = info.pack_id.clone();
-    let mut watch = c
-        .watch_pack(pb::WatchPackRequest {
-            pack_id: id.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let mut watch = watch(&mut c, &id).await;
     let r = c
         .step(step(&id, vec![60.0, 30.0]))
         .await
@@ -524,13 +531,7 @@ async fn sigterm_ends_open_streams_and_the_process_exits_cleanly() {
     let mut server = Server::start(&[]);
     let mut c = server.client().await;
     let id = new_pack(&mut c, create(1)).await;
-    let mut watch = c
-        .watch_pack(pb::WatchPackRequest {
-            pack_id: id.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let mut watch = watch(&mut c, &id).await;
     let (tx, rx) = tokio::sync::mpsc::channel(1);
     let mut responses = c
         .step_stream(ReceiverStream::new(rx))
@@ -651,13 +652,7 @@ async fn plating_and_ambient_settings_round_trip_and_reach_the_telemetry() {
     }
 
     let id = info.pack_id.clone();
-    let mut watch = c
-        .watch_pack(pb::WatchPackRequest {
-            pack_id: id.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let mut watch = watch(&mut c, &id).await;
     let currents = vec![info.max_current_a, info.max_current_a, 10.0, 0.0];
     let r = c
         .step(step(&id, currents.clone()))

@@ -29,6 +29,12 @@ pub struct LearnerConfig {
     /// an idle cell's value on the aged cell (Q > 0 with every reward <= 0) and the policy
     /// collapses to no current; see docs/study/report.md.
     pub twin_critics: bool,
+    /// The actor's output before tanh is held within +-this by a quadratic penalty on the
+    /// excess. Without it the policy gradient keeps pushing a saturated output outwards
+    /// (Adam rescales the vanishing gradient, tanh' ~ 0), the pre-tanh output drifts to
+    /// -12 to -17 on the aged cell, and no later gradient can bring it back; at 3,
+    /// tanh' = 0.01 and the action still spans 99.5 % of its range. Unset: no penalty.
+    pub pre_tanh_bound: Option<f64>,
 }
 
 impl Default for LearnerConfig {
@@ -41,6 +47,7 @@ impl Default for LearnerConfig {
             critic_lr: 1e-3,
             tau: 1e-3,
             twin_critics: true,
+            pre_tanh_bound: Some(3.0),
         }
     }
 }
@@ -170,10 +177,11 @@ impl Learner {
             critic_loss += (c2.q(&obs, &actions) - &target).square().mean(Kind::Float);
         }
         self.critic_opt.backward_step(&critic_loss);
-        let actor_loss = -self
-            .critic
-            .q(&obs, &self.actor.forward(&obs))
-            .mean(Kind::Float);
+        let pre = self.actor.pre_tanh(&obs);
+        let mut actor_loss = -self.critic.q(&obs, &pre.tanh()).mean(Kind::Float);
+        if let Some(bound) = self.config.pre_tanh_bound {
+            actor_loss += (pre.abs() - bound).relu().square().mean(Kind::Float);
+        }
         self.actor_opt.backward_step(&actor_loss);
         self.soft_update();
         Losses {
@@ -358,6 +366,42 @@ mod tests {
             let err = (got - expected).abs().max().double_value(&[]);
             assert!(err < 1e-6, "shift {shift}: target off by {err}");
         }
+    }
+
+    #[test]
+    fn the_pre_tanh_bound_stops_a_saturated_actor_from_drifting_outwards() {
+        // Reward = 10 a on terminal steps: the critic learns Q = 10 a and pushes the actor
+        // to a = 1 for ever. Without the bound Adam keeps moving the saturated output
+        // outwards; with it the output settles where the pull of the vanishing Q gradient
+        // (10 tanh'(z) ~ 0.1 at z = 3) meets the penalty's 2 (z - 3), i.e. near 3.05.
+        let drift = |bound: Option<f64>| {
+            tch::manual_seed(6);
+            let config = LearnerConfig {
+                actor_lr: 1e-2,
+                critic_lr: 1e-2,
+                pre_tanh_bound: bound,
+                ..LearnerConfig::default()
+            };
+            let mut l = Learner::new(config, 2).unwrap();
+            let actions: Vec<f32> = (0..64).map(|i| i as f32 / 31.5 - 1.0).collect();
+            let b = Batch {
+                rewards: actions.iter().map(|a| 10.0 * a).collect(),
+                actions,
+                ..batch(64, true)
+            };
+            for _ in 0..3000 {
+                l.update(&b);
+            }
+            let obs = Tensor::of_slice(&b.obs[..2]).view([1, 2]);
+            tch::no_grad(|| l.actor.pre_tanh(&obs).double_value(&[0, 0]))
+        };
+        let free = drift(None);
+        let bounded = drift(Some(3.0));
+        assert!(free > 6.0, "unbounded pre-tanh output {free}");
+        assert!(
+            (2.5..3.3).contains(&bounded),
+            "bounded pre-tanh output {bounded}"
+        );
     }
 
     #[test]

@@ -70,6 +70,15 @@ impl EvalStart {
         }
     }
 
+    /// From SOC 0.3 at `ambient_k`, the cell at its ambient (as after a long rest).
+    pub fn at_ambient(ambient_k: f64) -> Self {
+        Self {
+            begin: Begin::Soc(0.3),
+            temp_k: ambient_k,
+            ambient: Ambient::Fixed(ambient_k),
+        }
+    }
+
     fn initial(&self) -> pb::InitialConditions {
         let start = match self.begin {
             Begin::OcvV(v) => pb::cell_initial::Start::OcvV(v),

@@ -6,6 +6,7 @@ mod ddpg;
 mod env;
 mod experiment;
 mod plots;
+mod scenarios;
 mod study;
 mod train;
 
@@ -189,6 +190,13 @@ enum Command {
         /// Trials (a fresh run and its adaptation) run at once, each with its own connection.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
+        /// Scenarios of the limits that bind to add, each a reduced-state run per seed on
+        /// the fresh cell with its own report section; they run after the paper's trials.
+        #[arg(long, value_enum, value_delimiter = ',')]
+        scenarios: Vec<scenarios::Scenario>,
+        /// Seeds per scenario (default: --seeds).
+        #[arg(long)]
+        scenario_seeds: Option<u64>,
         /// Study directory.
         #[arg(long)]
         out: PathBuf,
@@ -256,15 +264,16 @@ async fn run(command: Command) -> Result<()> {
                     "--ambient-k must lie in [200, 400] K, got {k}"
                 );
             }
-            let start = experiment::EvalStart {
-                begin: match (v0, ambient_k) {
-                    (Some(v), _) => experiment::Begin::OcvV(v),
-                    (None, Some(_)) => experiment::Begin::Soc(0.3),
-                    (None, None) => experiment::Begin::OcvV(cfg.validation_ocv_v),
-                },
-                temp_k: t0_k.or(ambient_k).unwrap_or(cfg.validation_temp_k),
-                ambient: ambient_k.map_or(train::Ambient::Default, train::Ambient::Fixed),
-            };
+            let mut start = ambient_k.map_or_else(
+                || experiment::EvalStart::validation(&cfg),
+                experiment::EvalStart::at_ambient,
+            );
+            if let Some(v) = v0 {
+                start.begin = experiment::Begin::OcvV(v);
+            }
+            if let Some(t) = t0_k {
+                start.temp_k = t;
+            }
             let ev =
                 experiment::eval_checkpoint(&cfg, &flags.endpoint, &checkpoint, &start).await?;
             let governor = experiment::baseline(
@@ -331,6 +340,8 @@ async fn run(command: Command) -> Result<()> {
             seeds,
             aged_episodes,
             jobs,
+            scenarios,
+            scenario_seeds,
             out,
         } => {
             let base = flags.config()?;
@@ -340,6 +351,8 @@ async fn run(command: Command) -> Result<()> {
                 base,
                 seeds,
                 jobs,
+                scenarios,
+                scenario_seeds: scenario_seeds.unwrap_or(seeds),
             };
             let endpoint = flags.endpoint.clone();
             // The trials run on threads of their own, each with its own runtime.

@@ -7,6 +7,7 @@ use crate::config::{CellPreset, TrainConfig};
 use crate::env::ObsMode;
 use crate::experiment::{eval_checkpoint, train_and_report, EvalStart};
 use crate::plots::{self, mean_ci};
+use crate::scenarios::{self, Scenario};
 use crate::train::{write_json, EpisodeRow, RunPaths};
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
@@ -30,6 +31,28 @@ pub struct StudyPlan {
     pub aged_episodes: usize,
     /// Trials run at once.
     pub jobs: usize,
+    /// Scenarios of the limits that bind, run after the paper's trials.
+    pub scenarios: Vec<Scenario>,
+    /// Seeds per scenario.
+    pub scenario_seeds: u64,
+}
+
+/// One unit of work in the study's queue.
+#[derive(Debug, Clone, Copy)]
+enum Trial {
+    /// A fresh run, its policy on the aged cell, and its adaptation.
+    Paper(ObsMode, u64),
+    /// One scenario run.
+    Scenario(Scenario, u64),
+}
+
+impl Trial {
+    fn name(self) -> String {
+        match self {
+            Trial::Paper(obs, seed) => run_name(obs, seed),
+            Trial::Scenario(s, seed) => s.run_name(seed),
+        }
+    }
 }
 
 fn run_name(obs: ObsMode, seed: u64) -> String {
@@ -44,14 +67,13 @@ fn aged_name(obs: ObsMode, seed: u64) -> String {
 const FRESH_ON_AGED: &str = "fresh_policy_on_aged.json";
 
 /// One trial: train on the fresh cell, evaluate that policy on the aged cell, train on.
-async fn trial(
+async fn paper_trial(
     plan: &StudyPlan,
     endpoint: &str,
     out: &Path,
     obs: ObsMode,
     seed: u64,
-) -> Result<f64> {
-    let started = Instant::now();
+) -> Result<()> {
     let cfg = TrainConfig {
         obs,
         seed,
@@ -59,13 +81,7 @@ async fn trial(
         ..plan.base.clone()
     };
     let dir = out.join(run_name(obs, seed));
-    let paths = |out: PathBuf, init_from| RunPaths {
-        endpoint: endpoint.to_string(),
-        out,
-        init_from,
-        resume: false,
-        progress_bar: plan.jobs == 1,
-    };
+    let paths = |out: PathBuf, init_from| run_paths(plan, endpoint, out, init_from);
     train_and_report(&cfg, &paths(dir.clone(), None)).await?;
     let aged_cfg = TrainConfig {
         cell: CellPreset::Aged,
@@ -81,6 +97,34 @@ async fn trial(
     .await?;
     write_json(&dir.join(FRESH_ON_AGED), &before)?;
     train_and_report(&aged_cfg, &paths(out.join(aged_name(obs, seed)), Some(dir))).await?;
+    Ok(())
+}
+
+fn run_paths(
+    plan: &StudyPlan,
+    endpoint: &str,
+    out: PathBuf,
+    init_from: Option<PathBuf>,
+) -> RunPaths {
+    RunPaths {
+        endpoint: endpoint.to_string(),
+        out,
+        init_from,
+        resume: false,
+        progress_bar: plan.jobs == 1,
+    }
+}
+
+/// Runs one trial; returns its wall time, s.
+async fn run_trial(plan: &StudyPlan, endpoint: &str, out: &Path, trial: Trial) -> Result<f64> {
+    let started = Instant::now();
+    match trial {
+        Trial::Paper(obs, seed) => paper_trial(plan, endpoint, out, obs, seed).await?,
+        Trial::Scenario(scenario, seed) => {
+            let paths = run_paths(plan, endpoint, out.join(scenario.run_name(seed)), None);
+            scenarios::trial(scenario, &plan.base, &paths, seed).await?
+        }
+    }
     Ok(started.elapsed().as_secs_f64())
 }
 
@@ -91,11 +135,16 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
     std::fs::write(out.join("config.toml"), toml::to_string_pretty(&plan.base)?)?;
     // The code that runs is the code checked out now, whatever is committed meanwhile.
     let commit = git_commit();
-    let trials: Vec<(ObsMode, u64)> = (0..plan.seeds)
-        .flat_map(|s| VARIANTS.map(|v| (v, s)))
+    let mut trials: Vec<Trial> = (0..plan.seeds)
+        .flat_map(|s| VARIANTS.map(|v| Trial::Paper(v, s)))
         .collect();
+    let paper_trials = trials.len();
+    for &scenario in &plan.scenarios {
+        trials.extend((0..plan.scenario_seeds).map(|s| Trial::Scenario(scenario, s)));
+    }
     let next = AtomicUsize::new(0);
     let walls = Mutex::new(Vec::new());
+    let paper_done_s = Mutex::new(0.0f64);
     let started = Instant::now();
     std::thread::scope(|scope| -> Result<()> {
         let workers: Vec<_> = (0..plan.jobs.max(1))
@@ -106,20 +155,25 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
                         .build()?;
                     loop {
                         let k = next.fetch_add(1, Ordering::SeqCst);
-                        let Some(&(obs, seed)) = trials.get(k) else {
+                        let Some(&trial) = trials.get(k) else {
                             return Ok(());
                         };
                         let wall = runtime
-                            .block_on(trial(plan, endpoint, out, obs, seed))
-                            .with_context(|| format!("trial {}", run_name(obs, seed)))?;
+                            .block_on(run_trial(plan, endpoint, out, trial))
+                            .with_context(|| format!("trial {}", trial.name()))?;
+                        let since_start_s = started.elapsed().as_secs_f64();
                         eprintln!(
-                            "[{}/{}] {} and its adaptation done in {wall:.0} s ({:.0} s since the start)",
+                            "[{}/{}] {} done in {wall:.0} s ({since_start_s:.0} s since the start)",
                             k + 1,
                             trials.len(),
-                            run_name(obs, seed),
-                            started.elapsed().as_secs_f64()
+                            trial.name(),
                         );
-                        walls.lock().unwrap().push((run_name(obs, seed), wall));
+                        let mut walls = walls.lock().unwrap();
+                        walls.push((trial.name(), wall));
+                        if matches!(trial, Trial::Paper(..)) {
+                            let done = &mut *paper_done_s.lock().unwrap();
+                            *done = done.max(since_start_s);
+                        }
                     }
                 })
             })
@@ -134,6 +188,7 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
     let timing = Timing {
         commit,
         total_s: started.elapsed().as_secs_f64(),
+        paper_s: (paper_trials > 0).then(|| paper_done_s.into_inner().unwrap()),
         jobs: plan.jobs,
         trials: walls,
     };
@@ -148,6 +203,9 @@ pub struct Timing {
     pub commit: String,
     /// The whole study, s.
     pub total_s: f64,
+    /// Until the paper's trials had all finished (the scenarios run after them), s.
+    #[serde(default)]
+    pub paper_s: Option<f64>,
     /// Trials run at once.
     pub jobs: usize,
     /// Each trial (fresh run, its evaluation on the aged cell, its adaptation), s.
@@ -155,7 +213,7 @@ pub struct Timing {
 }
 
 /// A number from a JSON file; `null` (how NaN is written) reads back as NaN.
-fn num(v: &Value, key: &str) -> f64 {
+pub(crate) fn num(v: &Value, key: &str) -> f64 {
     v.get(key).and_then(Value::as_f64).unwrap_or(f64::NAN)
 }
 
@@ -166,7 +224,7 @@ fn read_json(path: &Path) -> Result<Value> {
 }
 
 /// A validation trajectory (rows `t_s, current_a, voltage_v, temp_k, soc`) from JSON.
-fn trajectory(v: &Value) -> Vec<[f64; 5]> {
+pub(crate) fn trajectory(v: &Value) -> Vec<[f64; 5]> {
     v.get("trajectory")
         .and_then(Value::as_array)
         .map(|rows| {
@@ -181,15 +239,20 @@ fn trajectory(v: &Value) -> Vec<[f64; 5]> {
 }
 
 /// What one run directory holds.
-struct Run {
-    rows: Vec<EpisodeRow>,
-    summary: Value,
-    validation: Value,
-    governor: Value,
+pub(crate) struct Run {
+    /// metrics.csv.
+    pub rows: Vec<EpisodeRow>,
+    /// summary.json.
+    pub summary: Value,
+    /// validation.json: the policy's validation charge.
+    pub validation: Value,
+    /// The governor's entry of baselines.json.
+    pub governor: Value,
 }
 
 impl Run {
-    fn read(dir: &Path) -> Result<Self> {
+    /// Reads `dir`, failing by name on anything missing.
+    pub fn read(dir: &Path) -> Result<Self> {
         if !dir.is_dir() {
             bail!(
                 "missing run directory {}: the study is incomplete",
@@ -228,8 +291,9 @@ impl Run {
 }
 
 /// Violations at or below these count as none: 1 mV and 0.1 K, the sensors' resolution.
-const NO_VOLTAGE_VIOLATION_V: f64 = 1e-3;
-const NO_TEMP_VIOLATION_K: f64 = 0.1;
+pub(crate) const NO_VOLTAGE_VIOLATION_V: f64 = 1e-3;
+/// See [`NO_VOLTAGE_VIOLATION_V`].
+pub(crate) const NO_TEMP_VIOLATION_K: f64 = 0.1;
 
 /// Episodes until the testing return stays within `band` (relative) of its final value with
 /// no violation from then on; NaN when the final policy violates a limit or does not charge
@@ -667,12 +731,16 @@ pub fn write_report(out: &Path) -> Result<()> {
     };
     writeln!(md, "{verdict}\n")?;
 
+    scenarios::write_sections(&mut md, out)?;
     writeln!(md, "## Cost\n")?;
     if let Some(t) = &timing {
-        writeln!(md, "{} trials at a time on this machine, one `battery-sim serve` for all: {:.1} min in all.\n", t.jobs, t.total_s / 60.0)?;
+        let paper = t.paper_s.filter(|&p| p < t.total_s).map_or(String::new(), |p| {
+            format!(" ({:.1} min until the paper's trials had finished; the scenarios ran after them)", p / 60.0)
+        });
+        writeln!(md, "{} trials at a time on this machine, one `battery-sim serve` for all: {:.1} min in all{paper}.\n", t.jobs, t.total_s / 60.0)?;
         writeln!(
             md,
-            "| trial (fresh run, its evaluation on the aged cell, its adaptation) | wall, s |"
+            "| trial (a paper trial is a fresh run, its evaluation on the aged cell and its adaptation) | wall, s |"
         )?;
         writeln!(md, "|---|---|")?;
         for (name, w) in &t.trials {

@@ -211,11 +211,20 @@ fn a_small_study_writes_every_figure_and_table() {
         "4",
         "--jobs",
         "2",
+        "--scenarios",
+        "plating,ambient",
+        "--scenario-seeds",
+        "1",
         "--out",
         out,
     ]);
     for file in [
         "report.md",
+        "plating_curves.png",
+        "plating_validation.png",
+        "ambient_curves.png",
+        "ambient_validation.png",
+        "ambient-reduced-seed0/ambient_evals.json",
         "fresh_curves.png",
         "aged_curves.png",
         "validation_fresh.png",
@@ -232,6 +241,10 @@ fn a_small_study_writes_every_figure_and_table() {
         "| charge time aged / fresh |",
         "## Does the full-state network adapt faster?",
         "| full-seed1 |",
+        "### plating",
+        "### ambient",
+        "| seed | 10 °C | 25 °C | 35 °C | 40 °C | all on target |",
+        "| plating-reduced-seed0 |",
     ] {
         assert!(
             report.contains(section),

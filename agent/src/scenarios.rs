@@ -1,0 +1,287 @@
+//! The limits issue's scenarios inside the study: plating as a constraint, and one policy
+//! for every ambient. Each is a reduced-state run on the fresh cell per seed; its section
+//! of the report is drawn from the run directories alone, like the rest of the study.
+
+use crate::config::TrainConfig;
+use crate::env::ObsMode;
+use crate::experiment::{baseline, eval_checkpoint, train_and_report, BaselineKind, EvalStart};
+use crate::plots;
+use crate::study::{num, trajectory, Run, NO_TEMP_VIOLATION_K, NO_VOLTAGE_VIOLATION_V};
+use crate::train::{write_json, RunPaths};
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// A scenario of the study besides the paper's own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Scenario {
+    /// The plating overpotential kept at or above 0 V (penalty -100 per V below).
+    Plating,
+    /// Plating as above, and every episode at an ambient drawn from 10-40 °C.
+    Ambient,
+}
+
+/// The ambients the ambient scenario's policies are evaluated at, K (10, 25, 35, 40 °C).
+const EVAL_AMBIENTS_K: [f64; 4] = [283.15, 298.15, 308.15, 313.15];
+
+/// A scenario's policy is on target within this factor of the governor, with no violation.
+const TARGET_RATIO: f64 = 1.10;
+
+/// The file in a scenario run's directory with its evaluations at each ambient.
+const AMBIENT_EVALS: &str = "ambient_evals.json";
+
+/// One evaluation of a scenario policy at one ambient, beside the governor's.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct AmbientEval {
+    /// Ambient and initial temperature, K (the cell starts at SOC 0.3).
+    pub ambient_k: f64,
+    /// Policy's charge time, s (NaN: did not reach the target).
+    pub charge_time_s: f64,
+    /// Governor's charge time from the same start, s.
+    pub governor_charge_time_s: f64,
+    /// Largest voltage excess, V.
+    pub max_voltage_violation_v: f64,
+    /// Largest temperature excess, K.
+    pub max_temp_violation_k: f64,
+    /// Largest plating violation, V.
+    pub max_plating_violation_v: f64,
+}
+
+impl Scenario {
+    /// Every scenario, in report order.
+    pub const ALL: [Scenario; 2] = [Scenario::Plating, Scenario::Ambient];
+
+    /// The name used in run directories and figures.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Plating => "plating",
+            Scenario::Ambient => "ambient",
+        }
+    }
+
+    /// The run directory of `seed` within the study directory.
+    pub fn run_name(self, seed: u64) -> String {
+        format!("{}-reduced-seed{seed}", self.name())
+    }
+
+    /// The study's base settings with this scenario's limits and ambients.
+    pub fn config(self, base: &TrainConfig, seed: u64) -> TrainConfig {
+        TrainConfig {
+            obs: ObsMode::Reduced,
+            seed,
+            plating_limit_v: Some(0.0),
+            ambient_k_range: match self {
+                Scenario::Plating => None,
+                Scenario::Ambient => Some([EVAL_AMBIENTS_K[0], EVAL_AMBIENTS_K[3]]),
+            },
+            ..base.clone()
+        }
+    }
+
+    fn ambients_k(self) -> &'static [f64] {
+        match self {
+            Scenario::Plating => &[],
+            Scenario::Ambient => &EVAL_AMBIENTS_K,
+        }
+    }
+
+    fn describe(self) -> &'static str {
+        match self {
+            Scenario::Plating => "the plating overpotential must stay at or above 0 V (reward -100 per V below it), besides 4.2 V and 47 °C; from the validation start at the plant's ambient (25 °C)",
+            Scenario::Ambient => "plating as above, and each training episode at an ambient drawn from 10-40 °C, where the cell starts; the policy observes the ambient. Evaluated from SOC 0.3 at 10, 25, 35 and 40 °C",
+        }
+    }
+}
+
+/// Trains one scenario run, then evaluates its policy at the scenario's ambients.
+pub async fn trial(
+    scenario: Scenario,
+    base: &TrainConfig,
+    paths: &RunPaths,
+    seed: u64,
+) -> Result<()> {
+    let cfg = scenario.config(base, seed);
+    train_and_report(&cfg, paths).await?;
+    let mut evals = Vec::new();
+    for &ambient_k in scenario.ambients_k() {
+        let start = EvalStart::at_ambient(ambient_k);
+        let ev =
+            eval_checkpoint(&cfg, &paths.endpoint, &paths.out.join("actor.ot"), &start).await?;
+        let governor = baseline(&cfg, &paths.endpoint, BaselineKind::Governor, &start).await?;
+        evals.push(AmbientEval {
+            ambient_k,
+            charge_time_s: ev.charge_time_s,
+            governor_charge_time_s: governor.charge_time_s,
+            max_voltage_violation_v: ev.max_voltage_violation_v,
+            max_temp_violation_k: ev.max_temp_violation_k,
+            max_plating_violation_v: ev.max_plating_violation_v,
+        });
+    }
+    if !evals.is_empty() {
+        write_json(&paths.out.join(AMBIENT_EVALS), &evals)?;
+    }
+    Ok(())
+}
+
+/// The seeds of `scenario` with a run directory under `out` (none: no section).
+pub fn seeds_present(out: &Path, scenario: Scenario) -> Result<Vec<u64>> {
+    let prefix = format!("{}-reduced-seed", scenario.name());
+    let mut seeds: Vec<u64> = std::fs::read_dir(out)
+        .with_context(|| format!("cannot read {}", out.display()))?
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter_map(|n| n.strip_prefix(&prefix)?.parse().ok())
+        .collect();
+    seeds.sort_unstable();
+    Ok(seeds)
+}
+
+fn within_limits(v: f64, t: f64, plating: f64) -> bool {
+    v <= NO_VOLTAGE_VIOLATION_V && t <= NO_TEMP_VIOLATION_K && plating <= NO_VOLTAGE_VIOLATION_V
+}
+
+/// A scenario run's evaluations at each ambient (none for the plating scenario).
+fn ambient_evals(dir: &Path) -> Result<Vec<Value>> {
+    match std::fs::read_to_string(dir.join(AMBIENT_EVALS)) {
+        Ok(text) => Ok(serde_json::from_str::<Vec<Value>>(&text)
+            .with_context(|| format!("bad JSON in {}", dir.join(AMBIENT_EVALS).display()))?),
+        Err(_) => Ok(Vec::new()),
+    }
+}
+
+/// Appends one section per scenario present under `out` to the report, with its figures.
+pub fn write_sections(md: &mut String, out: &Path) -> Result<()> {
+    let present: Vec<(Scenario, Vec<u64>)> = Scenario::ALL
+        .iter()
+        .map(|&s| Ok((s, seeds_present(out, s)?)))
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .filter(|(_, seeds)| !seeds.is_empty())
+        .collect();
+    if present.is_empty() {
+        return Ok(());
+    }
+    writeln!(md, "## Scenarios of the limits that bind\n")?;
+    writeln!(md, "Reduced state (SOC, T; and the ambient where it varies), fresh cell, the same budget and settings as above. Target: no violation (1 mV, 0.1 K, 1 mV of plating) and a charge within {TARGET_RATIO:.2}x the governor under the same limits.\n")?;
+    for (scenario, seeds) in present {
+        let dirs: Vec<_> = seeds
+            .iter()
+            .map(|&s| out.join(scenario.run_name(s)))
+            .collect();
+        let runs: Vec<Run> = dirs.iter().map(|d| Run::read(d)).collect::<Result<_>>()?;
+        let ambients: Vec<Vec<Value>> = dirs
+            .iter()
+            .map(|d| ambient_evals(d))
+            .collect::<Result<_>>()?;
+        let name = scenario.name();
+        writeln!(md, "### {name}\n\n{}.\n", scenario.describe())?;
+        plots::learning_curves_png(
+            &out.join(format!("{name}_curves.png")),
+            &format!(
+                "Scenario {name}: mean and 95 % band over {} seeds",
+                seeds.len()
+            ),
+            &[(
+                "reduced state",
+                runs.iter().map(|r| r.rows.clone()).collect(),
+            )],
+        )?;
+        plots::validation_png(
+            &out.join(format!("{name}_validation.png")),
+            &format!("Scenario {name}: validation charge, seed {}", seeds[0]),
+            &[
+                ("DDPG policy", &trajectory(&runs[0].validation)),
+                ("governor (model-based)", &trajectory(&runs[0].governor)),
+            ],
+            crate::experiment::default_limits(),
+        )?;
+        writeln!(md, "![{name} learning curves]({name}_curves.png)\n")?;
+        writeln!(md, "![{name} validation]({name}_validation.png)\n")?;
+        writeln!(md, "| seed | policy, min | governor, min | ratio | V excess, mV | T excess, K | plating below 0 V, mV | on target |")?;
+        writeln!(md, "|---|---|---|---|---|---|---|---|")?;
+        let mut met = 0;
+        for (seed, run) in seeds.iter().zip(&runs) {
+            let v = &run.validation;
+            let (t, g) = (num(v, "charge_time_s"), num(&run.governor, "charge_time_s"));
+            let (dv, dt, dp) = (
+                num(v, "max_voltage_violation_v"),
+                num(v, "max_temp_violation_k"),
+                num(v, "max_plating_violation_v"),
+            );
+            let ok = t <= TARGET_RATIO * g && within_limits(dv, dt, dp);
+            met += ok as usize;
+            writeln!(
+                md,
+                "| {seed} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
+                t / 60.0,
+                g / 60.0,
+                t / g,
+                dv * 1e3,
+                dt,
+                dp * 1e3,
+                if ok { "yes" } else { "**no**" }
+            )?;
+        }
+        writeln!(md, "\n{met} of {} seeds on target.\n", seeds.len())?;
+        if ambients.iter().any(|a| !a.is_empty()) {
+            ambient_table(md, &seeds, &ambients)?;
+        }
+    }
+    Ok(())
+}
+
+/// Policy / governor charge-time ratios per seed and ambient, violations named.
+fn ambient_table(md: &mut String, seeds: &[u64], evals: &[Vec<Value>]) -> Result<()> {
+    let header: Vec<String> = EVAL_AMBIENTS_K
+        .iter()
+        .map(|k| format!("{:.0} °C", k - 273.15))
+        .collect();
+    writeln!(
+        md,
+        "Policy / governor charge time from SOC 0.3 at each ambient (the cell starts at it):\n"
+    )?;
+    writeln!(md, "| seed | {} | all on target |", header.join(" | "))?;
+    writeln!(md, "|---|{}---|", "---|".repeat(header.len()))?;
+    let mut met = 0;
+    for (seed, run) in seeds.iter().zip(evals) {
+        let mut all_ok = run.len() == EVAL_AMBIENTS_K.len();
+        let cells: Vec<String> = run
+            .iter()
+            .map(|e| {
+                let ratio = num(e, "charge_time_s") / num(e, "governor_charge_time_s");
+                let (dv, dt, dp) = (
+                    num(e, "max_voltage_violation_v"),
+                    num(e, "max_temp_violation_k"),
+                    num(e, "max_plating_violation_v"),
+                );
+                let mut cell = format!("{ratio:.2}");
+                if dv > NO_VOLTAGE_VIOLATION_V {
+                    let _ = write!(cell, ", V +{:.1} mV", dv * 1e3);
+                }
+                if dt > NO_TEMP_VIOLATION_K {
+                    let _ = write!(cell, ", T +{dt:.2} K");
+                }
+                if dp > NO_VOLTAGE_VIOLATION_V {
+                    let _ = write!(cell, ", plating -{:.1} mV", dp * 1e3);
+                }
+                all_ok &= ratio <= TARGET_RATIO && within_limits(dv, dt, dp);
+                cell
+            })
+            .collect();
+        met += all_ok as usize;
+        writeln!(
+            md,
+            "| {seed} | {} | {} |",
+            cells.join(" | "),
+            if all_ok { "yes" } else { "**no**" }
+        )?;
+    }
+    writeln!(
+        md,
+        "\n{met} of {} seeds on target at every ambient.\n",
+        seeds.len()
+    )?;
+    Ok(())
+}

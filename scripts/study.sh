@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The paper's study at full scale (issue 9): reduced and full state, 5 seeds each, 3000
 # episodes on the fresh cell and 1500 on the aged one from each fresh checkpoint, two
-# trials at a time against one plant server on loopback. Runs go to runs/study/; the
+# trials at a time against one plant server on loopback; then the limits scenarios
+# (plating, ambient) with SCENARIO_SEEDS seeds (default 3). Runs go to runs/study/; the
 # report, its figures and the timing are copied to docs/study/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -10,7 +11,8 @@ cargo build --release -p battery-sim -p ddpg-agent
 export OPENBLAS_NUM_THREADS=1   # one BLAS thread per learner: more only contend
 out=${1:-runs/study}
 source scripts/serve-loopback.sh "$out"
-target/release/ddpg-agent experiment --endpoint "$endpoint" --seeds "${SEEDS:-5}" --jobs "${JOBS:-2}" --out "$out"
+target/release/ddpg-agent experiment --endpoint "$endpoint" --seeds "${SEEDS:-5}" --jobs "${JOBS:-2}" \
+  --scenarios plating,ambient --scenario-seeds "${SCENARIO_SEEDS:-3}" --out "$out"
 mkdir -p docs/study
 cp "$out"/report.md "$out"/*.png "$out"/timing.json "$out"/config.toml docs/study/
 echo "report: docs/study/report.md"

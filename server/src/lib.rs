@@ -3,5 +3,6 @@
 
 pub mod model;
 pub mod plant;
+pub mod quote;
 pub mod service;
 pub mod simulate;

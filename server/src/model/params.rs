@@ -35,6 +35,26 @@ pub enum ParamError {
     UnknownSet(String),
 }
 
+/// A TOML error by line and column, with the start of that line: toml's own message
+/// quotes the whole line, which for a one-line file is the whole file.
+fn syntax_error(text: &str, e: &toml::de::Error) -> ParamError {
+    // The parser's message names the field and what was expected; it quotes input only
+    // in a few cases (a bad string value), so it gets a wider cut than a plain quote.
+    let message = crate::quote::cut(e.message(), 480);
+    let Some(span) = e.span() else {
+        return ParamError::Syntax(message);
+    };
+    let before = &text[..span.start.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |k| k + 1);
+    let column = before[line_start..].chars().count() + 1;
+    let line_text = text[line_start..].lines().next().unwrap_or("");
+    ParamError::Syntax(format!(
+        "line {line}, column {column}: {message} (line {line} reads `{}`)",
+        crate::quote::quote(line_text)
+    ))
+}
+
 fn invalid(field: &str, reason: impl Into<String>) -> ParamError {
     ParamError::Invalid {
         field: field.to_string(),
@@ -226,7 +246,7 @@ impl ParameterSet {
     pub fn builtin(name: &str) -> Result<Self, ParamError> {
         match name {
             "nmc-pouch" => Self::from_toml(NMC_POUCH_TOML),
-            other => Err(ParamError::UnknownSet(other.to_string())),
+            other => Err(ParamError::UnknownSet(crate::quote::quote(other))),
         }
     }
 
@@ -237,7 +257,7 @@ impl ParameterSet {
 
     /// Parses and validates a parameter set from TOML text.
     pub fn from_toml(text: &str) -> Result<Self, ParamError> {
-        let file: FileSet = toml::from_str(text).map_err(|e| ParamError::Syntax(e.to_string()))?;
+        let file: FileSet = toml::from_str(text).map_err(|e| syntax_error(text, &e))?;
         let set = Self {
             name: file.name,
             description: file.description,
@@ -525,6 +545,28 @@ mod tests {
             .unwrap()
             .reference_code_defects;
         assert!(d.cathode_uses_anode_diffusivity && d.ohmic_drop_as_plus_r_el_i);
+    }
+
+    #[test]
+    fn a_syntax_error_in_a_huge_file_is_short_and_keeps_line_column_and_field() {
+        // 8 MiB: a comment line of 8 MiB, then an unknown field on the line after.
+        let text = format!(
+            "# {}\n{}",
+            "x".repeat(8 << 20),
+            NMC_POUCH_TOML.replace("mass_kg", "mass_g")
+        );
+        let err = ParameterSet::from_toml(&text).unwrap_err().to_string();
+        assert!(err.len() < 1024, "{} bytes", err.len());
+        assert!(err.contains("mass_g") && err.contains("column"), "{err}");
+        let line = 2 + NMC_POUCH_TOML
+            .lines()
+            .position(|l| l.contains("mass_kg"))
+            .unwrap();
+        assert!(err.contains(&format!("line {line},")), "{err}");
+        // One huge line with a bad value: the message quotes at most 120 characters of it.
+        let text = format!("name = \"{}\" oops", "y".repeat(8 << 20));
+        let err = ParameterSet::from_toml(&text).unwrap_err().to_string();
+        assert!(err.len() < 1024 && err.contains("line 1, column"), "{err}");
     }
 
     #[test]

@@ -1,60 +1,97 @@
-"""Train TD3 (Stable-Baselines3) on the vectorised environment; optional dependency.
+"""Train TD3 (Stable-Baselines3) on 16 cells of one pack, then charge from the paper's
+validation start (3.6 V, 27 °C) without noise.
 
     pip install "./client-py[examples]"
-    battery-sim serve &   python client-py/examples/train_td3.py --timesteps 100000
+    battery-sim serve &   python client-py/examples/train_td3.py
 
-The observation is scaled as the authors' code does, and the action space is normalised
-to [-1, 1] (as SB3 recommends) and mapped back onto the pack's current range.
+The settings follow what learns in the Rust agent: the authors' observation scaling
+(`battery_sim.sb3.PackVecEnv`), actions in [-1, 1] mapped onto the pack's current range,
+the paper's network sizes (actor 20-20, critic 100-75), gamma 0.99, Gaussian exploration
+N(0, 0.1), and one gradient step per transition collected. With the defaults it ends
+within 1.2x of the model-based governor (20.0 min from this start at 60 s steps:
+`ddpg-agent baseline governor`); see the README for what was measured.
 """
 
 import argparse
+import time
 
-import gymnasium as gym
 import numpy as np
 
-from battery_sim import ChargingEnv
+from battery_sim.sb3 import PackVecEnv
 
 
-class Scaled(gym.Wrapper):
-    """[SOC - 0.5, (T - 308) / 22] observations and [-1, 1] actions."""
-
-    def __init__(self, env):
-        super().__init__(env)
-        self.lo, self.hi = float(env.action_space.low[0]), float(env.action_space.high[0])
-        self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(2,), dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-
-    def _obs(self, obs):
-        return np.array([obs[0] - 0.5, (obs[1] - 308.0) / 22.0], dtype=np.float32)
-
-    def reset(self, **kw):
-        obs, info = self.env.reset(**kw)
-        return self._obs(obs), info
-
-    def step(self, action):
-        current = self.lo + (float(np.clip(action[0], -1, 1)) + 1) * 0.5 * (self.hi - self.lo)
-        obs, r, term, trunc, info = self.env.step(np.array([current], dtype=np.float32))
-        return self._obs(obs), r, term, trunc, info
+def charge_once(model, address: str) -> dict:
+    """One noise-free episode from 3.6 V, 27 °C; returns its outcome."""
+    env = PackVecEnv(1, address, ocv_v=3.6, temp_k=300.15)
+    obs = env.reset()
+    total, steps = 0.0, 0
+    while True:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, reward, done, info = env.step(action)
+        total, steps = total + float(reward[0]), steps + 1
+        if done[0]:
+            break
+    env.close()
+    last = info[0]
+    return {
+        "return": total,
+        "steps": steps,
+        "reached_target": not last.get("TimeLimit.truncated", False) and "fault" not in last,
+        "time_min": last["episode_time_s"] / 60.0,
+        "fault": last.get("fault"),
+    }
 
 
 def main():
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--address", default="127.0.0.1:50051")
-    ap.add_argument("--timesteps", type=int, default=100_000)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--address", default="127.0.0.1:50051", help="plant server host:port")
+    ap.add_argument("--timesteps", type=int, default=48_000, help="transitions to collect (all cells together)")
+    ap.add_argument("--cells", type=int, default=16, help="cells of the pack, each its own episode")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--target-noise", type=float, default=0.05, help="TD3 target policy smoothing std")
+    ap.add_argument("--policy-delay", type=int, default=1, help="critic updates per actor update")
     args = ap.parse_args()
-    env = Scaled(ChargingEnv(args.address))
-    model = TD3("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)), verbose=1, seed=0)
-    model.learn(total_timesteps=args.timesteps)
-    obs, _ = env.reset(seed=0)
-    total, done = 0.0, False
-    while not done:
-        action, _ = model.predict(obs, deterministic=True)
-        obs, r, term, trunc, info = env.step(action)
-        total, done = total + r, term or trunc
-    print(f"deterministic episode: return {total:.2f}, charged in {info['episode_time_s'] / 60:.1f} min")
+
+    import torch
+
+    torch.set_num_threads(1)  # tiny networks: more threads only contend with the server
+    env = PackVecEnv(args.cells, args.address, seed=args.seed)
+    model = TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        buffer_size=100_000,
+        learning_starts=1_000,
+        batch_size=64,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=-1,  # one gradient step per transition collected, as in the paper
+        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
+        # TD3's target smoothing averages Q over +-0.2 of the action range (10 % of the
+        # current) around the policy; next to the 4.2 V edge, where penalties are steep,
+        # that makes the critic pessimistic and the charge slow. Keep it narrow.
+        target_policy_noise=args.target_noise,
+        target_noise_clip=2.5 * args.target_noise,
+        policy_delay=args.policy_delay,
+        policy_kwargs={"net_arch": {"pi": [20, 20], "qf": [100, 75]}},
+        seed=args.seed,
+        verbose=0,
+    )
+    started = time.monotonic()
+    model.learn(total_timesteps=args.timesteps, progress_bar=False, log_interval=None)
+    wall_s = time.monotonic() - started
+    env.close()
+    out = charge_once(model, args.address)
+    if out["reached_target"]:
+        print(f"validation charge: reached SOC 0.8 in {out['time_min']:.1f} min, return {out['return']:.2f} "
+              f"(trained {args.timesteps} transitions in {wall_s:.0f} s)")
+    else:
+        why = f"fault: {out['fault']}" if out["fault"] else f"hit the step cap after {out['steps']} steps"
+        print(f"validation charge: did NOT reach the SOC target ({why}), return {out['return']:.2f} "
+              f"(trained {args.timesteps} transitions in {wall_s:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,143 @@
+"""A Stable-Baselines3 `VecEnv` over one pack: N cells stepped in one request.
+
+    pip install "./client-py[examples]"      # stable-baselines3 (and torch)
+
+SB3's own vectorisation runs one process per environment; here the N environments are the
+cells of one server-side pack, stepped in lock-step over one stream, so a step of N cells
+costs one round trip. Observations are scaled as the authors' code (and the Rust agent)
+does, `[SOC - 0.5, (T - 308) / 22]` for `reduced`, with `(V - 3.5) / 1.2` inserted for
+`outputs` and an observed ambient scaled like T; actions are in [-1, 1], as SB3 recommends,
+and mapped onto the pack's current range. `full` observations are passed on unscaled.
+Finished cells reset on the server (auto-reset); their last observation is in
+`infos[i]["terminal_observation"]`, and `infos[i]["TimeLimit.truncated"]` says whether the
+episode hit the step cap rather than the SOC target.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from battery_sim.client import PlantClient
+from battery_sim.envs import AUTHORS_OCV_V, AUTHORS_TEMP_K, _pack_options
+
+# The authors' observation scaling: x -> (x - offset) / scale, per physical quantity.
+_SOC = (0.5, 1.0)
+_VOLTAGE_V = (3.5, 1.2)
+_TEMP_K = (308.0, 22.0)
+_SCALING = {"reduced": [_SOC, _TEMP_K], "outputs": [_SOC, _VOLTAGE_V, _TEMP_K]}
+
+
+class PackVecEnv(VecEnv):
+    """`num_envs` cells of one pack as an SB3 vectorised environment."""
+
+    def __init__(
+        self,
+        num_envs: int,
+        address: str = "127.0.0.1:50051",
+        observation: str = "reduced",
+        control_step_s: float = 60.0,
+        random_ocv_v: tuple = AUTHORS_OCV_V,
+        random_temp_k: tuple = AUTHORS_TEMP_K,
+        seed: int = 0,
+        **pack_options: Any,
+    ):
+        self._client = PlantClient(address)
+        self._pack_opts = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
+        self._pack_opts["auto_reset"] = True
+        self._seed = seed
+        self._cells = num_envs
+        self._open()
+        info = self._pack.info
+        if observation == "full":
+            self._offset = np.zeros(info.observation_size)
+            self._scale = np.ones(info.observation_size)
+        else:
+            pairs = list(_SCALING[observation]) + ([_TEMP_K] if info.observe_ambient else [])
+            self._offset = np.array([p[0] for p in pairs])
+            self._scale = np.array([p[1] for p in pairs])
+        self._limits_a = (info.min_current_a, info.max_current_a)
+        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(info.observation_size,), dtype=np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.render_mode = None  # SB3 asks the environments for it; cells do not render
+        super().__init__(num_envs, observation_space, action_space)
+        self._actions: Optional[np.ndarray] = None
+
+    def _open(self) -> None:
+        self._pack = self._client.create_pack(self._cells, **{**self._pack_opts, "seed": self._seed})
+        self._stream = self._pack.stream()
+
+    def _scaled(self, obs: np.ndarray) -> np.ndarray:
+        return ((obs - self._offset) / self._scale).astype(np.float32)
+
+    def current_a(self, actions: np.ndarray) -> np.ndarray:
+        """The charging current, A, for actions in [-1, 1] (clipped to it)."""
+        lo, hi = self._limits_a
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs), -1.0, 1.0)
+        return lo + (a + 1.0) * 0.5 * (hi - lo)
+
+    @property
+    def pack(self):
+        """The server-side pack behind this environment."""
+        return self._pack
+
+    def reset(self) -> np.ndarray:
+        # SB3 calls seed() before reset() to ask for a new draw; the pack is re-created
+        # with that seed so the same seed gives the same initial conditions.
+        seeds = [s for s in self._seeds if s is not None]
+        if seeds:
+            self._seed = seeds[0]
+            self._stream.close()
+            self._pack.delete()
+            self._open()
+            obs = self._pack.initial_observations
+        else:
+            obs, _ = self._pack.reset()
+        self._reset_seeds()
+        return self._scaled(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        r = self._stream.send(self.current_a(self._actions))
+        infos = [{name: values[i] for name, values in r.measurements.items()} for i in range(self.num_envs)]
+        dones = np.logical_or(r.terminated, r.truncated)
+        for k, cell in enumerate(r.reset_cells):
+            infos[cell]["terminal_observation"] = self._scaled(r.final_observations[k])
+            infos[cell]["TimeLimit.truncated"] = bool(r.truncated[cell] and not r.terminated[cell])
+        for cell, reason in dict(r.faults).items():
+            infos[cell]["fault"] = reason
+        return self._scaled(r.observations), np.asarray(r.rewards, dtype=np.float32), dones, infos
+
+    def close(self) -> None:
+        try:
+            self._stream.close()
+            self._pack.delete()
+        except Exception:  # the server may be gone already
+            pass
+        self._client.close()
+
+    # SB3 asks these of the environments behind a VecEnv; the cells have no attributes or
+    # methods of their own, and no wrappers.
+    def get_attr(self, attr_name: str, indices=None) -> list:
+        return [getattr(self, attr_name)] * len(self._indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
+        return [getattr(self, method_name)(*args, **kwargs)] * len(self._indices(indices))
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list:
+        return [False] * len(self._indices(indices))
+
+    def _indices(self, indices) -> Sequence[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)

@@ -27,9 +27,6 @@ pub enum Scenario {
 /// The ambients the ambient scenario's policies are evaluated at, K (10, 25, 35, 40 °C).
 const EVAL_AMBIENTS_K: [f64; 4] = [283.15, 298.15, 308.15, 313.15];
 
-/// A scenario's policy is on target within this factor of the governor, with no violation.
-const TARGET_RATIO: f64 = 1.10;
-
 /// The file in a scenario run's directory with its evaluations at each ambient.
 const AMBIENT_EVALS: &str = "ambient_evals.json";
 
@@ -64,7 +61,11 @@ impl Scenario {
 
     /// The run directory of `seed` within the study directory.
     pub fn run_name(self, seed: u64) -> String {
-        format!("{}-reduced-seed{seed}", self.name())
+        format!("{}{seed}", self.run_prefix())
+    }
+
+    fn run_prefix(self) -> String {
+        format!("{}-reduced-seed", self.name())
     }
 
     /// The study's base settings with this scenario's limits and ambients.
@@ -78,6 +79,15 @@ impl Scenario {
                 Scenario::Ambient => Some([EVAL_AMBIENTS_K[0], EVAL_AMBIENTS_K[3]]),
             },
             ..base.clone()
+        }
+    }
+
+    /// A policy is on target within this factor of the governor, with no violation (the
+    /// limits issue's targets).
+    fn target_ratio(self) -> f64 {
+        match self {
+            Scenario::Plating => 1.10,
+            Scenario::Ambient => 1.15,
         }
     }
 
@@ -127,15 +137,8 @@ pub async fn trial(
 }
 
 /// The seeds of `scenario` with a run directory under `out` (none: no section).
-pub fn seeds_present(out: &Path, scenario: Scenario) -> Result<Vec<u64>> {
-    let prefix = format!("{}-reduced-seed", scenario.name());
-    let mut seeds: Vec<u64> = std::fs::read_dir(out)
-        .with_context(|| format!("cannot read {}", out.display()))?
-        .filter_map(|e| e.ok()?.file_name().into_string().ok())
-        .filter_map(|n| n.strip_prefix(&prefix)?.parse().ok())
-        .collect();
-    seeds.sort_unstable();
-    Ok(seeds)
+fn seeds_present(out: &Path, scenario: Scenario) -> Result<Vec<u64>> {
+    crate::study::seeds_named(out, &scenario.run_prefix())
 }
 
 fn within_limits(v: f64, t: f64, plating: f64) -> bool {
@@ -164,7 +167,7 @@ pub fn write_sections(md: &mut String, out: &Path) -> Result<()> {
         return Ok(());
     }
     writeln!(md, "## Scenarios of the limits that bind\n")?;
-    writeln!(md, "Reduced state (SOC, T; and the ambient where it varies), fresh cell, the same budget and settings as above. Target: no violation (1 mV, 0.1 K, 1 mV of plating) and a charge within {TARGET_RATIO:.2}x the governor under the same limits.\n")?;
+    writeln!(md, "Reduced state (SOC, T; and the ambient where it varies), fresh cell, the same budget and settings as above. Target (the limits issue's): no violation (1 mV, 0.1 K, 1 mV of plating) and a charge within 1.10x (plating) or 1.15x (ambient, at every ambient) the governor under the same limits.\n")?;
     for (scenario, seeds) in present {
         let dirs: Vec<_> = seeds
             .iter()
@@ -210,7 +213,7 @@ pub fn write_sections(md: &mut String, out: &Path) -> Result<()> {
                 num(v, "max_temp_violation_k"),
                 num(v, "max_plating_violation_v"),
             );
-            let ok = t <= TARGET_RATIO * g && within_limits(dv, dt, dp);
+            let ok = t <= scenario.target_ratio() * g && within_limits(dv, dt, dp);
             met += ok as usize;
             writeln!(
                 md,
@@ -226,14 +229,19 @@ pub fn write_sections(md: &mut String, out: &Path) -> Result<()> {
         }
         writeln!(md, "\n{met} of {} seeds on target.\n", seeds.len())?;
         if ambients.iter().any(|a| !a.is_empty()) {
-            ambient_table(md, &seeds, &ambients)?;
+            ambient_table(md, scenario.target_ratio(), &seeds, &ambients)?;
         }
     }
     Ok(())
 }
 
 /// Policy / governor charge-time ratios per seed and ambient, violations named.
-fn ambient_table(md: &mut String, seeds: &[u64], evals: &[Vec<Value>]) -> Result<()> {
+fn ambient_table(
+    md: &mut String,
+    target_ratio: f64,
+    seeds: &[u64],
+    evals: &[Vec<Value>],
+) -> Result<()> {
     let header: Vec<String> = EVAL_AMBIENTS_K
         .iter()
         .map(|k| format!("{:.0} °C", k - 273.15))
@@ -266,7 +274,7 @@ fn ambient_table(md: &mut String, seeds: &[u64], evals: &[Vec<Value>]) -> Result
                 if dp > NO_VOLTAGE_VIOLATION_V {
                     let _ = write!(cell, ", plating -{:.1} mV", dp * 1e3);
                 }
-                all_ok &= ratio <= TARGET_RATIO && within_limits(dv, dt, dp);
+                all_ok &= ratio <= target_ratio && within_limits(dv, dt, dp);
                 cell
             })
             .collect();

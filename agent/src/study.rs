@@ -483,7 +483,8 @@ pub fn write_report(out: &Path) -> Result<()> {
     );
     writeln!(
         md,
-        "Made by `bash scripts/study.sh` (see the README) from commit `{commit}`."
+        "Made by `bash scripts/study.sh` (see the README) from commit `{commit}`; this report drawn by `ddpg-agent report` at commit `{}`.",
+        git_commit()
     )?;
     writeln!(
         md,
@@ -758,18 +759,24 @@ pub fn write_report(out: &Path) -> Result<()> {
 /// directory for the same seeds and says which is missing.
 fn seeds_present(out: &Path) -> Result<Vec<u64>> {
     let prefix = format!("{:?}-seed", VARIANTS[0]).to_lowercase();
-    let mut seeds: Vec<u64> = std::fs::read_dir(out)
-        .with_context(|| format!("cannot read {}", out.display()))?
-        .filter_map(|e| e.ok()?.file_name().into_string().ok())
-        .filter_map(|n| n.strip_prefix(&prefix)?.parse().ok())
-        .collect();
-    seeds.sort_unstable();
+    let seeds = seeds_named(out, &prefix)?;
     if seeds.is_empty() {
         bail!(
             "no runs in {}: expected {prefix}0 and the others",
             out.display()
         );
     }
+    Ok(seeds)
+}
+
+/// The seeds N of the directories `{prefix}N` under `out`, in order.
+pub(crate) fn seeds_named(out: &Path, prefix: &str) -> Result<Vec<u64>> {
+    let mut seeds: Vec<u64> = std::fs::read_dir(out)
+        .with_context(|| format!("cannot read {}", out.display()))?
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter_map(|n| n.strip_prefix(prefix)?.parse().ok())
+        .collect();
+    seeds.sort_unstable();
     Ok(seeds)
 }
 

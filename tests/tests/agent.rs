@@ -284,8 +284,9 @@ fn baselines_run_over_the_protocol() {
 
 /// Full state on the aged cell from a fresh checkpoint: the collapse to no current that the
 /// paper's DDPG showed (return -24, the step cap, at 16 of 20 evaluations for seed 0 with
-/// one critic; see docs/study/report.md) must not come back. With clipped double Q the same
-/// run sits at the cap for 2 of 20 evaluations and ends charging.
+/// one critic) must not come back. With clipped double Q the same run sat at the cap for 2
+/// of 20 evaluations and ended charging. The other cause found, the actor's pre-tanh output
+/// drifting past saturation, is caught by the learner's unit test of its bound.
 #[test]
 fn full_state_adaptation_to_the_aged_cell_does_not_collapse() {
     let server = Server::start(&[]);

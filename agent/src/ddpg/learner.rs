@@ -33,8 +33,8 @@ pub struct LearnerConfig {
     /// excess. Without it the policy gradient keeps pushing a saturated output outwards
     /// (Adam rescales the vanishing gradient, tanh' ~ 0), the pre-tanh output drifts to
     /// -12 to -17 on the aged cell, and no later gradient can bring it back; at 3,
-    /// tanh' = 0.01 and the action still spans 99.5 % of its range. Unset: no penalty.
-    pub pre_tanh_bound: Option<f64>,
+    /// tanh' = 0.01 and the action still spans 99.5 % of its range. `inf`: no bound.
+    pub pre_tanh_bound: f64,
 }
 
 impl Default for LearnerConfig {
@@ -47,7 +47,7 @@ impl Default for LearnerConfig {
             critic_lr: 1e-3,
             tau: 1e-3,
             twin_critics: true,
-            pre_tanh_bound: Some(3.0),
+            pre_tanh_bound: 3.0,
         }
     }
 }
@@ -179,7 +179,8 @@ impl Learner {
         self.critic_opt.backward_step(&critic_loss);
         let pre = self.actor.pre_tanh(&obs);
         let mut actor_loss = -self.critic.q(&obs, &pre.tanh()).mean(Kind::Float);
-        if let Some(bound) = self.config.pre_tanh_bound {
+        let bound = self.config.pre_tanh_bound;
+        if bound.is_finite() {
             actor_loss += (pre.abs() - bound).relu().square().mean(Kind::Float);
         }
         self.actor_opt.backward_step(&actor_loss);
@@ -374,7 +375,7 @@ mod tests {
         // to a = 1 for ever. Without the bound Adam keeps moving the saturated output
         // outwards; with it the output settles where the pull of the vanishing Q gradient
         // (10 tanh'(z) ~ 0.1 at z = 3) meets the penalty's 2 (z - 3), i.e. near 3.05.
-        let drift = |bound: Option<f64>| {
+        let drift = |bound: f64| {
             tch::manual_seed(6);
             let config = LearnerConfig {
                 actor_lr: 1e-2,
@@ -395,8 +396,8 @@ mod tests {
             let obs = Tensor::of_slice(&b.obs[..2]).view([1, 2]);
             tch::no_grad(|| l.actor.pre_tanh(&obs).double_value(&[0, 0]))
         };
-        let free = drift(None);
-        let bounded = drift(Some(3.0));
+        let free = drift(f64::INFINITY);
+        let bounded = drift(3.0);
         assert!(free > 6.0, "unbounded pre-tanh output {free}");
         assert!(
             (2.5..3.3).contains(&bounded),

@@ -100,8 +100,8 @@ impl Scenario {
 
     fn describe(self) -> &'static str {
         match self {
-            Scenario::Plating => "the plating overpotential must stay at or above 0 V (reward -100 per V below it), besides 4.2 V and 47 °C; from the validation start at the plant's ambient (25 °C)",
-            Scenario::Ambient => "plating as above, and each training episode at an ambient drawn from 10-40 °C, where the cell starts; the policy observes the ambient. Evaluated from SOC 0.3 at 10, 25, 35 and 40 °C",
+            Scenario::Plating => "The plating overpotential must stay at or above 0 V (reward -100 per V below it), besides 4.2 V and 47 °C; from the validation start at the plant's ambient (25 °C)",
+            Scenario::Ambient => "Plating as above, and each training episode at an ambient drawn from 10-40 °C, where the cell starts; the policy observes the ambient. Evaluated from SOC 0.3 at 10, 25, 35 and 40 °C",
         }
     }
 }

@@ -4,9 +4,11 @@
 //! memory; rayon splits the rows into chunks of [`CHUNK`] cells to amortise scheduling.
 
 use super::ageing::CellConfig;
+use super::coupling::exchange_heat;
 use super::outputs::{Fault, Outputs};
 use super::spmet::{Model, Scratch};
 use rayon::prelude::*;
+use std::ops::Range;
 use std::sync::Arc;
 
 /// Cells per rayon task: small enough to balance 2-64 cores, large enough that a task's
@@ -114,6 +116,28 @@ impl Batch {
                     );
                 },
             );
+    }
+
+    /// Conducts heat between neighbouring cells `cells` over `dt_s` (see
+    /// [`super::coupling::exchange_heat`]) and re-evaluates their outputs at the new
+    /// temperatures and the currents they carry.
+    pub fn exchange_heat(&mut self, cells: Range<usize>, conductance_w_per_k: f64, dt_s: f64) {
+        let model = &*self.model;
+        let n = model.state_len();
+        let mut temps: Vec<f64> = cells.clone().map(|i| self.states[i * n + n - 1]).collect();
+        exchange_heat(
+            &mut temps,
+            conductance_w_per_k,
+            model.heat_capacity_j_per_k(),
+            dt_s,
+        );
+        let mut scratch = model.scratch();
+        for (i, t) in cells.zip(temps) {
+            let state = &mut self.states[i * n..(i + 1) * n];
+            state[n - 1] = t;
+            let current = self.outputs[i].current_a;
+            self.outputs[i] = model.evaluate(state, &self.configs[i], current, &mut scratch);
+        }
     }
 
     /// Latest outputs of every cell.

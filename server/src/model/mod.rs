@@ -7,6 +7,7 @@
 pub mod ageing;
 pub mod batch;
 pub mod correlations;
+pub mod coupling;
 pub mod electrolyte;
 pub mod outputs;
 pub mod params;

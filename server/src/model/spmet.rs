@@ -174,6 +174,11 @@ impl Model {
         self.params.cell.one_c_current_a
     }
 
+    /// Heat capacity of one cell, J/K.
+    pub fn heat_capacity_j_per_k(&self) -> f64 {
+        self.params.cell.mass_kg * self.params.cell.heat_capacity_j_kg_k
+    }
+
     /// Working memory for [`Model::step`].
     pub fn scratch(&self) -> Scratch {
         let full = self.electrolyte.full_len();
@@ -498,7 +503,7 @@ impl Model {
             0.0,
             -(1.0 - t_plus) * i_a / (F * area * p.cathode.thickness_m),
         ];
-        let heat_capacity = p.cell.mass_kg * p.cell.heat_capacity_j_kg_k;
+        let heat_capacity = self.heat_capacity_j_per_k();
         let r_th = p.cell.thermal_resistance_k_w;
         let t_ref = p.cell.reference_temp_k;
         scratch.backup.copy_from_slice(state);

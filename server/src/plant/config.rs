@@ -1,5 +1,6 @@
 //! What a pack is made of: its model, initial conditions, limits, rewards and observations.
 
+use super::string::{SeriesStrings, StringObservation, BMS_VIEW_SIZE};
 use crate::model::{Ageing, Model};
 use std::sync::Arc;
 
@@ -176,6 +177,8 @@ pub struct PackConfig {
     pub auto_reset: bool,
     /// Seed of the pack's random draws.
     pub seed: u64,
+    /// Series strings, one current per string; `None`: independent cells.
+    pub strings: Option<SeriesStrings>,
 }
 
 impl PackConfig {
@@ -205,17 +208,39 @@ impl PackConfig {
             noise: Noise::default(),
             auto_reset: false,
             seed: 0,
+            strings: None,
         }
     }
 
-    /// Length of one cell's observation vector.
-    pub fn observation_size(&self) -> usize {
-        let mode = match self.observation {
+    /// Cells per unit (what one current drives): the string length, or 1.
+    pub fn cells_per_unit(&self) -> usize {
+        self.strings.map_or(1, |s| s.cells_per_string)
+    }
+
+    /// Number of units: strings, or cells.
+    pub fn num_units(&self) -> usize {
+        self.num_cells / self.cells_per_unit()
+    }
+
+    /// Length of one cell's own observation in the pack's mode (without the ambient).
+    pub fn cell_observation_size(&self) -> usize {
+        match self.observation {
             ObservationMode::Full => self.model.state_len(),
             ObservationMode::Reduced => 2,
             ObservationMode::Outputs => 3,
+        }
+    }
+
+    /// Length of one unit's (cell's or string's) observation vector.
+    pub fn observation_size(&self) -> usize {
+        let unit = match self.strings {
+            None => self.cell_observation_size(),
+            Some(s) => match s.observation {
+                StringObservation::Bms => BMS_VIEW_SIZE,
+                StringObservation::EveryCell => s.cells_per_string * self.cell_observation_size(),
+            },
         };
-        mode + usize::from(self.observe_ambient)
+        unit + usize::from(self.observe_ambient)
     }
 
     /// Checks every setting, naming the first that is out of range.
@@ -229,6 +254,9 @@ impl PackConfig {
         };
         if self.num_cells == 0 {
             return Err("num_cells must be at least 1".into());
+        }
+        if let Some(strings) = &self.strings {
+            strings.validate(self.num_cells)?;
         }
         for (name, v) in [
             ("ambient_temp_k", self.ambient_temp_k),

@@ -3,15 +3,18 @@
 use super::config::{
     plating_violation_v, CellStart, InitialSpec, ObservationMode, PackConfig, Start,
 };
+use super::string::{StringObservation, StringView};
 use crate::model::{Ageing, Batch, CellConfig, Outputs};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
+use std::ops::Range;
 
 /// Currents this far outside the limits (relative to the larger bound) are clamped rather
 /// than rejected, so that a policy scaled exactly onto the range survives rounding.
 pub const CURRENT_TOLERANCE: f64 = 1e-9;
 
-/// True measurements of some cells, one entry per cell listed.
+/// True measurements of some cells, one entry per cell listed (in a series pack, every
+/// cell of each string listed).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Measurements {
     /// Terminal voltage, V.
@@ -36,6 +39,8 @@ pub struct Measurements {
     pub episode_time_s: Vec<f64>,
     /// Steps since the episode began.
     pub episode_steps: Vec<u32>,
+    /// Terminal voltage of each string listed, V (series packs only; empty otherwise).
+    pub string_voltage_v: Vec<f64>,
 }
 
 /// What one step of a pack returns.
@@ -45,19 +50,19 @@ pub struct StepResult {
     pub step: u64,
     /// Observations after the step (after any auto-reset), row-major.
     pub observations: Vec<f64>,
-    /// Reward of each cell.
+    /// Reward of each unit (cell, or string).
     pub rewards: Vec<f64>,
     /// SOC target reached, or faulted.
     pub terminated: Vec<bool>,
     /// Step cap reached first.
     pub truncated: Vec<bool>,
-    /// Whether each cell is faulted.
+    /// Whether each unit is faulted (a string when any of its cells is).
     pub faulted: Vec<bool>,
     /// Cells that faulted in this step, with the reason.
     pub faults: Vec<(usize, String)>,
     /// Measurements of the step just taken.
     pub measurements: Measurements,
-    /// Cells that were reset after finishing (auto-reset).
+    /// Units that were reset after finishing (auto-reset).
     pub reset_cells: Vec<usize>,
     /// Their final observations, row-major.
     pub final_observations: Vec<f64>,
@@ -68,7 +73,7 @@ pub struct StepResult {
 #[error("{0}")]
 pub struct InvalidRequest(pub String);
 
-/// A pack of cells run as episodes.
+/// A pack of cells run as episodes: one episode per unit (a cell, or a series string).
 #[derive(Debug)]
 pub struct Pack {
     config: PackConfig,
@@ -86,20 +91,28 @@ impl Pack {
     /// Builds the pack's cells from a validated configuration.
     pub fn new(config: PackConfig) -> Result<Self, InvalidRequest> {
         config.validate().map_err(InvalidRequest)?;
-        let n = config.num_cells;
+        let (units, s) = (config.num_units(), config.cells_per_unit());
         let mut rng = StdRng::seed_from_u64(config.seed);
         let noise_rng = StdRng::seed_from_u64(config.seed ^ 0x9e37_79b9_7f4a_7c15);
         let mut batch = Batch::new(config.model.clone());
-        for i in 0..n {
-            let ageing = cell_ageing(&config, i, &mut rng);
-            let cfg = CellConfig {
-                ageing,
-                ambient_temp_k: draw_ambient(&config, &mut rng),
-            };
-            let (soc, temp_k) = draw_start(&config, &config.initial, i, &cfg, &mut rng)?;
-            batch
-                .push(soc, temp_k, cfg)
-                .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?;
+        for u in 0..units {
+            let ageing: Vec<Ageing> = (u * s..(u + 1) * s)
+                .map(|i| cell_ageing(&config, i, &mut rng))
+                .collect();
+            let ambient_temp_k = draw_ambient(&config, &mut rng);
+            let cfgs: Vec<CellConfig> = ageing
+                .into_iter()
+                .map(|ageing| CellConfig {
+                    ageing,
+                    ambient_temp_k,
+                })
+                .collect();
+            let starts = draw_starts(&config, &config.initial, u, &cfgs, &mut rng)?;
+            for (k, (cfg, (soc, temp_k))) in cfgs.into_iter().zip(starts).enumerate() {
+                batch
+                    .push(soc, temp_k, cfg)
+                    .map_err(|e| InvalidRequest(format!("cell {}: {e}", u * s + k)))?;
+            }
         }
         let state_len = config.model.state_len();
         Ok(Self {
@@ -108,9 +121,9 @@ impl Pack {
             rng,
             noise_rng,
             steps: 0,
-            episode_steps: vec![0; n],
-            finished: vec![(false, false); n],
-            was_faulted: vec![false; n],
+            episode_steps: vec![0; units],
+            finished: vec![(false, false); units],
+            was_faulted: vec![false; units],
             physical: vec![0.0; state_len],
         })
     }
@@ -118,6 +131,11 @@ impl Pack {
     /// The configuration.
     pub fn config(&self) -> &PackConfig {
         &self.config
+    }
+
+    /// The cells: their states, configurations and latest outputs.
+    pub fn batch(&self) -> &Batch {
+        &self.batch
     }
 
     /// Number of cells.
@@ -130,122 +148,175 @@ impl Pack {
         self.batch.is_empty()
     }
 
+    /// Number of units: strings of a series pack, else cells.
+    pub fn num_units(&self) -> usize {
+        self.config.num_units()
+    }
+
+    /// The cells of unit `u`.
+    pub fn cells_of(&self, u: usize) -> Range<usize> {
+        let s = self.config.cells_per_unit();
+        u * s..(u + 1) * s
+    }
+
     /// Steps taken so far.
     pub fn steps(&self) -> u64 {
         self.steps
     }
 
-    /// Observations of `cells`, row-major.
-    pub fn observations(&mut self, cells: &[usize]) -> Vec<f64> {
-        let mut out = Vec::with_capacity(cells.len() * self.config.observation_size());
-        for &i in cells {
-            self.observe(i, &mut out);
+    /// Observations of `units`, row-major.
+    pub fn observations(&mut self, units: &[usize]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(units.len() * self.config.observation_size());
+        for &u in units {
+            self.observe(u, &mut out);
         }
         out
     }
 
-    fn observe(&mut self, i: usize, out: &mut Vec<f64>) {
+    fn observe(&mut self, u: usize, out: &mut Vec<f64>) {
+        let cells = self.cells_of(u);
+        match self.config.strings.map(|s| s.observation) {
+            Some(StringObservation::Bms) => {
+                let v = StringView::of(&self.batch.outputs()[cells.clone()]);
+                let nz = self.config.noise;
+                let rng = &mut self.noise_rng;
+                out.push(noisy(v.min_soc, nz.soc_std, rng));
+                out.push(noisy(v.mean_soc, nz.soc_std, rng));
+                out.push(noisy(v.max_voltage_v, nz.voltage_std_v, rng));
+                out.push(noisy(v.max_temp_k, nz.temp_std_k, rng));
+            }
+            None | Some(StringObservation::EveryCell) => {
+                for i in cells.clone() {
+                    self.observe_cell(i, out);
+                }
+            }
+        }
+        if self.config.observe_ambient {
+            let ambient_k = self.batch.configs()[cells.start].ambient_temp_k;
+            out.push(noisy(
+                ambient_k,
+                self.config.noise.temp_std_k,
+                &mut self.noise_rng,
+            ));
+        }
+    }
+
+    fn observe_cell(&mut self, i: usize, out: &mut Vec<f64>) {
         let o = self.batch.outputs()[i];
         let nz = self.config.noise;
-        let noisy = |v: f64, std: f64, rng: &mut StdRng| {
-            if std > 0.0 {
-                v + Normal::new(0.0, std).map_or(0.0, |d| d.sample(rng))
-            } else {
-                v
-            }
-        };
+        let rng = &mut self.noise_rng;
         match self.config.observation {
             ObservationMode::Reduced => {
-                out.push(noisy(o.soc, nz.soc_std, &mut self.noise_rng));
-                out.push(noisy(o.temp_k, nz.temp_std_k, &mut self.noise_rng));
+                out.push(noisy(o.soc, nz.soc_std, rng));
+                out.push(noisy(o.temp_k, nz.temp_std_k, rng));
             }
             ObservationMode::Outputs => {
-                out.push(noisy(o.soc, nz.soc_std, &mut self.noise_rng));
-                out.push(noisy(o.voltage_v, nz.voltage_std_v, &mut self.noise_rng));
-                out.push(noisy(o.temp_k, nz.temp_std_k, &mut self.noise_rng));
+                out.push(noisy(o.soc, nz.soc_std, rng));
+                out.push(noisy(o.voltage_v, nz.voltage_std_v, rng));
+                out.push(noisy(o.temp_k, nz.temp_std_k, rng));
             }
             ObservationMode::Full => {
                 self.config
                     .model
                     .physical_state(self.batch.state(i), &mut self.physical);
                 let t = self.physical.len() - 1;
-                self.physical[t] = noisy(self.physical[t], nz.temp_std_k, &mut self.noise_rng);
+                self.physical[t] = noisy(self.physical[t], nz.temp_std_k, rng);
                 out.extend_from_slice(&self.physical);
             }
         }
-        if self.config.observe_ambient {
-            let ambient_k = self.batch.configs()[i].ambient_temp_k;
-            out.push(noisy(ambient_k, nz.temp_std_k, &mut self.noise_rng));
-        }
     }
 
-    /// Measurements of `cells`.
-    pub fn measurements(&self, cells: &[usize]) -> Measurements {
+    /// Measurements of the cells of `units` (and, in a series pack, each string's terminal
+    /// voltage).
+    pub fn measurements(&self, units: &[usize]) -> Measurements {
         let mut m = Measurements::default();
         let dt = self.config.control_step_s;
         let limit = self.config.min_plating_overpotential_v;
-        for &i in cells {
-            let o: &Outputs = &self.batch.outputs()[i];
-            m.voltage_v.push(o.voltage_v);
-            m.temp_k.push(o.temp_k);
-            m.soc.push(o.soc);
-            m.current_a.push(o.current_a);
-            m.plating_overpotential_v.push(o.plating_overpotential_v);
-            m.plating_violation_v
-                .push(plating_violation_v(limit, o.plating_overpotential_v));
-            m.ambient_temp_k
-                .push(self.batch.configs()[i].ambient_temp_k);
-            m.voltage_violation_v
-                .push((o.voltage_v - self.config.max_voltage_v).max(0.0));
-            m.temp_violation_k
-                .push((o.temp_k - self.config.max_temp_k).max(0.0));
-            m.episode_time_s.push(self.episode_steps[i] as f64 * dt);
-            m.episode_steps.push(self.episode_steps[i]);
+        for &u in units {
+            let cells = self.cells_of(u);
+            if self.config.strings.is_some() {
+                let view = StringView::of(&self.batch.outputs()[cells.clone()]);
+                m.string_voltage_v.push(view.terminal_voltage_v);
+            }
+            for i in cells {
+                let o: &Outputs = &self.batch.outputs()[i];
+                m.voltage_v.push(o.voltage_v);
+                m.temp_k.push(o.temp_k);
+                m.soc.push(o.soc);
+                m.current_a.push(o.current_a);
+                m.plating_overpotential_v.push(o.plating_overpotential_v);
+                m.plating_violation_v
+                    .push(plating_violation_v(limit, o.plating_overpotential_v));
+                m.ambient_temp_k
+                    .push(self.batch.configs()[i].ambient_temp_k);
+                m.voltage_violation_v
+                    .push((o.voltage_v - self.config.max_voltage_v).max(0.0));
+                m.temp_violation_k
+                    .push((o.temp_k - self.config.max_temp_k).max(0.0));
+                m.episode_time_s.push(self.episode_steps[u] as f64 * dt);
+                m.episode_steps.push(self.episode_steps[u]);
+            }
         }
         m
     }
 
-    /// Puts `cells` back to initial conditions (`spec`, or the pack's own).
+    /// Puts `units` back to initial conditions (`spec`, or the pack's own).
     pub fn reset(
         &mut self,
-        cells: &[usize],
+        units: &[usize],
         spec: Option<&InitialSpec>,
     ) -> Result<(), InvalidRequest> {
-        let n = self.len();
-        if let Some(&bad) = cells.iter().find(|&&c| c >= n) {
+        let n = self.num_units();
+        if let Some(&bad) = units.iter().find(|&&u| u >= n) {
+            let what = self.unit_name();
             return Err(InvalidRequest(format!(
-                "cell {bad} does not exist; the pack has {n} cells"
+                "{what} {bad} does not exist; the pack has {n} {what}s"
             )));
         }
         let spec = spec.cloned().unwrap_or_else(|| self.config.initial.clone());
-        super::config::validate_initial(&spec, n).map_err(InvalidRequest)?;
-        for &i in cells {
-            self.reset_cell(i, &spec)?;
+        super::config::validate_initial(&spec, self.len()).map_err(InvalidRequest)?;
+        for &u in units {
+            self.reset_unit(u, &spec)?;
         }
         Ok(())
     }
 
-    fn reset_cell(&mut self, i: usize, spec: &InitialSpec) -> Result<(), InvalidRequest> {
-        let mut cfg = self.batch.configs()[i];
+    /// What a unit is called in messages.
+    fn unit_name(&self) -> &'static str {
+        if self.config.strings.is_some() {
+            "string"
+        } else {
+            "cell"
+        }
+    }
+
+    fn reset_unit(&mut self, u: usize, spec: &InitialSpec) -> Result<(), InvalidRequest> {
+        let cells = self.cells_of(u);
+        let mut cfgs = self.batch.configs()[cells.clone()].to_vec();
         if self.config.ambient_temp_k_range.is_some() {
-            cfg.ambient_temp_k = draw_ambient(&self.config, &mut self.rng);
+            let ambient_temp_k = draw_ambient(&self.config, &mut self.rng);
+            cfgs.iter_mut()
+                .for_each(|c| c.ambient_temp_k = ambient_temp_k);
         }
-        let (soc, temp_k) = draw_start(&self.config, spec, i, &cfg, &mut self.rng)?;
-        self.batch
-            .reset(i, soc, temp_k, cfg)
-            .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?;
-        self.episode_steps[i] = 0;
-        self.finished[i] = (false, false);
-        self.was_faulted[i] = false;
+        let starts = draw_starts(&self.config, spec, u, &cfgs, &mut self.rng)?;
+        for ((i, cfg), (soc, temp_k)) in cells.zip(cfgs).zip(starts) {
+            self.batch
+                .reset(i, soc, temp_k, cfg)
+                .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?;
+        }
+        self.episode_steps[u] = 0;
+        self.finished[u] = (false, false);
+        self.was_faulted[u] = false;
         Ok(())
     }
 
-    /// Checks the currents: one per cell, finite, within the limits (clamped within tolerance).
+    /// Checks the currents: one per unit, finite, within the limits (clamped within tolerance).
     pub fn checked_currents(&self, charge_current_a: &[f64]) -> Result<Vec<f64>, InvalidRequest> {
-        let n = self.len();
+        let n = self.num_units();
         if charge_current_a.len() != n {
             return Err(InvalidRequest(format!(
-                "expected {n} currents, one per cell, got {}",
+                "charge_current_a: expected {n} currents, one per {}, got {}",
+                self.unit_name(),
                 charge_current_a.len()
             )));
         }
@@ -270,78 +341,125 @@ impl Pack {
             .collect()
     }
 
-    /// Applies one current per cell for one control step.
+    /// Applies one current per unit (cell, or string: every cell of it) for one control step.
     ///
-    /// Cells that finished an episode (without auto-reset) are not stepped until they are
+    /// A unit's reward, termination and fault follow its worst cell (see [`StringView`]).
+    /// Units that finished an episode (without auto-reset) are not stepped until they are
     /// reset; they report reward 0 and keep their flags.
     pub fn step(&mut self, charge_current_a: &[f64]) -> Result<StepResult, InvalidRequest> {
-        let currents = self.checked_currents(charge_current_a)?;
-        let n = self.len();
+        let unit_currents = self.checked_currents(charge_current_a)?;
+        let (units, s) = (self.num_units(), self.config.cells_per_unit());
         let active: Vec<bool> = self.finished.iter().map(|&(a, b)| !(a || b)).collect();
-        self.batch
-            .step_where(&currents, self.config.control_step_s, Some(&active));
+        let dt = self.config.control_step_s;
+        if s == 1 {
+            self.batch.step_where(&unit_currents, dt, Some(&active));
+        } else {
+            let currents = per_cell(&unit_currents, s);
+            self.batch
+                .step_where(&currents, dt, Some(&per_cell(&active, s)));
+        }
+        let coupling = self.config.strings.map_or(0.0, |st| st.coupling_w_per_k);
+        if coupling > 0.0 {
+            for u in (0..units).filter(|&u| active[u]) {
+                let cells = self.cells_of(u);
+                if self.batch.faults()[cells.clone()]
+                    .iter()
+                    .all(Option::is_none)
+                {
+                    self.batch.exchange_heat(cells, coupling, dt);
+                }
+            }
+        }
         self.steps += 1;
         let cfg = &self.config;
+        let termination = cfg
+            .strings
+            .map_or_else(Default::default, |st| st.termination);
         let w = cfg.reward;
         let mut r = StepResult {
             step: self.steps,
             ..StepResult::default()
         };
-        for (i, &is_active) in active.iter().enumerate() {
+        for (u, &is_active) in active.iter().enumerate() {
+            let cells = u * s..(u + 1) * s;
+            let faulted = self.batch.faults()[cells.clone()]
+                .iter()
+                .any(Option::is_some);
             if !is_active {
                 r.rewards.push(0.0);
-                r.terminated.push(self.finished[i].0);
-                r.truncated.push(self.finished[i].1);
-                r.faulted.push(self.batch.faults()[i].is_some());
+                r.terminated.push(self.finished[u].0);
+                r.truncated.push(self.finished[u].1);
+                r.faulted.push(faulted);
                 continue;
             }
-            self.episode_steps[i] += 1;
-            let o = &self.batch.outputs()[i];
-            let fault = &self.batch.faults()[i];
-            let mut reward = w.voltage_weight_per_v * (o.voltage_v - cfg.max_voltage_v).max(0.0)
-                + w.temp_weight_per_k * (o.temp_k - cfg.max_temp_k).max(0.0);
+            self.episode_steps[u] += 1;
+            let v = StringView::of(&self.batch.outputs()[cells.clone()]);
+            let mut reward = w.voltage_weight_per_v
+                * (v.max_voltage_v - cfg.max_voltage_v).max(0.0)
+                + w.temp_weight_per_k * (v.max_temp_k - cfg.max_temp_k).max(0.0);
             // Only with a limit, so that rewards without one stay bit-identical (-0.0 + 0.0).
             if cfg.min_plating_overpotential_v.is_some() {
                 reward += w.plating_weight_per_v
                     * plating_violation_v(
                         cfg.min_plating_overpotential_v,
-                        o.plating_overpotential_v,
+                        v.min_plating_overpotential_v,
                     );
             }
-            if o.soc < cfg.soc_target {
+            let soc = v.soc(termination);
+            if soc < cfg.soc_target {
                 reward += w.step_reward;
             }
-            let faulted = fault.is_some();
-            if let Some(f) = fault {
-                if !self.was_faulted[i] {
-                    r.faults.push((i, f.to_string()));
+            if faulted {
+                if !self.was_faulted[u] {
+                    for i in cells {
+                        if let Some(f) = &self.batch.faults()[i] {
+                            r.faults.push((i, f.to_string()));
+                        }
+                    }
                     reward = w.fault_reward;
                 }
-                self.was_faulted[i] = true;
+                self.was_faulted[u] = true;
             }
-            let terminated = faulted || o.soc >= cfg.soc_target;
-            let truncated = !terminated && self.episode_steps[i] >= cfg.max_steps;
-            self.finished[i] = (terminated, truncated);
+            let terminated = faulted || soc >= cfg.soc_target;
+            let truncated = !terminated && self.episode_steps[u] >= cfg.max_steps;
+            self.finished[u] = (terminated, truncated);
             r.rewards.push(reward);
             r.terminated.push(terminated);
             r.truncated.push(truncated);
             r.faulted.push(faulted);
         }
-        let all: Vec<usize> = (0..n).collect();
+        let all: Vec<usize> = (0..units).collect();
         r.measurements = self.measurements(&all);
         if cfg.auto_reset {
-            let done: Vec<usize> = (0..n)
-                .filter(|&i| active[i] && (r.terminated[i] || r.truncated[i]))
+            let done: Vec<usize> = (0..units)
+                .filter(|&u| active[u] && (r.terminated[u] || r.truncated[u]))
                 .collect();
             r.final_observations = self.observations(&done);
             let spec = self.config.initial.clone();
-            for &i in &done {
-                self.reset_cell(i, &spec)?;
+            for &u in &done {
+                self.reset_unit(u, &spec)?;
             }
             r.reset_cells = done;
         }
         r.observations = self.observations(&all);
         Ok(r)
+    }
+}
+
+/// Each unit's value repeated for its `s` cells.
+fn per_cell<T: Copy>(units: &[T], s: usize) -> Vec<T> {
+    units
+        .iter()
+        .flat_map(|&x| std::iter::repeat(x).take(s))
+        .collect()
+}
+
+/// `v` plus Gaussian noise of standard deviation `std` (none drawn when it is 0).
+fn noisy(v: f64, std: f64, rng: &mut StdRng) -> f64 {
+    if std > 0.0 {
+        v + Normal::new(0.0, std).map_or(0.0, |d| d.sample(rng))
+    } else {
+        v
     }
 }
 
@@ -378,7 +496,7 @@ fn uniform(lo: f64, hi: f64, rng: &mut StdRng) -> f64 {
     }
 }
 
-/// A cell's ambient temperature for a new episode: drawn from the pack's range, if any, K.
+/// A unit's ambient temperature for a new episode: drawn from the pack's range, if any, K.
 fn draw_ambient(config: &PackConfig, rng: &mut StdRng) -> f64 {
     match config.ambient_temp_k_range {
         Some((lo, hi)) => uniform(lo, hi, rng),
@@ -386,20 +504,20 @@ fn draw_ambient(config: &PackConfig, rng: &mut StdRng) -> f64 {
     }
 }
 
-/// Draws (or looks up) cell `i`'s initial SOC and temperature; with no start temperature
-/// the cell starts at its ambient (`cell.ambient_temp_k`).
-fn draw_start(
+/// The initial SOC and temperature of each cell of unit `u` (whose cells have `cells`
+/// configurations). Fixed starts are looked up per cell; a random start is drawn once per
+/// unit, so that a string starts balanced and its spread comes from its cells. With no
+/// start temperature a cell starts at its ambient.
+fn draw_starts(
     config: &PackConfig,
     spec: &InitialSpec,
-    i: usize,
-    cell: &CellConfig,
+    u: usize,
+    cells: &[CellConfig],
     rng: &mut StdRng,
-) -> Result<(f64, f64), InvalidRequest> {
-    let (start, temp_k) = match spec {
-        InitialSpec::Fixed(cells) => {
-            let c: CellStart = if cells.len() == 1 { cells[0] } else { cells[i] };
-            (c.start, c.temp_k.unwrap_or(cell.ambient_temp_k))
-        }
+) -> Result<Vec<(f64, f64)>, InvalidRequest> {
+    let first = u * cells.len();
+    let drawn = match spec {
+        InitialSpec::Fixed(_) => None,
         InitialSpec::Random { start, temp_k } => {
             let s = match *start {
                 (Start::Soc(a), Start::Soc(b)) => Start::Soc(uniform(a, b, rng)),
@@ -410,18 +528,36 @@ fn draw_start(
                     ))
                 }
             };
-            let t = temp_k.map_or(cell.ambient_temp_k, |(lo, hi)| uniform(lo, hi, rng));
-            (s, t)
+            let ambient = cells[0].ambient_temp_k;
+            Some((s, temp_k.map_or(ambient, |(lo, hi)| uniform(lo, hi, rng))))
         }
     };
-    let soc = match start {
-        Start::Soc(s) => s,
-        Start::OcvV(v) => config
-            .model
-            .soc_at_ocv(v, &cell.ageing)
-            .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?,
-    };
-    Ok((soc, temp_k))
+    cells
+        .iter()
+        .enumerate()
+        .map(|(k, cell)| {
+            let i = first + k;
+            let (start, temp_k) = drawn.unwrap_or_else(|| {
+                let InitialSpec::Fixed(starts) = spec else {
+                    unreachable!("random starts are drawn above")
+                };
+                let c: CellStart = if starts.len() == 1 {
+                    starts[0]
+                } else {
+                    starts[i]
+                };
+                (c.start, c.temp_k.unwrap_or(cell.ambient_temp_k))
+            });
+            let soc = match start {
+                Start::Soc(s) => s,
+                Start::OcvV(v) => config
+                    .model
+                    .soc_at_ocv(v, &cell.ageing)
+                    .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?,
+            };
+            Ok((soc, temp_k))
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -663,6 +799,222 @@ mod tests {
                 assert_eq!(&row[..size], &ra.observations[i * size..(i + 1) * size]);
                 assert_eq!(row[size], 305.0, "{mode:?}");
             }
+        }
+    }
+
+    fn string_config(num_cells: usize, cells_per_string: usize) -> PackConfig {
+        let mut cfg = config(num_cells);
+        cfg.strings = Some(crate::plant::SeriesStrings::of(cells_per_string));
+        cfg
+    }
+
+    #[test]
+    fn a_string_of_identical_cells_is_one_cell() {
+        // Two strings of four identical cells against two single cells, at the same currents:
+        // every cell is the single cell bit for bit (same current, state and ageing), so is the
+        // reward; the string's voltage is the sum of four equal terms.
+        let mut one = config(2);
+        one.observation = ObservationMode::Outputs;
+        one.soc_target = 0.45;
+        one.max_voltage_v = 4.0; // the 1.8C string breaks it: the voltage term is exercised
+        let mut string = one.clone();
+        string.num_cells = 8;
+        string.strings = Some(crate::plant::SeriesStrings::of(4));
+        let (mut a, mut b) = (Pack::new(one).unwrap(), Pack::new(string).unwrap());
+        assert_eq!(b.config().observation_size(), 4);
+        let (mut over_voltage, mut finished) = (false, false);
+        for _ in 0..12 {
+            let currents = [111.0, 40.0];
+            let (ra, rb) = (a.step(&currents).unwrap(), b.step(&currents).unwrap());
+            let (ma, mb) = (&ra.measurements, &rb.measurements);
+            for u in 0..2 {
+                for k in 0..4 {
+                    let i = 4 * u + k;
+                    assert_eq!(mb.soc[i].to_bits(), ma.soc[u].to_bits(), "cell {i}");
+                    assert_eq!(mb.voltage_v[i].to_bits(), ma.voltage_v[u].to_bits());
+                    assert_eq!(mb.temp_k[i].to_bits(), ma.temp_k[u].to_bits());
+                }
+                // Three roundings of a sum of positive terms near 4 V: within 3 ulp of 4 V.
+                let sum = mb.string_voltage_v[u];
+                assert!((sum - 4.0 * ma.voltage_v[u]).abs() <= 3.0 * f64::EPSILON * 16.0);
+                assert_eq!(rb.rewards[u].to_bits(), ra.rewards[u].to_bits());
+                assert_eq!(rb.terminated[u], ra.terminated[u]);
+                // The BMS view: [min_soc, mean_soc, max_v, max_t] of equal cells.
+                let view = &rb.observations[4 * u..4 * u + 4];
+                let cell = &ra.observations[3 * u..3 * u + 3];
+                assert_eq!((view[0], view[2], view[3]), (cell[0], cell[1], cell[2]));
+                assert!((view[1] - cell[0]).abs() <= f64::EPSILON);
+                over_voltage |= ma.voltage_violation_v[u] > 0.0;
+            }
+            assert!(
+                ma.string_voltage_v.is_empty(),
+                "independent cells have no strings"
+            );
+            finished |= ra.terminated[0];
+        }
+        assert!(
+            over_voltage && finished,
+            "both the penalty and the target are exercised"
+        );
+    }
+
+    #[test]
+    fn with_spread_the_worst_cell_ends_the_charge_and_sets_the_reward() {
+        let mut cfg = string_config(6, 6);
+        cfg.variation.diffusivity_scale_spread = 0.3;
+        cfg.variation.heat_generation_spread = 0.3;
+        cfg.variation.film_resistance_spread_ohm_m2 = 0.02;
+        cfg.initial = InitialSpec::Fixed(
+            (0..6)
+                .map(|i| CellStart {
+                    start: Start::Soc(0.3 + 0.01 * i as f64), // an unbalanced string
+                    temp_k: None,
+                })
+                .collect(),
+        );
+        cfg.soc_target = 0.5;
+        cfg.max_voltage_v = 3.95;
+        cfg.seed = 11;
+        let mut mean = cfg.clone();
+        mean.strings.as_mut().unwrap().termination = crate::plant::StringTermination::MeanSoc;
+        let run = |cfg: PackConfig| {
+            let mut pack = Pack::new(cfg).unwrap();
+            (1..)
+                .find_map(|k| {
+                    let r = pack.step(&[80.0]).unwrap();
+                    let m = &r.measurements;
+                    let max = |v: &[f64]| v.iter().copied().fold(f64::MIN, f64::max);
+                    let low_soc = m.soc.iter().copied().fold(f64::MAX, f64::min);
+                    let expected = -100.0 * (max(&m.voltage_v) - 3.95).max(0.0)
+                        + -5.0 * (max(&m.temp_k) - 320.15).max(0.0)
+                        + if r.terminated[0] { 0.0 } else { -0.1 };
+                    assert_eq!(r.rewards[0], expected, "step {k}");
+                    assert_eq!(m.current_a, vec![80.0; 6], "one current for the string");
+                    r.terminated[0].then(|| (k, low_soc, m.soc.clone(), max(&m.voltage_v)))
+                })
+                .unwrap()
+        };
+        let (steps, low_soc, socs, max_v) = run(cfg);
+        assert!(
+            low_soc >= 0.5 && max_v > 3.95,
+            "the worst cell set the penalty"
+        );
+        assert!(
+            socs.iter().filter(|&&s| s > 0.5 + 0.01).count() >= 3,
+            "the other cells passed the target before the lowest reached it: {socs:?}"
+        );
+        let (mean_steps, mean_low, ..) = run(mean);
+        assert!(
+            mean_steps < steps && mean_low < 0.5,
+            "the mean finishes first"
+        );
+    }
+
+    #[test]
+    fn a_fault_of_any_cell_ends_the_strings_episode() {
+        let mut cfg = string_config(4, 2);
+        // Cell 3 has lost most of its anode: a 1.8C minute takes what is left past full.
+        let worn = Ageing {
+            active_material_loss_n: 0.95,
+            ..Ageing::default()
+        };
+        cfg.ageing = vec![
+            Ageing::default(),
+            Ageing::default(),
+            Ageing::default(),
+            worn,
+        ];
+        let mut pack = Pack::new(cfg).unwrap();
+        let r = pack.step(&[111.0, 111.0]).unwrap();
+        assert_eq!(r.faults.iter().map(|f| f.0).collect::<Vec<_>>(), vec![3]);
+        assert_eq!(
+            (r.terminated.clone(), r.faulted.clone()),
+            (vec![false, true], vec![false, true])
+        );
+        assert_eq!(r.rewards[1], -20.0);
+        // Only the faulted string stops; its healthy cell stays where the fault left it.
+        let before = pack.batch.state(2).to_vec();
+        let r = pack.step(&[111.0, 111.0]).unwrap();
+        assert_eq!((r.rewards[1], r.terminated[1]), (0.0, true));
+        assert_eq!(pack.batch.state(2), before.as_slice());
+        assert!(r.faults.is_empty(), "a fault is reported once");
+    }
+
+    #[test]
+    fn thermal_coupling_keeps_the_heat_and_zero_is_uncoupled() {
+        let mut cfg = string_config(8, 8);
+        cfg.variation.heat_generation_spread = 0.9;
+        cfg.seed = 2;
+        let mut zero = cfg.clone();
+        zero.strings.as_mut().unwrap().coupling_w_per_k = 0.0;
+        let mut coupled = cfg.clone();
+        coupled.strings.as_mut().unwrap().coupling_w_per_k = 5.0;
+        let step = |c: &PackConfig| Pack::new(c.clone()).unwrap().step(&[111.0]).unwrap();
+        let (plain, zero, coupled) = (step(&cfg), step(&zero), step(&coupled));
+        assert_eq!(
+            plain, zero,
+            "zero conductance: bit for bit the uncoupled string"
+        );
+        let (t0, t1) = (&plain.measurements.temp_k, &coupled.measurements.temp_k);
+        let (sum0, sum1): (f64, f64) = (t0.iter().sum(), t1.iter().sum());
+        // The same electrochemical step, then an exchange that keeps sum C T: round-off only.
+        assert!((sum1 - sum0).abs() < 1e-10 * sum0, "{sum0} vs {sum1}");
+        let spread = |t: &[f64]| {
+            t.iter().copied().fold(f64::MIN, f64::max) - t.iter().copied().fold(f64::MAX, f64::min)
+        };
+        assert!(
+            spread(t0) > 0.1 && spread(t1) < spread(t0),
+            "{t0:?} vs {t1:?}"
+        );
+        // The outputs follow the new temperatures (re-evaluated, not just relabelled).
+        assert_ne!(plain.measurements.voltage_v, coupled.measurements.voltage_v);
+    }
+
+    #[test]
+    fn strings_draw_one_random_start_and_ambient_each_and_reset_by_string() {
+        let mut cfg = string_config(6, 3);
+        cfg.seed = 4;
+        cfg.ambient_temp_k_range = Some((283.15, 313.15));
+        cfg.initial = InitialSpec::Random {
+            start: (Start::Soc(0.2), Start::Soc(0.4)),
+            temp_k: None,
+        };
+        cfg.observe_ambient = true;
+        let mut pack = Pack::new(cfg).unwrap();
+        let m = pack.measurements(&[0, 1]);
+        assert_eq!(m.string_voltage_v.len(), 2);
+        for u in 0..2 {
+            let s = &m.soc[3 * u..3 * u + 3];
+            assert!(s.iter().all(|&x| x == s[0]), "balanced at the start: {s:?}");
+            let a = &m.ambient_temp_k[3 * u..3 * u + 3];
+            assert!(a.iter().all(|&x| x == a[0]));
+        }
+        assert_ne!(m.soc[0], m.soc[3], "one draw per string");
+        let obs = pack.observations(&[1]);
+        assert_eq!(obs.len(), 5);
+        assert_eq!(obs[4], m.ambient_temp_k[3], "the string's ambient last");
+        assert!(pack.reset(&[2], None).unwrap_err().0.contains("string 2"));
+        assert!(pack
+            .checked_currents(&[1.0; 6])
+            .unwrap_err()
+            .0
+            .contains("charge_current_a: expected 2 currents, one per string"));
+    }
+
+    #[test]
+    fn every_cell_observation_lists_the_cells_in_order() {
+        let mut cfg = string_config(4, 2);
+        cfg.strings.as_mut().unwrap().observation = crate::plant::StringObservation::EveryCell;
+        cfg.observation = ObservationMode::Outputs;
+        assert_eq!(cfg.observation_size(), 6);
+        let mut pack = Pack::new(cfg).unwrap();
+        let r = pack.step(&[50.0, 0.0]).unwrap();
+        let m = &r.measurements;
+        for i in 0..4 {
+            assert_eq!(
+                &r.observations[3 * i..3 * i + 3],
+                &[m.soc[i], m.voltage_v[i], m.temp_k[i]]
+            );
         }
     }
 

@@ -3,7 +3,8 @@
 use super::registry::Registry;
 use crate::model::{Ageing, Grid, Model, ParameterSet};
 use crate::plant::{
-    self, CellStart, InitialSpec, Noise, ObservationMode, PackConfig, Start, Variation,
+    self, CellStart, InitialSpec, Noise, ObservationMode, PackConfig, SeriesStrings, Start,
+    StringObservation, StringTermination, Variation,
 };
 use battery_proto::v1 as pb;
 use std::sync::Arc;
@@ -30,6 +31,69 @@ fn observation_value(mode: ObservationMode) -> pb::ObservationMode {
         ObservationMode::Full => pb::ObservationMode::Full,
         ObservationMode::Reduced => pb::ObservationMode::Reduced,
         ObservationMode::Outputs => pb::ObservationMode::Outputs,
+    }
+}
+
+/// Series strings from the protocol's topology; `None` for independent cells (unset, or
+/// cells_per_string 0, with nothing else set).
+pub fn series_strings(t: Option<&pb::Topology>) -> Result<Option<SeriesStrings>, Status> {
+    let Some(t) = t else { return Ok(None) };
+    let termination = match pb::StringTermination::try_from(t.termination) {
+        Ok(pb::StringTermination::Unspecified | pb::StringTermination::LowestSoc) => {
+            StringTermination::LowestSoc
+        }
+        Ok(pb::StringTermination::MeanSoc) => StringTermination::MeanSoc,
+        Err(_) => {
+            return Err(invalid(format!(
+                "topology.termination: unknown value {}",
+                t.termination
+            )))
+        }
+    };
+    let observation = match pb::StringObservation::try_from(t.string_observation) {
+        Ok(pb::StringObservation::Unspecified | pb::StringObservation::Bms) => {
+            StringObservation::Bms
+        }
+        Ok(pb::StringObservation::EveryCell) => StringObservation::EveryCell,
+        Err(_) => {
+            return Err(invalid(format!(
+                "topology.string_observation: unknown value {}",
+                t.string_observation
+            )))
+        }
+    };
+    if t.cells_per_string == 0 {
+        let defaults = termination == StringTermination::LowestSoc
+            && observation == StringObservation::Bms
+            && t.coupling_conductance_w_per_k == 0.0;
+        return if defaults {
+            Ok(None)
+        } else {
+            Err(invalid(
+                "topology: termination, string_observation and coupling_conductance_w_per_k need cells_per_string >= 1",
+            ))
+        };
+    }
+    Ok(Some(SeriesStrings {
+        cells_per_string: t.cells_per_string as usize,
+        termination,
+        observation,
+        coupling_w_per_k: t.coupling_conductance_w_per_k,
+    }))
+}
+
+fn topology_value(s: &SeriesStrings) -> pb::Topology {
+    pb::Topology {
+        cells_per_string: s.cells_per_string as u32,
+        termination: match s.termination {
+            StringTermination::LowestSoc => pb::StringTermination::LowestSoc,
+            StringTermination::MeanSoc => pb::StringTermination::MeanSoc,
+        } as i32,
+        string_observation: match s.observation {
+            StringObservation::Bms => pb::StringObservation::Bms,
+            StringObservation::EveryCell => pb::StringObservation::EveryCell,
+        } as i32,
+        coupling_conductance_w_per_k: s.coupling_w_per_k,
     }
 }
 
@@ -185,6 +249,7 @@ pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<P
     }
     cfg.auto_reset = req.auto_reset;
     cfg.seed = req.seed;
+    cfg.strings = series_strings(req.topology.as_ref())?;
     cfg.validate().map_err(invalid)?;
     Ok(cfg)
 }
@@ -215,6 +280,8 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
         plating_weight_per_v: cfg.reward.plating_weight_per_v,
         ambient_temp_k_range: cfg.ambient_temp_k_range.map(range_value),
         observe_ambient: cfg.observe_ambient,
+        topology: cfg.strings.as_ref().map(topology_value),
+        num_strings: cfg.strings.map_or(0, |_| cfg.num_units() as u32),
     }
 }
 
@@ -232,6 +299,7 @@ pub fn measurements(m: plant::Measurements) -> pb::Measurements {
         episode_steps: m.episode_steps,
         plating_violation_v: m.plating_violation_v,
         ambient_temp_k: m.ambient_temp_k,
+        string_voltage_v: m.string_voltage_v,
     }
 }
 

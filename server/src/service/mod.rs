@@ -141,7 +141,7 @@ impl PlantService for PlantServer {
             .await
             .map_err(|e| Status::internal(format!("create task failed: {e}")))?
             .map_err(|e| Status::invalid_argument(e.0))?;
-        let all: Vec<usize> = (0..num_cells).collect();
+        let all: Vec<usize> = (0..pack.num_units()).collect();
         let observations = pack.observations(&all);
         let measurements = convert::measurements(pack.measurements(&all));
         let info_cfg = pack.config().clone();
@@ -163,7 +163,7 @@ impl PlantService for PlantServer {
         let spec = convert::initial_spec(req.initial.as_ref())?;
         let mut pack = slot.pack.lock().await;
         let cells: Vec<usize> = if req.cells.is_empty() {
-            (0..pack.len()).collect()
+            (0..pack.num_units()).collect()
         } else {
             req.cells.iter().map(|&c| c as usize).collect()
         };

@@ -713,3 +713,96 @@ fn a_current_that_would_fault_the_model_is_bounded_by_its_domain() {
         traj.stop
     );
 }
+
+/// The governor on a string of `cells` cells with the spread (5 % diffusivity and
+/// heat, +-0.005 Ohm m^2 film resistance), drawn as a plant string pack draws it from `seed`.
+fn string_governor(
+    m: &Arc<Model>,
+    cells: usize,
+    seed: u64,
+    limits: Limits,
+    dt_s: f64,
+) -> Trajectory {
+    use battery_sim::plant::{Pack, PackConfig, SeriesStrings, StringTermination, Variation};
+    let mut cfg = PackConfig::new(m.clone(), "nmc-pouch", cells);
+    cfg.strings = Some(SeriesStrings::of(cells));
+    cfg.variation = Variation {
+        diffusivity_scale_spread: 0.05,
+        heat_generation_spread: 0.05,
+        film_resistance_spread_ohm_m2: 0.005,
+    };
+    cfg.seed = seed;
+    let pack = Pack::new(cfg).unwrap();
+    Runner::string(m, pack.unit_cells(0), 0.0, StringTermination::LowestSoc).run(
+        &Protocol::Governor,
+        limits,
+        dt_s,
+        14400.0,
+        false,
+    )
+}
+
+#[test]
+fn the_string_governor_keeps_every_cell_within_every_limit() {
+    let m = Arc::new(Model::nmc_pouch());
+    let limits = governor_limits(&m, Some(0.0));
+    let one = governor(&m, limits, T_AMB_K, 1.0);
+    let string = string_governor(&m, 12, 3, limits, 1.0);
+    assert_eq!(string.stop, StopReason::SocTarget);
+    // The committed step is the one the bisection accepted: every cell's end-of-step V and T
+    // and its plating overpotential at both ends were within the limits, exactly.
+    let (mut at_v_limit, mut margin_of_best) = (false, f64::INFINITY);
+    for (k, cells) in string.cells.iter().enumerate().skip(1) {
+        for o in cells {
+            assert!(o.voltage_v <= limits.v_max, "step {k}: {} V", o.voltage_v);
+            assert!(o.temp_k <= limits.t_max_k, "step {k}: {} K", o.temp_k);
+            assert!(
+                o.plating_overpotential_v >= 0.0,
+                "step {k}: {} V",
+                o.plating_overpotential_v
+            );
+        }
+        let view = battery_sim::plant::StringView::of(cells);
+        at_v_limit |= view.max_voltage_v > limits.v_max - 1e-6;
+        if string.bounds[k] == Bound::Voltage {
+            let lowest = cells
+                .iter()
+                .map(|o| o.voltage_v)
+                .fold(f64::INFINITY, f64::min);
+            margin_of_best = margin_of_best.min(limits.v_max - lowest);
+        }
+    }
+    assert!(at_v_limit, "the worst cell reaches the voltage limit");
+    assert!(
+        margin_of_best > 5e-3,
+        "the best cell stays below it: {margin_of_best} V"
+    );
+    assert!(
+        string.final_time_s() > one.final_time_s(),
+        "the worst cell makes the string slower: {} s vs {} s",
+        string.final_time_s(),
+        one.final_time_s()
+    );
+}
+
+#[test]
+fn a_string_of_identical_cells_is_governed_like_one_cell() {
+    let m = Model::nmc_pouch();
+    let limits = governor_limits(&m, None);
+    let one = governor(&m, limits, T_AMB_K, 10.0);
+    let state = m.initial_state(0.3, T_AMB_K, &fresh()).unwrap();
+    let string = Runner::string(
+        &m,
+        vec![(fresh(), state); 4],
+        0.0,
+        battery_sim::plant::StringTermination::LowestSoc,
+    )
+    .run(&Protocol::Governor, limits, 10.0, 14400.0, false);
+    assert_eq!(string.samples, one.samples, "bit for bit the one cell");
+    assert_eq!(string.bounds, one.bounds);
+    assert!(string
+        .cells
+        .iter()
+        .zip(&one.samples)
+        .all(|(c, s)| c.iter().all(|o| *o == s.outputs)));
+}

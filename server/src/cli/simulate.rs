@@ -3,9 +3,13 @@
 use anyhow::{bail, Context, Result};
 use battery_sim::model::{spmet, Ageing, CellConfig, Grid, Model, ParameterSet};
 use battery_sim::plant::config::PLATING_LIMIT_RANGE_V;
+use battery_sim::plant::{
+    CellStart, InitialSpec, Pack, PackConfig, SeriesStrings, Start, StringTermination, Variation,
+};
 use battery_sim::simulate::{csv_io, plot, Limits, Protocol, Runner};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Which protocol to play.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -84,8 +88,29 @@ pub struct SimulateArgs {
     pub plot: Option<PathBuf>,
     /// Earlier trajectory CSVs (from --out) to draw beside this run in the --plot PNG, each
     /// labelled with its file name (repeatable).
-    #[arg(long, requires = "plot")]
+    #[arg(long, requires = "plot", conflicts_with = "series")]
     pub compare: Vec<PathBuf>,
+    /// Charge a series string of this many cells with one current (every limit on every
+    /// cell; done when the lowest-SOC cell reaches the target). The cells are drawn as the
+    /// plant draws a string pack's with the same spread and --seed; the CSV holds the
+    /// string's voltage and its cells' spread, and the plot the worst and the best cell.
+    #[arg(long, default_value_t = 1)]
+    pub series: u32,
+    /// Relative half-width of the cells' solid-diffusivity spread (e.g. 0.05 = +-5 %).
+    #[arg(long, default_value_t = 0.0)]
+    pub diffusivity_spread: f64,
+    /// Relative half-width of the cells' heat-generation spread.
+    #[arg(long, default_value_t = 0.0)]
+    pub heat_spread: f64,
+    /// Half-width of the cells' film-resistance spread (both electrodes), Ohm m^2.
+    #[arg(long, default_value_t = 0.0)]
+    pub film_resistance_spread_ohm_m2: f64,
+    /// Thermal conductance between neighbouring cells of the string, W/K.
+    #[arg(long, default_value_t = 0.0)]
+    pub coupling_w_per_k: f64,
+    /// Seed of the cells' spread.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 /// Refuses `--name v` unless `v` is finite and `ok`; `expected` says what is allowed.
@@ -180,6 +205,14 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         min_plating_overpotential_v: a.plating_limit_v,
         soc_target: a.soc_target,
     };
+    let model = Arc::new(model);
+    let string = a.series > 1
+        || a.diffusivity_spread != 0.0
+        || a.heat_spread != 0.0
+        || a.film_resistance_spread_ohm_m2 != 0.0;
+    if string {
+        return run_string(&a, model, cfg, &protocol, limits);
+    }
     let runner = Runner::new(&model, cfg, a.soc0, a.t0_k).map_err(anyhow::Error::msg)?;
     let traj = runner.run(&protocol, limits, a.dt, a.max_time_s, a.states);
     csv_io::write_trajectory(&traj, &a.out)?;
@@ -211,5 +244,78 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         }
     }
     println!("{}", traj.summary(&limits));
+    Ok(())
+}
+
+/// Charges a series string of `a.series` cells of `cell` with their spread drawn as the
+/// plant draws a string pack's (same settings, same seed).
+fn run_string(
+    a: &SimulateArgs,
+    model: Arc<Model>,
+    cell: CellConfig,
+    protocol: &Protocol,
+    limits: Limits,
+) -> Result<()> {
+    anyhow::ensure!(a.series >= 1, "--series must be at least 1");
+    anyhow::ensure!(
+        !a.states,
+        "--states records one cell; it does not go with a string"
+    );
+    let mut pack = PackConfig::new(model.clone(), "simulate", a.series as usize);
+    pack.strings = Some(SeriesStrings {
+        coupling_w_per_k: a.coupling_w_per_k,
+        ..SeriesStrings::of(a.series as usize)
+    });
+    pack.variation = Variation {
+        diffusivity_scale_spread: a.diffusivity_spread,
+        heat_generation_spread: a.heat_spread,
+        film_resistance_spread_ohm_m2: a.film_resistance_spread_ohm_m2,
+    };
+    pack.ageing = vec![cell.ageing];
+    pack.ambient_temp_k = cell.ambient_temp_k;
+    pack.initial = InitialSpec::Fixed(vec![CellStart {
+        start: Start::Soc(a.soc0),
+        temp_k: Some(a.t0_k),
+    }]);
+    pack.seed = a.seed;
+    // The plant's checks, with its field names mapped onto the flags.
+    let flags = |e: String| {
+        anyhow::anyhow!(e
+            .replace("variation.diffusivity_scale_spread", "--diffusivity-spread")
+            .replace("variation.heat_generation_spread", "--heat-spread")
+            .replace(
+                "variation.film_resistance_spread_ohm_m2",
+                "--film-resistance-spread-ohm-m2"
+            )
+            .replace(
+                "topology.coupling_conductance_w_per_k",
+                "--coupling-w-per-k"
+            ))
+    };
+    let pack = Pack::new(pack).map_err(|e| flags(e.0))?;
+    let runner = Runner::string(
+        &model,
+        pack.unit_cells(0),
+        a.coupling_w_per_k,
+        StringTermination::LowestSoc,
+    );
+    let traj = runner.run(protocol, limits, a.dt, a.max_time_s, false);
+    csv_io::write_string_trajectory(&traj, &a.out)?;
+    if let Some(png) = &a.plot {
+        let title = format!(
+            "{:?}, {} cells in series, {}C max, SOC {} -> {}, spread D {} / heat {} / R_f {}, seed {}",
+            a.protocol,
+            a.series,
+            a.c_rate,
+            a.soc0,
+            a.soc_target,
+            a.diffusivity_spread,
+            a.heat_spread,
+            a.film_resistance_spread_ohm_m2,
+            a.seed
+        );
+        plot::string_png(png, &title, &traj, limits)?;
+    }
+    println!("{}", traj.string_summary());
     Ok(())
 }

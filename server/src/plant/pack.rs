@@ -159,6 +159,14 @@ impl Pack {
         u * s..(u + 1) * s
     }
 
+    /// The configuration and model state of each cell of unit `u`, in order: what an
+    /// offline run (`simulate::Runner::string`) needs to charge the same string.
+    pub fn unit_cells(&self, u: usize) -> Vec<(CellConfig, Vec<f64>)> {
+        self.cells_of(u)
+            .map(|i| (self.batch.configs()[i], self.batch.state(i).to_vec()))
+            .collect()
+    }
+
     /// Steps taken so far.
     pub fn steps(&self) -> u64 {
         self.steps

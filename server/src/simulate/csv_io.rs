@@ -59,6 +59,58 @@ pub fn write_trajectory(traj: &Trajectory, path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Column names of a string's trajectory file: the current, the string's voltage, and the
+/// spread of its cells (see [`Trajectory::spread`]), then `limit`.
+pub const STRING_COLUMNS: [&str; 13] = [
+    "t_s",
+    "current_a",
+    "string_voltage_v",
+    "max_voltage_v",
+    "min_voltage_v",
+    "max_temp_k",
+    "min_temp_k",
+    "min_soc",
+    "mean_soc",
+    "max_soc",
+    "min_plating_overpotential_v",
+    "max_plating_overpotential_v",
+    "limit",
+];
+
+/// Writes a string's trajectory: one row a sample, columns [`STRING_COLUMNS`].
+pub fn write_string_trajectory(traj: &Trajectory, path: &Path) -> Result<()> {
+    let mut w = csv::Writer::from_path(path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
+    w.write_record(STRING_COLUMNS)?;
+    let (worst, best) = traj.spread();
+    let views = traj.string_views();
+    for (((w_s, b), v), bound) in worst.iter().zip(&best).zip(&views).zip(&traj.bounds) {
+        let (wo, bo) = (&w_s.outputs, &b.outputs);
+        let numbers = [
+            w_s.t_s,
+            wo.current_a,
+            v.terminal_voltage_v,
+            wo.voltage_v,
+            bo.voltage_v,
+            wo.temp_k,
+            bo.temp_k,
+            wo.soc,
+            v.mean_soc,
+            bo.soc,
+            wo.plating_overpotential_v,
+            bo.plating_overpotential_v,
+        ];
+        w.write_record(
+            numbers
+                .iter()
+                .map(|x| format!("{x:.9}"))
+                .chain([bound.name().to_string()]),
+        )?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
 /// A sample as the values of the numeric [`COLUMNS`], in order.
 fn row_of(s: &Sample) -> [f64; NUMBERS] {
     let o = &s.outputs;
@@ -202,6 +254,7 @@ mod tests {
         let sample = |t_s: f64| sample_of(std::array::from_fn(|k| t_s + 0.123456789 * k as f64));
         let traj = Trajectory {
             samples: vec![sample(0.0), sample(1.0)],
+            cells: Vec::new(),
             states: Some(vec![vec![7.0; 3]; 2]),
             bounds: vec![
                 crate::simulate::Bound::Current,

@@ -95,6 +95,23 @@ pub fn trajectory_png(path: &Path, title: &str, traj: &Trajectory, limits: Limit
     draw(path, title, &series, Some(limits), &phases(traj))
 }
 
+/// Draws a string's charge like [`trajectory_png`]: its worst and best cell, quantity by
+/// quantity (see [`Trajectory::spread`]), and the string's current.
+pub fn string_png(path: &Path, title: &str, traj: &Trajectory, limits: Limits) -> Result<()> {
+    let (worst, best) = traj.spread();
+    let series = [
+        Series {
+            label: "worst cell (max V, T; min SOC, plating)",
+            samples: &worst,
+        },
+        Series {
+            label: "best cell (min V, T; max SOC, plating)",
+            samples: &best,
+        },
+    ];
+    draw(path, title, &series, Some(limits), &phases(traj))
+}
+
 fn draw(
     path: &Path,
     title: &str,

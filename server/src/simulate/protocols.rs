@@ -1,7 +1,9 @@
 //! Charging protocols played against one cell: CC, CC-CV, the model-based governor, a profile.
 
+use crate::model::coupling::exchange_heat;
 use crate::model::{CellConfig, Fault, Model, Outputs, Scratch};
 use crate::plant::config::plating_violation_v;
+use crate::plant::string::{StringTermination, StringView};
 
 /// Limits a charge must respect and the SOC at which it is done.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -132,9 +134,12 @@ pub struct Sample {
 /// What a run produced.
 #[derive(Debug, Clone)]
 pub struct Trajectory {
-    /// Samples, the first at t = 0 with the first step's current applied.
+    /// Samples of the first cell (the only one, for one cell), the first at t = 0 with the
+    /// first step's current applied.
     pub samples: Vec<Sample>,
-    /// Physical state vectors at each sample, when requested.
+    /// For a string of several cells: every cell's outputs at each sample (empty for one).
+    pub cells: Vec<Vec<Outputs>>,
+    /// Physical state vectors at each sample, when requested (of the first cell).
     pub states: Option<Vec<Vec<f64>>>,
     /// What set the current of each sample (of the step that ends there; the first sample
     /// shares the first step's).
@@ -149,41 +154,105 @@ pub const CV_CUTOFF_C: f64 = 0.05;
 /// Bisection iterations for the current search: 2^-40 of the range, far below any sensor.
 const SEARCH_ITERS: usize = 40;
 
-/// A cell being driven by a protocol.
+/// A cell, or a series string of cells carrying one current, driven by a protocol. Every
+/// limit applies to every cell; the charge is done when the string's SOC (its lowest
+/// cell's, or the mean, see [`StringTermination`]) reaches the target.
 pub struct Runner<'a> {
     model: &'a Model,
-    cfg: CellConfig,
-    state: Vec<f64>,
+    cfgs: Vec<CellConfig>,
+    states: Vec<Vec<f64>>,
     scratch: Scratch,
-    probe: Vec<f64>,
+    probes: Vec<Vec<f64>>,
+    probe_outputs: Vec<Outputs>,
+    coupling_w_per_k: f64,
+    termination: StringTermination,
 }
 
 impl<'a> Runner<'a> {
     /// A relaxed cell at `soc0` and `t0_k`.
     pub fn new(model: &'a Model, cfg: CellConfig, soc0: f64, t0_k: f64) -> Result<Self, String> {
         let state = model.initial_state(soc0, t0_k, &cfg)?;
-        Ok(Self {
+        Ok(Self::string(
             model,
-            cfg,
-            probe: state.clone(),
-            state,
+            vec![(cfg, state)],
+            0.0,
+            StringTermination::LowestSoc,
+        ))
+    }
+
+    /// A series string of `cells` (each its configuration and model state, in order) with
+    /// `coupling_w_per_k` between neighbours, done by `termination`.
+    pub fn string(
+        model: &'a Model,
+        cells: Vec<(CellConfig, Vec<f64>)>,
+        coupling_w_per_k: f64,
+        termination: StringTermination,
+    ) -> Self {
+        let (cfgs, states): (Vec<_>, Vec<_>) = cells.into_iter().unzip();
+        Self {
+            model,
+            probes: states.clone(),
+            probe_outputs: vec![Outputs::default(); cfgs.len()],
+            cfgs,
+            states,
             scratch: model.scratch(),
-        })
+            coupling_w_per_k,
+            termination,
+        }
     }
 
-    /// End-of-step outputs if `current_a` were applied for `dt_s`, without committing.
-    fn try_step(&mut self, current_a: f64, dt_s: f64) -> Result<Outputs, Fault> {
-        self.probe.copy_from_slice(&self.state);
-        self.model.step(
-            &mut self.probe,
-            &self.cfg,
-            current_a,
-            dt_s,
-            &mut self.scratch,
-        )
+    /// End-of-step outputs of every cell (into `probe_outputs`, states into `probes`) if
+    /// `current_a` were applied for `dt_s`, without committing.
+    fn try_step(&mut self, current_a: f64, dt_s: f64) -> Result<(), Fault> {
+        for ((probe, state), (cfg, out)) in self
+            .probes
+            .iter_mut()
+            .zip(&self.states)
+            .zip(self.cfgs.iter().zip(&mut self.probe_outputs))
+        {
+            probe.copy_from_slice(state);
+            *out = self
+                .model
+                .step(probe, cfg, current_a, dt_s, &mut self.scratch)?;
+        }
+        if self.coupling_w_per_k > 0.0 {
+            let last = self.model.state_len() - 1;
+            let mut temps: Vec<f64> = self.probes.iter().map(|p| p[last]).collect();
+            exchange_heat(
+                &mut temps,
+                self.coupling_w_per_k,
+                self.model.heat_capacity_j_per_k(),
+                dt_s,
+            );
+            for ((probe, t), (cfg, out)) in self
+                .probes
+                .iter_mut()
+                .zip(temps)
+                .zip(self.cfgs.iter().zip(&mut self.probe_outputs))
+            {
+                probe[last] = t;
+                *out = self
+                    .model
+                    .evaluate(probe, cfg, current_a, &mut self.scratch);
+            }
+        }
+        Ok(())
     }
 
-    /// Which limit (if any) a step at `current_a` breaks; a fault breaks the model's domain.
+    /// Outputs of every cell now, carrying `current_a`.
+    fn evaluate(&mut self, current_a: f64) -> Vec<Outputs> {
+        self.states
+            .iter()
+            .zip(&self.cfgs)
+            .map(|(state, cfg)| {
+                self.model
+                    .evaluate(state, cfg, current_a, &mut self.scratch)
+            })
+            .collect()
+    }
+
+    /// Which limit (if any) a step at `current_a` breaks in any cell; a fault breaks the
+    /// model's domain.
     ///
     /// V and T are checked at the end of the step, where a charging step takes them
     /// highest. The plating overpotential is checked at both ends: it does not simply fall
@@ -196,20 +265,19 @@ impl<'a> Runner<'a> {
     /// well, what is left between samples is 0.3 uV at 1 s steps (2.0 mV at 60 s steps,
     /// where the overpotential turns inside a step).
     fn probe(&mut self, current_a: f64, dt_s: f64, limits: &Limits) -> Option<Bound> {
-        let end = match self.try_step(current_a, dt_s) {
-            Ok(o) => o,
-            Err(_) => return Some(Bound::Domain),
-        };
-        limits.broken_by(&end).or_else(|| {
+        if self.try_step(current_a, dt_s).is_err() {
+            return Some(Bound::Domain);
+        }
+        let end = self.probe_outputs.iter().find_map(|o| limits.broken_by(o));
+        end.or_else(|| {
             limits.min_plating_overpotential_v?;
-            let start = self
-                .model
-                .evaluate(&self.state, &self.cfg, current_a, &mut self.scratch);
-            let violation = limits.plating_violation_v(start.plating_overpotential_v);
-            (violation > 0.0).then_some(Bound::Plating)
+            let start = self.evaluate(current_a);
+            start
+                .iter()
+                .any(|o| limits.plating_violation_v(o.plating_overpotential_v) > 0.0)
+                .then_some(Bound::Plating)
         })
     }
-
     /// Largest current in [0, hi] whose step keeps `limits` (see [`Runner::probe`]), by
     /// bisection (every limit is monotone in the current), and what bounds it: `Current`
     /// when `hi` itself is allowed, else the limit broken just above the answer.
@@ -256,6 +324,8 @@ impl<'a> Runner<'a> {
                 s.push(phys);
             }
         };
+        let string = self.cfgs.len() > 1;
+        let mut cells = Vec::new();
         let stop = loop {
             let (current, step_dt, bound) = match protocol {
                 Protocol::ConstantCurrent => (limits.max_current_a, dt_s, Bound::Current),
@@ -288,26 +358,30 @@ impl<'a> Runner<'a> {
                 }
             };
             if samples.is_empty() {
-                let o = model.evaluate(&self.state, &self.cfg, current, &mut self.scratch);
-                record(0.0, o, &self.state, &mut samples, &mut states);
+                let now = self.evaluate(current);
+                record(0.0, now[0], &self.states[0], &mut samples, &mut states);
+                if string {
+                    cells.push(now);
+                }
                 bounds.push(bound);
             }
-            match model.step(
-                &mut self.state,
-                &self.cfg,
-                current,
-                step_dt,
-                &mut self.scratch,
-            ) {
-                Ok(o) => {
+            match self.try_step(current, step_dt) {
+                Ok(()) => {
+                    std::mem::swap(&mut self.states, &mut self.probes);
                     t += step_dt;
-                    record(t, o, &self.state, &mut samples, &mut states);
+                    let now = &self.probe_outputs;
+                    record(t, now[0], &self.states[0], &mut samples, &mut states);
+                    if string {
+                        cells.push(now.clone());
+                    }
                     bounds.push(bound);
+                    let view = StringView::of(now);
                     let is_profile = matches!(protocol, Protocol::Profile(_));
-                    if !is_profile && o.soc >= limits.soc_target {
+                    if !is_profile && view.soc(self.termination) >= limits.soc_target {
                         break StopReason::SocTarget;
                     }
-                    if matches!(protocol, Protocol::ConstantCurrent) && o.voltage_v >= limits.v_max
+                    if matches!(protocol, Protocol::ConstantCurrent)
+                        && view.max_voltage_v >= limits.v_max
                     {
                         break StopReason::VoltageLimit;
                     }
@@ -320,6 +394,7 @@ impl<'a> Runner<'a> {
         };
         Trajectory {
             samples,
+            cells,
             states,
             bounds,
             stop,
@@ -328,6 +403,89 @@ impl<'a> Runner<'a> {
 }
 
 impl Trajectory {
+    /// Every cell's outputs at each sample: the string's, or the one cell's.
+    fn cell_outputs(&self) -> Vec<&[Outputs]> {
+        if self.cells.is_empty() {
+            self.samples
+                .iter()
+                .map(|s| std::slice::from_ref(&s.outputs))
+                .collect()
+        } else {
+            self.cells.iter().map(Vec::as_slice).collect()
+        }
+    }
+
+    /// The string's BMS view at each sample (for one cell, that cell's values).
+    pub fn string_views(&self) -> Vec<StringView> {
+        self.cell_outputs()
+            .into_iter()
+            .map(StringView::of)
+            .collect()
+    }
+
+    /// The spread of the cells at each sample, quantity by quantity: the worst (highest
+    /// voltage and temperature, lowest SOC and plating overpotential) and the best (the
+    /// other extremes), each with the string's current. Other outputs are the first cell's.
+    pub fn spread(&self) -> (Vec<Sample>, Vec<Sample>) {
+        let extreme = |cells: &[Outputs], worst: bool| {
+            let pick = |f: fn(&Outputs) -> f64, high: bool| {
+                let values = cells.iter().map(f);
+                if high {
+                    values.fold(f64::NEG_INFINITY, f64::max)
+                } else {
+                    values.fold(f64::INFINITY, f64::min)
+                }
+            };
+            Outputs {
+                voltage_v: pick(|o| o.voltage_v, worst),
+                temp_k: pick(|o| o.temp_k, worst),
+                soc: pick(|o| o.soc, !worst),
+                plating_overpotential_v: pick(|o| o.plating_overpotential_v, !worst),
+                ..cells[0]
+            }
+        };
+        let sample = |(s, cells): (&Sample, &[Outputs]), worst| Sample {
+            t_s: s.t_s,
+            outputs: extreme(cells, worst),
+        };
+        let rows: Vec<_> = self.samples.iter().zip(self.cell_outputs()).collect();
+        (
+            rows.iter().map(|&r| sample(r, true)).collect(),
+            rows.iter().map(|&r| sample(r, false)).collect(),
+        )
+    }
+
+    /// The one-line summary of a string's charge: its time, and each limit's worst cell
+    /// with the largest spread between cells over the run.
+    pub fn string_summary(&self) -> String {
+        let (worst, best) = self.spread();
+        let largest = |f: fn(&Outputs) -> f64| {
+            worst
+                .iter()
+                .zip(&best)
+                .map(|(w, b)| (f(&w.outputs) - f(&b.outputs)).abs())
+                .fold(0.0, f64::max)
+        };
+        let views = self.string_views();
+        let last = views.last().copied();
+        let peak =
+            |f: fn(&StringView) -> f64| views.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+        format!(
+            "stop={} t_s={:.1} ({:.1} min) cells={} min_soc={:.4} mean_soc={:.4} max_voltage_v={:.4} max_temp_k={:.2} min_plating_overpotential_v={:.5} voltage_spread_mv={:.1} temp_spread_k={:.2}",
+            self.stop,
+            self.final_time_s(),
+            self.final_time_s() / 60.0,
+            self.cells.first().map_or(1, Vec::len),
+            last.map_or(f64::NAN, |v| v.min_soc),
+            last.map_or(f64::NAN, |v| v.mean_soc),
+            peak(|v| v.max_voltage_v),
+            peak(|v| v.max_temp_k),
+            -peak(|v| -v.min_plating_overpotential_v),
+            1e3 * largest(|o| o.voltage_v),
+            largest(|o| o.temp_k),
+        )
+    }
+
     /// Final time, s.
     pub fn final_time_s(&self) -> f64 {
         self.samples.last().map_or(0.0, |s| s.t_s)

@@ -2,9 +2,13 @@
 //! the model-based governor of `battery-sim simulate --protocol governor`.
 
 use crate::env::PackEnv;
+use crate::train::worst_cells;
 use anyhow::{Context, Result};
+use battery_proto::v1 as pb;
 use battery_sim::model::{CellConfig, Model};
-use battery_sim::simulate::{Limits, Protocol, Runner};
+use battery_sim::plant::{Pack, StringTermination};
+use battery_sim::service::{convert, registry};
+use battery_sim::simulate::{Limits, Protocol, Runner, StopReason, Trajectory};
 
 /// A baseline's validation run: trajectory rows `t_s, current_a, voltage_v, temp_k, soc`.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -29,12 +33,16 @@ pub struct BaselineRun {
 /// over a 60 s step (3 mOhm), so that one step roughly cancels a voltage error.
 pub const CV_GAIN_A_PER_V: f64 = 1.0 / 3e-3;
 
-/// CC-CV on one cell of `env` (cell 0; the others get 0 A): full current until the measured
-/// voltage reaches the limit, then the current is corrected each step by the voltage error.
+/// CC-CV on one unit of `env` (cell or string 0; the others get 0 A): full current until the
+/// measured voltage (of a string's highest cell) reaches the limit, then the current is
+/// corrected each step by the voltage error.
 pub async fn cccv(env: &mut PackEnv) -> Result<BaselineRun> {
-    let n = env.num_cells();
+    let (n, s) = (env.num_units(), env.cells_per_unit());
     let reset = env.reset_all().await?;
-    let m0 = reset.measurements.context("reset without measurements")?;
+    let m0 = worst_cells(
+        &reset.measurements.context("reset without measurements")?,
+        s,
+    );
     let (v_max, i_max, i_min) = (
         env.info.max_voltage_v,
         env.info.max_current_a,
@@ -55,7 +63,7 @@ pub async fn cccv(env: &mut PackEnv) -> Result<BaselineRun> {
         let mut currents = vec![0.0; n];
         currents[0] = current;
         let r = env.step(currents).await?;
-        let m = r.measurements.context("step without measurements")?;
+        let m = worst_cells(&r.measurements.context("step without measurements")?, s);
         run.episode_return += r.rewards[0];
         run.max_voltage_violation_v = run.max_voltage_violation_v.max(m.voltage_violation_v[0]);
         run.max_temp_violation_k = run.max_temp_violation_k.max(m.temp_violation_k[0]);
@@ -80,30 +88,81 @@ pub async fn cccv(env: &mut PackEnv) -> Result<BaselineRun> {
     }
 }
 
-/// The model-based governor on an in-process copy of the cell, with the pack's settings.
-pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Result<BaselineRun> {
-    let info = &env.info;
-    let model = Model::nmc_pouch();
-    let limits = Limits {
+/// The limits of a pack as the governor keeps them.
+fn pack_limits(info: &pb::PackInfo) -> Limits {
+    Limits {
         max_current_a: info.max_current_a,
         v_max: info.max_voltage_v,
         t_max_k: info.max_temp_k,
         min_plating_overpotential_v: info.min_plating_overpotential_v,
         soc_target: info.soc_target,
-    };
+    }
+}
+
+/// The model-based governor on an in-process copy of the cell, with the pack's settings.
+pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Result<BaselineRun> {
+    let info = &env.info;
+    let model = Model::nmc_pouch();
     let traj = Runner::new(&model, cfg, soc0, temp0_k)
         .map_err(anyhow::Error::msg)?
         .run(
             &Protocol::Governor,
-            limits,
+            pack_limits(info),
             info.control_step_s,
             info.max_steps as f64 * info.control_step_s,
             false,
         );
+    Ok(governor_run(&model, &traj, info, soc0, cfg))
+}
+
+/// The governor on the very string the plant builds for `req` (string 0: its cells, their
+/// spread and their start, drawn in-process exactly as the server draws them), with the
+/// pack's limits and control step: the largest string current that keeps every cell within
+/// every limit. Its trajectory is the string's worst cell, quantity by quantity.
+pub fn string_governor(req: &pb::CreatePackRequest) -> Result<BaselineRun> {
+    let reg = registry::Registry::new(registry::Limits::default());
+    let cfg = convert::pack_config(req, &reg).map_err(|s| anyhow::anyhow!("{}", s.message()))?;
+    let info = convert::pack_info("in-process", &cfg);
+    let termination = cfg
+        .strings
+        .map_or(StringTermination::LowestSoc, |s| s.termination);
+    let coupling = cfg.strings.map_or(0.0, |s| s.coupling_w_per_k);
+    let model = cfg.model.clone();
+    let pack = Pack::new(cfg).map_err(|e| anyhow::anyhow!(e.0))?;
+    let cells = pack.unit_cells(0);
+    let first = cells[0].0;
+    let traj = Runner::string(&model, cells, coupling, termination).run(
+        &Protocol::Governor,
+        pack_limits(&info),
+        info.control_step_s,
+        info.max_steps as f64 * info.control_step_s,
+        false,
+    );
+    let (worst, _) = traj.spread();
+    let worst = Trajectory {
+        samples: worst,
+        cells: Vec::new(),
+        ..traj
+    };
+    let soc0 = worst.samples[0].outputs.soc;
+    let mut run = governor_run(&model, &worst, &info, soc0, first);
+    run.name = format!("string governor ({} cells)", pack.len());
+    Ok(run)
+}
+
+/// A governor's trajectory as a baseline run: its charge time, excesses and return under
+/// the pack's reward.
+fn governor_run(
+    model: &Model,
+    traj: &Trajectory,
+    info: &pb::PackInfo,
+    soc0: f64,
+    cfg: CellConfig,
+) -> BaselineRun {
     let mut run = BaselineRun {
         name: "governor (model-based)".into(),
         episode_return: 0.0,
-        charge_time_s: if traj.stop == battery_sim::simulate::StopReason::SocTarget {
+        charge_time_s: if traj.stop == StopReason::SocTarget {
             traj.final_time_s()
         } else {
             f64::NAN
@@ -139,5 +198,5 @@ pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Resu
                 };
         }
     }
-    Ok(run)
+    run
 }

@@ -70,6 +70,16 @@ pub struct TrainConfig {
     /// Per-episode random ambient range, K: training cells start at their ambient, and
     /// the ambient is observed (as a BMS measures it).
     pub ambient_k_range: Option<[f64; 2]>,
+    /// Cells per series string (0: independent cells). With S >= 1 every one of `cells` is
+    /// a string of S cells carrying one current, the policy observes the string's BMS view
+    /// (see `env::Observer`), and the reward and the episode follow its worst cell.
+    pub series: u32,
+    /// Relative half-width of the cells' solid-diffusivity spread (0.05 = +-5 %).
+    pub diffusivity_spread: f64,
+    /// Relative half-width of the cells' heat-generation spread.
+    pub heat_spread: f64,
+    /// Half-width of the cells' film-resistance spread (both electrodes), Ohm m^2.
+    pub film_resistance_spread_ohm_m2: f64,
 }
 
 impl TrainConfig {
@@ -96,7 +106,30 @@ impl TrainConfig {
                 "ambient_k_range must satisfy 200 <= LO <= HI <= 400 K, got {lo},{hi}"
             );
         }
+        anyhow::ensure!(
+            self.series == 0 || self.obs != ObsMode::Full,
+            "series strings are observed through their BMS view: use obs reduced or outputs"
+        );
+        for (name, x) in [
+            ("diffusivity_spread", self.diffusivity_spread),
+            ("heat_spread", self.heat_spread),
+        ] {
+            anyhow::ensure!(
+                (0.0..1.0).contains(&x),
+                "{name} must lie in [0, 1), got {x}"
+            );
+        }
+        let f = self.film_resistance_spread_ohm_m2;
+        anyhow::ensure!(
+            f.is_finite() && f >= 0.0,
+            "film_resistance_spread_ohm_m2 must be >= 0, got {f}"
+        );
         Ok(())
+    }
+
+    /// Cells per unit the policy drives: the string length, or 1.
+    pub fn cells_per_unit(&self) -> u32 {
+        self.series.max(1)
     }
 
     /// Whether observations end with the cell's ambient temperature.
@@ -126,6 +159,10 @@ impl Default for TrainConfig {
             plating_limit_v: None,
             plating_weight_per_v: -100.0,
             ambient_k_range: None,
+            series: 0,
+            diffusivity_spread: 0.0,
+            heat_spread: 0.0,
+            film_resistance_spread_ohm_m2: 0.0,
         }
     }
 }

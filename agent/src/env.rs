@@ -81,6 +81,9 @@ pub struct Observer {
     pub layout: FullLayout,
     /// Whether each observation ends with the cell's ambient temperature, K.
     pub ambient: bool,
+    /// Whether the pack is of series strings, observed through their BMS view
+    /// `[min_soc, mean_soc, max_voltage_v, max_temp_k]`.
+    pub strings: bool,
 }
 
 impl Observer {
@@ -90,35 +93,64 @@ impl Observer {
             mode,
             layout: FullLayout::of(&battery_sim::model::Model::nmc_pouch()),
             ambient,
+            strings: false,
         }
     }
 
-    /// Length of one observation vector.
+    /// The observer of a run's packs: its mode, its ambient, and its strings.
+    pub fn for_run(cfg: &crate::config::TrainConfig) -> Self {
+        Self {
+            strings: cfg.series > 0,
+            ..Self::new(cfg.obs, cfg.observe_ambient())
+        }
+    }
+
+    /// Length of one observation vector as the networks see it. On a string, `reduced` is
+    /// the paper's reduced state taken from the worst cells, `[min_soc, max_temp_k]`, and
+    /// `outputs` the whole BMS view.
     pub fn dim(&self) -> usize {
-        let cell = match self.mode {
-            ObsMode::Reduced => 2,
-            ObsMode::Outputs => 3,
-            ObsMode::Full => self.layout.len(),
+        let cell = match (self.mode, self.strings) {
+            (ObsMode::Reduced, _) => 2,
+            (ObsMode::Outputs, false) => 3,
+            (ObsMode::Outputs, true) => battery_sim::plant::string::BMS_VIEW_SIZE,
+            (ObsMode::Full, _) => self.layout.len(),
         };
         cell + usize::from(self.ambient)
+    }
+
+    /// Length of one observation vector as the server sends it.
+    pub fn raw_dim(&self) -> usize {
+        if self.strings {
+            battery_sim::plant::string::BMS_VIEW_SIZE + usize::from(self.ambient)
+        } else {
+            self.dim()
+        }
     }
 
     /// Scales observations (row-major) into roughly [-1, 1], appending to `out`, as the
     /// authors' code does for [SOC, V, T]: `SOC - 0.5`, `(V - 3.5) / 1.2`, `(T - 308) / 22`.
     /// Full states: solid concentrations `c / c_max - 0.5`, electrolyte `c / c_e0 - 1`, T.
-    /// The ambient, when observed, is scaled like the cell temperature.
+    /// The ambient, when observed, is scaled like the cell temperature. A string's BMS view
+    /// is scaled the same way, quantity by quantity.
     pub fn normalise(&self, raw: &[f64], out: &mut Vec<f32>) {
         let t = |k: f64| ((k - 308.0) / 22.0) as f32;
         let l = &self.layout;
-        for o in raw.chunks_exact(self.dim()) {
-            match self.mode {
-                ObsMode::Reduced => out.extend_from_slice(&[(o[0] - 0.5) as f32, t(o[1])]),
-                ObsMode::Outputs => out.extend_from_slice(&[
+        for o in raw.chunks_exact(self.raw_dim()) {
+            match (self.mode, self.strings) {
+                (ObsMode::Reduced, true) => out.extend_from_slice(&[(o[0] - 0.5) as f32, t(o[3])]),
+                (ObsMode::Outputs, true) => out.extend_from_slice(&[
+                    (o[0] - 0.5) as f32,
+                    (o[1] - 0.5) as f32,
+                    ((o[2] - 3.5) / 1.2) as f32,
+                    t(o[3]),
+                ]),
+                (ObsMode::Reduced, false) => out.extend_from_slice(&[(o[0] - 0.5) as f32, t(o[1])]),
+                (ObsMode::Outputs, false) => out.extend_from_slice(&[
                     (o[0] - 0.5) as f32,
                     ((o[1] - 3.5) / 1.2) as f32,
                     t(o[2]),
                 ]),
-                ObsMode::Full => {
+                (ObsMode::Full, _) => {
                     let (anode, rest) = o.split_at(l.anode_nodes);
                     let (cathode, rest) = rest.split_at(l.cathode_nodes);
                     let (electrolyte, temp) = rest.split_at(l.electrolyte_nodes);
@@ -203,9 +235,17 @@ impl PackEnv {
         ))
     }
 
-    /// Number of cells.
-    pub fn num_cells(&self) -> usize {
-        self.info.num_cells as usize
+    /// Number of units the policy drives, one current each: strings, or cells.
+    pub fn num_units(&self) -> usize {
+        match self.info.num_strings {
+            0 => self.info.num_cells as usize,
+            strings => strings as usize,
+        }
+    }
+
+    /// Cells per unit: the string length, or 1.
+    pub fn cells_per_unit(&self) -> usize {
+        self.info.num_cells as usize / self.num_units()
     }
 
     /// Charging current for an action in [-1, 1]: the tanh range mapped onto the pack's limits.
@@ -308,6 +348,24 @@ mod tests {
         assert_eq!(with_ambient.dim(), 3);
         with_ambient.normalise(&[0.3, 286.0, 330.0, 0.5, 308.0, 286.0], &mut out);
         assert_eq!(out, vec![-0.2f32, -1.0, 1.0, 0.0, 0.0, -1.0]);
+        // A string's BMS view [min_soc, mean_soc, max_v, max_t]: the worst cells, scaled alike.
+        let view = [0.3, 0.4, 4.1, 330.0];
+        for (mode, expected) in [
+            (ObsMode::Reduced, vec![-0.2f32, 1.0]),
+            (ObsMode::Outputs, vec![-0.2f32, -0.1, 0.5, 1.0]),
+        ] {
+            let on_string = Observer {
+                strings: true,
+                ..Observer::new(mode, false)
+            };
+            out.clear();
+            on_string.normalise(&view, &mut out);
+            assert_eq!((on_string.dim(), on_string.raw_dim()), (expected.len(), 4));
+            assert!(
+                out.iter().zip(&expected).all(|(a, b)| (a - b).abs() < 1e-6),
+                "{out:?}"
+            );
+        }
     }
 
     #[test]
@@ -339,6 +397,7 @@ mod tests {
             mode: ObsMode::Full,
             layout: l,
             ambient: false,
+            strings: false,
         }
         .normalise(&raw, &mut out);
         assert_eq!(out.len(), 36);

@@ -70,7 +70,8 @@ impl EvalStart {
         }
     }
 
-    fn initial(&self) -> pb::InitialConditions {
+    /// The start as the plant's initial conditions.
+    pub fn initial(&self) -> pb::InitialConditions {
         let start = match self.begin {
             Begin::OcvV(v) => pb::cell_initial::Start::OcvV(v),
             Begin::Soc(s) => pb::cell_initial::Start::Soc(s),
@@ -127,7 +128,7 @@ pub async fn eval_checkpoint(
     checkpoint: &Path,
     start: &EvalStart,
 ) -> Result<Evaluation> {
-    let observer = env::Observer::new(cfg.obs, cfg.observe_ambient());
+    let observer = env::Observer::for_run(cfg);
     let mut learner = Learner::new(cfg.learner, observer.dim())?;
     learner.load_actor(checkpoint)?;
     let mut pack = validation_pack(cfg, endpoint, start).await?;

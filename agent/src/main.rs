@@ -60,6 +60,19 @@ struct TrainFlags {
     /// the cell starts at it, and the policy observes it.
     #[arg(long, value_parser = parse_range_k)]
     ambient_k_range: Option<[f64; 2]>,
+    /// Drive series strings of this many cells (one current per string, the policy sees the
+    /// string's BMS view; --cells counts strings). 0: independent cells.
+    #[arg(long)]
+    series: Option<u32>,
+    /// Relative half-width of the cells' solid-diffusivity spread (0.05 = +-5 %).
+    #[arg(long)]
+    diffusivity_spread: Option<f64>,
+    /// Relative half-width of the cells' heat-generation spread.
+    #[arg(long)]
+    heat_spread: Option<f64>,
+    /// Half-width of the cells' film-resistance spread (both electrodes), Ohm m^2.
+    #[arg(long)]
+    film_resistance_spread_ohm_m2: Option<f64>,
 }
 
 fn parse_range_k(s: &str) -> Result<[f64; 2], String> {
@@ -112,6 +125,18 @@ impl TrainFlags {
         }
         if let Some(v) = self.ambient_k_range {
             cfg.ambient_k_range = Some(v);
+        }
+        if let Some(v) = self.series {
+            cfg.series = v;
+        }
+        if let Some(v) = self.diffusivity_spread {
+            cfg.diffusivity_spread = v;
+        }
+        if let Some(v) = self.heat_spread {
+            cfg.heat_spread = v;
+        }
+        if let Some(v) = self.film_resistance_spread_ohm_m2 {
+            cfg.film_resistance_spread_ohm_m2 = v;
         }
         cfg.validate()?;
         Ok(cfg)
@@ -274,7 +299,29 @@ async fn run(command: Command) -> Result<()> {
                 &start,
             )
             .await?;
+            // On a string, also the governor of that very string (its cells and spread).
+            let string_governor = (cfg.series > 0)
+                .then(|| {
+                    let req = train::pack_request(
+                        &cfg,
+                        1,
+                        start.initial(),
+                        false,
+                        cfg.seed,
+                        start.ambient,
+                    );
+                    baselines::string_governor(&req)
+                })
+                .transpose()?;
+            let limits = experiment::default_limits();
             if let Some(dir) = out {
+                let mut runs = vec![
+                    ("DDPG policy", ev.trajectory.as_slice()),
+                    (governor.name.as_str(), governor.trajectory.as_slice()),
+                ];
+                if let Some(g) = &string_governor {
+                    runs.push((g.name.as_str(), g.trajectory.as_slice()));
+                }
                 std::fs::create_dir_all(&dir)?;
                 train::write_json(&dir.join("evaluation.json"), &ev)?;
                 plots::validation_png(
@@ -285,13 +332,18 @@ async fn run(command: Command) -> Result<()> {
                         start.temp_k,
                         ambient_k.unwrap_or(battery_sim::plant::config::DEFAULT_AMBIENT_K)
                     ),
-                    &[
-                        ("DDPG policy", &ev.trajectory),
-                        (&governor.name, &governor.trajectory),
-                    ],
-                    experiment::default_limits(),
+                    &runs,
+                    limits,
                 )?;
             }
+            // How close the policy's worst cell came to each limit (negative: over it).
+            let margin = |k: usize, limit: f64| {
+                ev.trajectory
+                    .iter()
+                    .skip(1)
+                    .map(|row| limit - row[k])
+                    .fold(f64::INFINITY, f64::min)
+            };
             println!(
                 "{}",
                 serde_json::json!({
@@ -301,6 +353,10 @@ async fn run(command: Command) -> Result<()> {
                     "max_temp_violation_k": ev.max_temp_violation_k,
                     "max_plating_violation_v": ev.max_plating_violation_v,
                     "test_return": ev.returns[0],
+                    "series": cfg.series,
+                    "string_governor_charge_time_s": string_governor.map(|g| g.charge_time_s),
+                    "voltage_margin_v": margin(2, limits.v_max),
+                    "temp_margin_k": margin(3, limits.t_max_k),
                 })
             );
         }

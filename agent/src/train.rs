@@ -133,8 +133,9 @@ pub struct Summary {
     pub env_step_ms: f64,
 }
 
-/// The pack request of a run: `cells` cells of the configured preset, limits and
-/// observation; `ambient` is the random ambient range (training) or a fixed ambient, K.
+/// The pack request of a run: `cells` units (cells, or strings of `cfg.series` cells) of
+/// the configured preset, spread, limits and observation; `ambient` is the random ambient
+/// range (training) or a fixed ambient, K.
 pub fn pack_request(
     cfg: &TrainConfig,
     cells: u32,
@@ -160,7 +161,16 @@ pub fn pack_request(
             plating_weight_per_v: Some(cfg.plating_weight_per_v),
             ..Default::default()
         }),
-        num_cells: cells,
+        num_cells: cells * cfg.cells_per_unit(),
+        topology: (cfg.series > 0).then(|| pb::Topology {
+            cells_per_string: cfg.series,
+            ..Default::default()
+        }),
+        variation: Some(pb::CellVariation {
+            diffusivity_scale_spread: cfg.diffusivity_spread,
+            heat_generation_spread: cfg.heat_spread,
+            film_resistance_spread_ohm_m2: cfg.film_resistance_spread_ohm_m2,
+        }),
         initial: Some(initial),
         ageing: match cfg.cell {
             CellPreset::Fresh => vec![],
@@ -203,9 +213,12 @@ pub async fn evaluate(
     env: &mut PackEnv,
     observer: &Observer,
 ) -> Result<Evaluation> {
-    let n = env.num_cells();
+    let (n, s) = (env.num_units(), env.cells_per_unit());
     let reset = env.reset_all().await?;
-    let start = reset.measurements.context("reset without measurements")?;
+    let start = worst_cells(
+        &reset.measurements.context("reset without measurements")?,
+        s,
+    );
     let mut raw = reset.observations;
     let mut done = vec![false; n];
     let mut ev = Evaluation {
@@ -218,6 +231,7 @@ pub async fn evaluate(
     // t = 0: the relaxed initial state.
     ev.trajectory
         .push([0.0, 0.0, start.voltage_v[0], start.temp_k[0], start.soc[0]]);
+    debug_assert_eq!(start.voltage_v.len(), n);
     while done.iter().any(|d| !d) {
         norm.clear();
         observer.normalise(&raw, &mut norm);
@@ -232,10 +246,12 @@ pub async fn evaluate(
             })
             .collect();
         let r = env.step(currents).await?;
-        let m = r
-            .measurements
-            .as_ref()
-            .context("step without measurements")?;
+        let m = &worst_cells(
+            r.measurements
+                .as_ref()
+                .context("step without measurements")?,
+            s,
+        );
         for (i, finished) in done.iter_mut().enumerate() {
             if *finished {
                 continue;
@@ -269,13 +285,54 @@ pub async fn evaluate(
     Ok(ev)
 }
 
+/// Each unit's worst cell, quantity by quantity, as measurements of one entry per unit: the
+/// highest voltage, temperature and excesses, the lowest SOC (the cell that ends the charge)
+/// and the string's current and episode time. Units of one cell are passed through.
+pub fn worst_cells(m: &pb::Measurements, cells_per_unit: usize) -> pb::Measurements {
+    if cells_per_unit == 1 {
+        return m.clone();
+    }
+    let by_unit = |v: &[f64], high: bool| -> Vec<f64> {
+        v.chunks(cells_per_unit)
+            .map(|c| {
+                let it = c.iter().copied();
+                if high {
+                    it.fold(f64::NEG_INFINITY, f64::max)
+                } else {
+                    it.fold(f64::INFINITY, f64::min)
+                }
+            })
+            .collect()
+    };
+    let first = |v: &[f64]| v.iter().step_by(cells_per_unit).copied().collect();
+    pb::Measurements {
+        voltage_v: by_unit(&m.voltage_v, true),
+        temp_k: by_unit(&m.temp_k, true),
+        soc: by_unit(&m.soc, false),
+        current_a: first(&m.current_a),
+        plating_overpotential_v: by_unit(&m.plating_overpotential_v, false),
+        voltage_violation_v: by_unit(&m.voltage_violation_v, true),
+        temp_violation_k: by_unit(&m.temp_violation_k, true),
+        episode_time_s: first(&m.episode_time_s),
+        episode_steps: m
+            .episode_steps
+            .iter()
+            .step_by(cells_per_unit)
+            .copied()
+            .collect(),
+        plating_violation_v: by_unit(&m.plating_violation_v, true),
+        ambient_temp_k: first(&m.ambient_temp_k),
+        string_voltage_v: m.string_voltage_v.clone(),
+    }
+}
+
 /// Trains a policy as configured; writes the run directory; returns the summary and the
 /// final policy's evaluation.
 pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Evaluation)> {
     std::fs::create_dir_all(&paths.out)
         .with_context(|| format!("cannot create {}", paths.out.display()))?;
     let mut start_episode = 0usize;
-    let observer = Observer::new(cfg.obs, cfg.observe_ambient());
+    let observer = Observer::for_run(cfg);
     let mut learner = {
         tch::manual_seed(cfg.seed as i64);
         Learner::new(cfg.learner, observer.dim())?
@@ -319,12 +376,13 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     );
     let (mut eval_pack, _) = PackEnv::create(client, eval_req).await?;
 
-    let n = pack.num_cells();
+    let (n, cells_per_unit) = (pack.num_units(), pack.cells_per_unit());
     let obs_size = raw.len() / n;
     let obs_dim = observer.dim();
     anyhow::ensure!(
-        obs_size == obs_dim,
-        "the server sends {obs_size} values per observation, {obs_dim} expected"
+        obs_size == observer.raw_dim(),
+        "the server sends {obs_size} values per observation, {} expected",
+        observer.raw_dim()
     );
     let mut rng = StdRng::seed_from_u64(
         cfg.seed
@@ -400,7 +458,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 episodes += 1;
                 let reached = r.terminated[i] && r.status[i] == pb::CellStatus::Ok as i32;
                 let charge_time = if reached {
-                    m.episode_time_s[i]
+                    m.episode_time_s[i * cells_per_unit]
                 } else {
                     f64::NAN
                 };

@@ -372,7 +372,7 @@ impl PackConfig {
                 return Err(format!("{name} must be a finite number >= 0, got {x}"));
             }
         }
-        validate_initial(&self.initial, self.num_cells)
+        validate_initial(&self.initial, self.num_cells, self.num_units())
     }
 }
 
@@ -391,14 +391,24 @@ fn temp_in_range(t: f64) -> bool {
     t.is_finite() && (lo..=hi).contains(&t)
 }
 
-/// Checks initial conditions for a pack of `num_cells`.
-pub fn validate_initial(spec: &InitialSpec, num_cells: usize) -> Result<(), String> {
+/// Checks initial conditions for a pack of `num_cells` in `num_units` units (strings, or
+/// the cells themselves): fixed starts are one for all, one per cell, or one per string.
+pub fn validate_initial(
+    spec: &InitialSpec,
+    num_cells: usize,
+    num_units: usize,
+) -> Result<(), String> {
     match spec {
         InitialSpec::Fixed(cells) => {
-            if !(cells.len() == 1 || cells.len() == num_cells) {
+            let n = cells.len();
+            if !(n == 1 || n == num_cells || n == num_units) {
+                let strings = if num_units < num_cells {
+                    format!(", or one per string ({num_units})")
+                } else {
+                    String::new()
+                };
                 return Err(format!(
-                    "initial.fixed has {} cells; give one, or one per cell ({num_cells})",
-                    cells.len()
+                    "initial.fixed has {n} cells; give one, or one per cell ({num_cells}){strings}"
                 ));
             }
             for (i, c) in cells.iter().enumerate() {

@@ -282,7 +282,7 @@ impl Pack {
             )));
         }
         let spec = spec.cloned().unwrap_or_else(|| self.config.initial.clone());
-        super::config::validate_initial(&spec, self.len()).map_err(InvalidRequest)?;
+        super::config::validate_initial(&spec, self.len(), n).map_err(InvalidRequest)?;
         for &u in units {
             self.reset_unit(u, &spec)?;
         }
@@ -513,9 +513,9 @@ fn draw_ambient(config: &PackConfig, rng: &mut StdRng) -> f64 {
 }
 
 /// The initial SOC and temperature of each cell of unit `u` (whose cells have `cells`
-/// configurations). Fixed starts are looked up per cell; a random start is drawn once per
-/// unit, so that a string starts balanced and its spread comes from its cells. With no
-/// start temperature a cell starts at its ambient.
+/// configurations). Fixed starts are looked up per cell (or per string, when there is one
+/// per string); a random start is drawn once per unit, so that a string starts balanced and
+/// its spread comes from its cells. With no start temperature a cell starts at its ambient.
 fn draw_starts(
     config: &PackConfig,
     spec: &InitialSpec,
@@ -549,10 +549,10 @@ fn draw_starts(
                 let InitialSpec::Fixed(starts) = spec else {
                     unreachable!("random starts are drawn above")
                 };
-                let c: CellStart = if starts.len() == 1 {
-                    starts[0]
-                } else {
-                    starts[i]
+                let c: CellStart = match starts.len() {
+                    1 => starts[0],
+                    n if n == config.num_cells => starts[i],
+                    _ => starts[u],
                 };
                 (c.start, c.temp_k.unwrap_or(cell.ambient_temp_k))
             });
@@ -1007,6 +1007,27 @@ mod tests {
             .unwrap_err()
             .0
             .contains("charge_current_a: expected 2 currents, one per string"));
+    }
+
+    #[test]
+    fn fixed_starts_may_be_given_per_string() {
+        let mut cfg = string_config(6, 3);
+        let at = |soc| CellStart {
+            start: Start::Soc(soc),
+            temp_k: None,
+        };
+        cfg.initial = InitialSpec::Fixed(vec![at(0.3), at(0.5)]);
+        let pack = Pack::new(cfg.clone()).unwrap();
+        let soc = pack.measurements(&[0, 1]).soc;
+        // The SOC read back from the stoichiometry: within round-off of the start.
+        let expected = [0.3, 0.3, 0.3, 0.5, 0.5, 0.5];
+        assert!(
+            soc.iter().zip(expected).all(|(a, b)| (a - b).abs() < 1e-12),
+            "{soc:?}"
+        );
+        cfg.initial = InitialSpec::Fixed(vec![at(0.3); 4]);
+        let e = Pack::new(cfg).unwrap_err().0;
+        assert!(e.contains("one per string (2)"), "{e}");
     }
 
     #[test]

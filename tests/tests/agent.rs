@@ -327,3 +327,68 @@ fn full_state_adaptation_to_the_aged_cell_does_not_collapse() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn series_flags_reach_the_plant_and_eval_reports_the_string_governor() {
+    let server = Server::start(&[]);
+    let dir = scratch_dir("series");
+    let out = dir.to_str().unwrap();
+    let spread = [
+        "--series",
+        "4",
+        "--diffusivity-spread",
+        "0.05",
+        "--heat-spread",
+        "0.05",
+        "--film-resistance-spread-ohm-m2",
+        "0.005",
+    ];
+    let mut args = vec![
+        "train",
+        "--endpoint",
+        &server.endpoint,
+        "--episodes",
+        "10",
+        "--cells",
+        "2",
+        "--out",
+        out,
+    ];
+    args.extend(spread);
+    agent(&args);
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(
+        config.contains("series = 4") && config.contains("heat_spread = 0.05"),
+        "{config}"
+    );
+    let checkpoint = dir.join("actor.ot");
+    let eval = agent(&[
+        "eval",
+        "--endpoint",
+        &server.endpoint,
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+    ]);
+    let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
+    assert_eq!(e["series"], 4, "{e}");
+    let g = e["string_governor_charge_time_s"].as_f64().unwrap();
+    let one = e["governor_charge_time_s"].as_f64().unwrap();
+    assert!(
+        g >= one && g < 3600.0,
+        "the string's worst cell is no faster: {e}"
+    );
+    assert!(e["voltage_margin_v"].as_f64().is_some(), "{e}");
+    let err = agent_fails(&[
+        "train",
+        "--endpoint",
+        &server.endpoint,
+        "--series",
+        "4",
+        "--obs",
+        "full",
+        "--out",
+        out,
+    ]);
+    assert!(err.contains("BMS view"), "{err}");
+    let _ = std::fs::remove_dir_all(dir);
+}

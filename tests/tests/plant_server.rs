@@ -706,3 +706,154 @@ async fn plating_and_ambient_settings_round_trip_and_reach_the_telemetry() {
         .into_inner();
     assert_eq!(r.measurements.unwrap().plating_violation_v, vec![0.0]);
 }
+
+#[tokio::test]
+async fn series_strings_round_trip_step_per_string_and_refuse_bad_topologies() {
+    let server = Server::start(&[]);
+    let mut c = server.client().await;
+    let topology = pb::Topology {
+        cells_per_string: 4,
+        coupling_conductance_w_per_k: 1.0,
+        ..Default::default()
+    };
+    let req = pb::CreatePackRequest {
+        topology: Some(topology.clone()),
+        variation: Some(pb::CellVariation {
+            diffusivity_scale_spread: 0.05,
+            heat_generation_spread: 0.05,
+            film_resistance_spread_ohm_m2: 0.005,
+        }),
+        seed: 9,
+        ..create(8)
+    };
+    let mut local = in_process(&req);
+    let created = c.create_pack(req).await.unwrap().into_inner();
+    let info = created.info.unwrap();
+    assert_eq!(
+        (info.num_cells, info.num_strings, info.observation_size),
+        (8, 2, 4)
+    );
+    let t = info.topology.clone().unwrap();
+    assert_eq!(
+        (t.cells_per_string, t.coupling_conductance_w_per_k),
+        (4, 1.0)
+    );
+    assert_eq!(
+        t.termination,
+        pb::StringTermination::LowestSoc as i32,
+        "defaults filled in"
+    );
+    assert_eq!(created.observations.len(), 2 * 4, "a BMS view per string");
+
+    let id = info.pack_id.clone();
+    let currents = vec![info.max_current_a, 20.0];
+    let r = c
+        .step(step(&id, currents.clone()))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        r,
+        convert::step_response(&id, 4, local.step(&currents).unwrap())
+    );
+    assert_eq!(
+        (r.rewards.len(), r.terminated.len(), r.status.len()),
+        (2, 2, 2)
+    );
+    let m = r.measurements.unwrap();
+    assert_eq!(m.voltage_v.len(), 8, "measurements stay per cell");
+    assert_eq!(&m.current_a[..4], &[info.max_current_a; 4]);
+    for u in 0..2 {
+        let sum: f64 = m.voltage_v[4 * u..4 * u + 4].iter().sum();
+        assert!((m.string_voltage_v[u] - sum).abs() < 1e-12);
+    }
+    let e = c.step(step(&id, vec![1.0; 8])).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message()
+            .contains("charge_current_a: expected 2 currents, one per string"),
+        "{e:?}"
+    );
+    // Resets name strings.
+    let reset = c
+        .reset_cells(pb::ResetCellsRequest {
+            pack_id: id.clone(),
+            cells: vec![1],
+            initial: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        (
+            reset.observations.len(),
+            reset.measurements.unwrap().soc.len()
+        ),
+        (4, 4)
+    );
+
+    for (topology, field) in [
+        (
+            pb::Topology {
+                cells_per_string: 3,
+                ..Default::default()
+            },
+            "topology.cells_per_string",
+        ),
+        (
+            pb::Topology {
+                cells_per_string: 9,
+                ..Default::default()
+            },
+            "topology.cells_per_string",
+        ),
+        (
+            pb::Topology {
+                cells_per_string: 4,
+                coupling_conductance_w_per_k: -1.0,
+                ..Default::default()
+            },
+            "topology.coupling_conductance_w_per_k",
+        ),
+        (
+            pb::Topology {
+                coupling_conductance_w_per_k: 1.0,
+                ..Default::default()
+            },
+            "need cells_per_string",
+        ),
+        (
+            pb::Topology {
+                cells_per_string: 4,
+                termination: 7,
+                ..Default::default()
+            },
+            "topology.termination",
+        ),
+    ] {
+        let e = c
+            .create_pack(pb::CreatePackRequest {
+                topology: Some(topology),
+                ..create(8)
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument);
+        assert!(e.message().contains(field), "{field}: {e:?}");
+    }
+    // An unset or all-default topology is today's independent pack, reported as such.
+    let plain = c
+        .create_pack(pb::CreatePackRequest {
+            topology: Some(pb::Topology::default()),
+            ..create(2)
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .info
+        .unwrap();
+    assert_eq!(
+        (plain.topology, plain.num_strings, plain.observation_size),
+        (None, 0, 2)
+    );
+}

@@ -21,6 +21,14 @@ OBSERVATION_MODES = {
     "reduced": pb.OBSERVATION_MODE_REDUCED,
     "outputs": pb.OBSERVATION_MODE_OUTPUTS,
 }
+STRING_TERMINATIONS = {
+    "lowest_soc": pb.STRING_TERMINATION_LOWEST_SOC,
+    "mean_soc": pb.STRING_TERMINATION_MEAN_SOC,
+}
+STRING_OBSERVATIONS = {
+    "bms": pb.STRING_OBSERVATION_BMS,
+    "every_cell": pb.STRING_OBSERVATION_EVERY_CELL,
+}
 
 
 class BatterySimError(RuntimeError):
@@ -38,10 +46,11 @@ def _raise(err: grpc.RpcError) -> BatterySimError:
 
 @dataclasses.dataclass(frozen=True)
 class StepResult:
-    """One step of a pack, as arrays over its cells."""
+    """One step of a pack, as arrays over its units: cells, or strings of a series pack
+    (measurements stay per cell)."""
 
     step: int
-    observations: np.ndarray  # (num_cells, observation_size), after any auto-reset
+    observations: np.ndarray  # (num_units, observation_size), after any auto-reset
     rewards: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
@@ -65,6 +74,7 @@ def _measurements(m: pb.Measurements) -> dict:
         "episode_steps": np.asarray(m.episode_steps, dtype=np.int64),
         "plating_violation_v": np.asarray(m.plating_violation_v, dtype=np.float64),
         "ambient_temp_k": np.asarray(m.ambient_temp_k, dtype=np.float64),
+        "string_voltage_v": np.asarray(m.string_voltage_v, dtype=np.float64),
     }
 
 
@@ -111,16 +121,19 @@ def _initial(
 
 
 class Pack:
-    """A pack of cells on the server; create it with `PlantClient.create_pack`."""
+    """A pack of cells on the server; create it with `PlantClient.create_pack`. Its units
+    (one current, reward and observation each) are its cells, or its series strings."""
 
     def __init__(self, client: "PlantClient", response: pb.CreatePackResponse):
         self._client = client
         self.info = response.info
         self.id = response.info.pack_id
         self.num_cells = response.info.num_cells
+        self.num_units = response.info.num_strings or response.info.num_cells
+        self.cells_per_unit = self.num_cells // self.num_units
         self.observation_size = response.info.observation_size
         self.initial_observations = np.asarray(response.observations, dtype=np.float64).reshape(
-            self.num_cells, self.observation_size
+            self.num_units, self.observation_size
         )
         self.initial_measurements = _measurements(response.measurements)
 
@@ -129,14 +142,15 @@ class Pack:
         return pb.StepRequest(pack_id=self.id, charge_current_a=arr.tolist())
 
     def step(self, charge_current_a) -> StepResult:
-        """One control step with one current per cell (A, charging > 0)."""
+        """One control step with one current per unit: cell, or string (A, charging > 0)."""
         try:
             return _step_result(self._client._stub.Step(self._request(charge_current_a)))
         except grpc.RpcError as e:
             raise _raise(e) from None
 
     def reset(self, cells: Optional[Iterable[int]] = None, **initial) -> tuple:
-        """Resets `cells` (all when None); returns (observations, measurements) for them."""
+        """Resets `cells` (strings in a series pack; all when None); returns (observations,
+        measurements) for them."""
         req = pb.ResetCellsRequest(pack_id=self.id, cells=list(cells or []))
         init = _initial(**initial)
         if init is not None:
@@ -239,6 +253,11 @@ class PlantClient:
         auto_reset: bool = False,
         seed: int = 0,
         ageing: Sequence[dict] = (),
+        variation: Optional[dict] = None,
+        cells_per_string: int = 0,
+        string_termination: str = "lowest_soc",
+        string_observation: str = "bms",
+        coupling_conductance_w_per_k: float = 0.0,
     ) -> Pack:
         """Creates a pack; every option not given takes the server's default (the paper's).
 
@@ -246,6 +265,11 @@ class PlantClient:
         cell without a start temperature starts at it; `observe_ambient` appends the
         ambient to each observation. `min_plating_overpotential_v` (V) enforces a plating
         limit; `plating_weight_per_v` (<= 0) weighs its shortfall in the reward.
+        `variation` (keys of `CellVariation`: `diffusivity_scale_spread`, ...) spreads the
+        cells. `cells_per_string=S` wires the cells in series strings of S (one current per
+        string, the worst cell decides; see the proto's `Topology`), ending on the lowest
+        (`"lowest_soc"`) or mean (`"mean_soc"`) SOC and observed through a `"bms"` view or
+        `"every_cell"`, with `coupling_conductance_w_per_k` (W/K) between neighbours.
         """
         if observation not in OBSERVATION_MODES:
             raise ValueError(f"observation must be one of {sorted(OBSERVATION_MODES)}, got {observation!r}")
@@ -257,6 +281,17 @@ class PlantClient:
             seed=seed,
             ageing=[pb.Ageing(**a) for a in ageing],
         )
+        if variation is not None:
+            req.variation.CopyFrom(pb.CellVariation(**variation))
+        if cells_per_string or coupling_conductance_w_per_k:
+            req.topology.CopyFrom(
+                pb.Topology(
+                    cells_per_string=cells_per_string,
+                    termination=STRING_TERMINATIONS[string_termination],
+                    string_observation=STRING_OBSERVATIONS[string_observation],
+                    coupling_conductance_w_per_k=coupling_conductance_w_per_k,
+                )
+            )
         if parameter_set is not None:
             req.parameter_set = parameter_set
         if parameters_toml is not None:

@@ -5,8 +5,15 @@ Observations are the server's physical values (`reduced` = [soc, temp_k], `outpu
 cell's ambient temperature, K, is appended); actions are the charging current in amperes,
 in the pack's limits. `terminated` (SOC target reached or fault) and `truncated` (step
 cap) are passed on as the server says. Every other keyword (`min_plating_overpotential_v`,
-`plating_weight_per_v`, `ambient_temp_k_range`, ...) goes to `PlantClient.create_pack`;
-`info` carries the measurements, `plating_violation_v` and `ambient_temp_k` included.
+`plating_weight_per_v`, `ambient_temp_k_range`, `variation`, ...) goes to
+`PlantClient.create_pack`; `info` carries the measurements, `plating_violation_v` and
+`ambient_temp_k` included.
+
+With `cells_per_string=S` each environment is a series string of S cells: one action (the
+string's current), the reward and the episode of its worst cell, and the observation its
+BMS view `[min_soc, mean_soc, max_voltage_v, max_temp_k]` (or with
+`string_observation="every_cell"` every cell's observation in turn). `info` then holds
+arrays over the string's cells and its `string_voltage_v`.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from battery_sim._proto.battery.v1 import plant_pb2 as pb
 from battery_sim.client import PlantClient
 
 # Bounds wide enough for noisy observations; the physical ranges are far inside them.
@@ -32,10 +40,21 @@ AUTHORS_OCV_V = (3.5, 3.7)
 AUTHORS_TEMP_K = (298.0, 305.0)
 
 
-def _observation_space(observation: str, size: int, observe_ambient: bool) -> gym.spaces.Box:
+# A string's BMS view: [min_soc, mean_soc, max_voltage_v, max_temp_k].
+_BMS_BOUNDS = (np.array([-1.0, -1.0, 0.0, _TEMP_BOUNDS_K[0]]), np.array([2.0, 2.0, 6.0, _TEMP_BOUNDS_K[1]]))
+
+
+def _observation_space(observation: str, info) -> gym.spaces.Box:
+    size, observe_ambient = info.observation_size, info.observe_ambient
     if observation == "full":
         return gym.spaces.Box(low=-np.inf, high=np.inf, shape=(size,), dtype=np.float64)
     lo, hi = _BOUNDS[observation]
+    if info.num_strings:
+        if info.topology.string_observation == pb.STRING_OBSERVATION_EVERY_CELL:
+            s = info.topology.cells_per_string
+            lo, hi = np.tile(lo, s), np.tile(hi, s)
+        else:
+            lo, hi = _BMS_BOUNDS
     if observe_ambient:
         lo, hi = np.append(lo, _TEMP_BOUNDS_K[0]), np.append(hi, _TEMP_BOUNDS_K[1])
     if lo.shape != (size,):
@@ -53,13 +72,21 @@ def _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, opti
     return opts
 
 
-def _cell_info(measurements: dict, i: int) -> dict:
-    return {name: values[i] for name, values in measurements.items()}
+def _unit_info(measurements: dict, pack, u: int) -> dict:
+    """Unit `u`'s measurements: a cell's values, or arrays over a string's cells (and its
+    terminal voltage)."""
+    if not pack.info.num_strings:
+        return {name: values[u] for name, values in measurements.items() if name != "string_voltage_v"}
+    s = pack.cells_per_unit
+    info = {name: values[u * s : (u + 1) * s] for name, values in measurements.items() if name != "string_voltage_v"}
+    info["string_voltage_v"] = measurements["string_voltage_v"][u]
+    return info
 
 
 class ChargingEnv(gym.Env):
-    """One cell on the plant server; each reset starts a new episode from the pack's
-    initial conditions (by default the authors' random draws)."""
+    """One cell (or one series string, with `cells_per_string`) on the plant server; each
+    reset starts a new episode from the pack's initial conditions (by default the authors'
+    random draws)."""
 
     metadata = {"render_modes": []}
 
@@ -74,9 +101,10 @@ class ChargingEnv(gym.Env):
     ):
         self._client = PlantClient(address)
         self._options = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
-        self._pack = self._client.create_pack(1, **self._options)
+        self._cells = max(1, self._options.get("cells_per_string", 0))
+        self._pack = self._client.create_pack(self._cells, **self._options)
         info = self._pack.info
-        self.observation_space = _observation_space(observation, info.observation_size, info.observe_ambient)
+        self.observation_space = _observation_space(observation, info)
         self.action_space = gym.spaces.Box(
             low=np.float32(info.min_current_a), high=np.float32(info.max_current_a), shape=(1,), dtype=np.float32
         )
@@ -92,20 +120,20 @@ class ChargingEnv(gym.Env):
         if seed is not None:
             # A seed re-creates the pack: the same seed gives the same initial draws.
             self._pack.delete()
-            self._pack = self._client.create_pack(1, **{**self._options, "seed": seed})
+            self._pack = self._client.create_pack(self._cells, **{**self._options, "seed": seed})
             obs, measurements = self._pack.initial_observations, self._pack.initial_measurements
         else:
             obs, measurements = self._pack.reset(**(options or {}))
-        return obs[0].astype(np.float64), _cell_info(measurements, 0)
+        return obs[0].astype(np.float64), _unit_info(measurements, self._pack, 0)
 
     def step(self, action):
         current = np.asarray(action, dtype=np.float64).reshape(-1)
         # float32 actions at the bounds round past them; NaN stays NaN for the server to refuse.
         current = np.clip(current, *self._limits)
         r = self._pack.step(current)
-        info = _cell_info(r.measurements, 0)
-        if 0 in r.faults:
-            info["fault"] = r.faults[0]
+        info = _unit_info(r.measurements, self._pack, 0)
+        if r.faults:  # a string names its faulted cells
+            info["fault"] = "; ".join(f"cell {c}: {why}" for c, why in r.faults.items())
         return r.observations[0].astype(np.float64), float(r.rewards[0]), bool(r.terminated[0]), bool(r.truncated[0]), info
 
     def close(self):
@@ -117,9 +145,10 @@ class ChargingEnv(gym.Env):
 
 
 class VectorChargingEnv(VectorEnv):
-    """N cells of one pack stepped in one request (lock-step stream), with Gymnasium's
+    """N cells (or N series strings, with `cells_per_string`) of one pack stepped in one
+    request (lock-step stream), with Gymnasium's
     same-step autoreset: a finished cell returns its reset observation, and its last one in
-    `info["final_obs"]` (mask `info["_final_obs"]`)."""
+    `info["final_obs"]` (mask `info["_final_obs"]`). `info`'s measurements are per cell."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
@@ -139,7 +168,7 @@ class VectorChargingEnv(VectorEnv):
         self._options["auto_reset"] = True
         self._open(self._options.get("seed", 0))
         info = self._pack.info
-        self.single_observation_space = _observation_space(observation, info.observation_size, info.observe_ambient)
+        self.single_observation_space = _observation_space(observation, info)
         self.single_action_space = gym.spaces.Box(
             low=np.float32(info.min_current_a), high=np.float32(info.max_current_a), shape=(1,), dtype=np.float32
         )
@@ -148,7 +177,8 @@ class VectorChargingEnv(VectorEnv):
         self._limits = (info.min_current_a, info.max_current_a)
 
     def _open(self, seed: int) -> None:
-        self._pack = self._client.create_pack(self.num_envs, **{**self._options, "seed": seed})
+        cells = self.num_envs * max(1, self._options.get("cells_per_string", 0))
+        self._pack = self._client.create_pack(cells, **{**self._options, "seed": seed})
         self._stream = self._pack.stream()
 
     @property

@@ -172,3 +172,39 @@ def test_new_options_unset_change_nothing_and_bad_ones_name_their_field(server):
             with pytest.raises(BatterySimError) as e:
                 c.create_pack(1, **kwargs)
             assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and field in e.value.details
+
+
+def test_string_envs_take_one_current_per_string_and_follow_the_worst_cell(server):
+    import grpc
+
+    spread = dict(diffusivity_scale_spread=0.05, heat_generation_spread=0.05, film_resistance_spread_ohm_m2=0.005)
+    env = ChargingEnv(server, observation="outputs", cells_per_string=4, variation=spread, soc=0.3, temp_k=298.15,
+                      max_voltage_v=3.9)
+    assert env.observation_space.shape == (4,) and env.action_space.shape == (1,)
+    assert env.pack.info.num_strings == 1 and env.pack.num_cells == 4
+    obs, info = env.reset(seed=2)
+    assert env.observation_space.contains(obs) and info["voltage_v"].shape == (4,)
+    obs, reward, terminated, truncated, info = env.step(np.array([env.pack.info.max_current_a], dtype=np.float32))
+    # The BMS view and the reward follow the worst cell; the string's voltage is the sum.
+    np.testing.assert_allclose(obs, [info["soc"].min(), info["soc"].mean(), info["voltage_v"].max(), info["temp_k"].max()])
+    assert info["voltage_v"].max() > info["voltage_v"].min(), "the cells differ"
+    expected = -0.1 - 100 * info["voltage_violation_v"].max() - 5 * info["temp_violation_k"].max()
+    assert reward == pytest.approx(expected, abs=1e-12) and info["voltage_violation_v"].max() > 0
+    assert info["string_voltage_v"] == pytest.approx(info["voltage_v"].sum(), abs=1e-12)
+    env.close()
+
+    venv = VectorChargingEnv(3, address=server, cells_per_string=4, variation=spread)
+    obs, _ = venv.reset(seed=1)
+    assert obs.shape == (3, 4) and venv.action_space.shape == (3, 1)
+    obs, rewards, terminated, truncated, vinfo = venv.step(np.full((3, 1), 50.0, dtype=np.float32))
+    assert rewards.shape == (3,) and vinfo["voltage_v"].shape == (12,) and vinfo["string_voltage_v"].shape == (3,)
+    venv.close()
+
+    with PlantClient(server) as c:
+        with pytest.raises(BatterySimError) as e:
+            c.create_pack(6, cells_per_string=4)
+        assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and "topology.cells_per_string" in e.value.details
+        pack = c.create_pack(8, cells_per_string=4)
+        with pytest.raises(BatterySimError) as e:
+            pack.step([1.0] * 8)
+        assert "charge_current_a: expected 2 currents, one per string" in e.value.details

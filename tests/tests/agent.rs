@@ -33,6 +33,19 @@ fn agent(args: &[&str]) -> String {
     String::from_utf8(out.stdout).unwrap()
 }
 
+/// `ddpg-agent eval` of `checkpoint` with `extra` flags; its JSON line.
+fn eval(endpoint: &str, checkpoint: &std::path::Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "eval",
+        "--endpoint",
+        endpoint,
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    agent(&args)
+}
+
 #[test]
 fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
     let server = Server::start(&[]);
@@ -88,15 +101,7 @@ fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
     assert_eq!(rows, 41, "a header and one row per episode");
 
     let checkpoint = dir.join("actor.ot");
-    let eval = || {
-        agent(&[
-            "eval",
-            "--endpoint",
-            &server.endpoint,
-            "--checkpoint",
-            checkpoint.to_str().unwrap(),
-        ])
-    };
+    let eval = || eval(&server.endpoint, &checkpoint, &[]);
     let (first, second) = (eval(), eval());
     assert_eq!(first, second, "a noise-free evaluation is deterministic");
     let e: serde_json::Value = serde_json::from_str(first.trim()).unwrap();
@@ -157,15 +162,7 @@ fn plating_and_ambient_flags_reach_the_plant_and_the_records() {
 
     // eval takes the run's config (ambient observed, plating limit) from beside the checkpoint.
     let checkpoint = dir.join("actor.ot");
-    let eval = agent(&[
-        "eval",
-        "--endpoint",
-        &server.endpoint,
-        "--checkpoint",
-        checkpoint.to_str().unwrap(),
-        "--ambient-k",
-        "308.15",
-    ]);
+    let eval = eval(&server.endpoint, &checkpoint, &["--ambient-k", "308.15"]);
     let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
     assert!(e["max_plating_violation_v"].as_f64().unwrap() >= 0.0, "{e}");
     // The plating-aware governor at 35 °C from SOC 0.3 still charges.
@@ -362,13 +359,7 @@ fn series_flags_reach_the_plant_and_eval_reports_the_string_governor() {
         "{config}"
     );
     let checkpoint = dir.join("actor.ot");
-    let eval = agent(&[
-        "eval",
-        "--endpoint",
-        &server.endpoint,
-        "--checkpoint",
-        checkpoint.to_str().unwrap(),
-    ]);
+    let eval = eval(&server.endpoint, &checkpoint, &[]);
     let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
     assert_eq!(e["series"], 4, "{e}");
     let g = e["string_governor_charge_time_s"].as_f64().unwrap();

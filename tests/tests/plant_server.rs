@@ -23,6 +23,14 @@ fn step(pack_id: &str, currents: Vec<f64>) -> pb::StepRequest {
     }
 }
 
+fn reset(pack_id: &str, cells: Vec<u32>) -> pb::ResetCellsRequest {
+    pb::ResetCellsRequest {
+        pack_id: pack_id.to_string(),
+        cells,
+        initial: None,
+    }
+}
+
 /// Creates a pack and returns its id.
 async fn new_pack(
     c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
@@ -135,11 +143,7 @@ async fn every_rpc_works() {
     );
 
     let reset = c
-        .reset_cells(pb::ResetCellsRequest {
-            pack_id: id.clone(),
-            cells: vec![0],
-            initial: None,
-        })
+        .reset_cells(reset(&id, vec![0]))
         .await
         .unwrap()
         .into_inner();
@@ -240,14 +244,7 @@ async fn bad_input_gets_a_status_that_names_the_problem() {
     ] {
         assert_eq!(e.code(), Code::NotFound);
     }
-    let bad_cell = c
-        .reset_cells(pb::ResetCellsRequest {
-            pack_id: id.clone(),
-            cells: vec![9],
-            initial: None,
-        })
-        .await
-        .unwrap_err();
+    let bad_cell = c.reset_cells(reset(&id, vec![9])).await.unwrap_err();
     assert_eq!(bad_cell.code(), Code::InvalidArgument);
     assert!(bad_cell.message().contains("cell 9"));
 
@@ -776,11 +773,7 @@ async fn series_strings_round_trip_step_per_string_and_refuse_bad_topologies() {
     );
     // Resets name strings.
     let reset = c
-        .reset_cells(pb::ResetCellsRequest {
-            pack_id: id.clone(),
-            cells: vec![1],
-            initial: None,
-        })
+        .reset_cells(reset(&id, vec![1]))
         .await
         .unwrap()
         .into_inner();
@@ -792,45 +785,20 @@ async fn series_strings_round_trip_step_per_string_and_refuse_bad_topologies() {
         (4, 4)
     );
 
-    for (topology, field) in [
-        (
-            pb::Topology {
-                cells_per_string: 3,
-                ..Default::default()
-            },
-            "topology.cells_per_string",
-        ),
-        (
-            pb::Topology {
-                cells_per_string: 9,
-                ..Default::default()
-            },
-            "topology.cells_per_string",
-        ),
-        (
-            pb::Topology {
-                cells_per_string: 4,
-                coupling_conductance_w_per_k: -1.0,
-                ..Default::default()
-            },
-            "topology.coupling_conductance_w_per_k",
-        ),
-        (
-            pb::Topology {
-                coupling_conductance_w_per_k: 1.0,
-                ..Default::default()
-            },
-            "need cells_per_string",
-        ),
-        (
-            pb::Topology {
-                cells_per_string: 4,
-                termination: 7,
-                ..Default::default()
-            },
-            "topology.termination",
-        ),
+    // (cells_per_string, coupling W/K, termination, the field named)
+    for (cells_per_string, coupling_conductance_w_per_k, termination, field) in [
+        (3, 0.0, 0, "topology.cells_per_string"),
+        (9, 0.0, 0, "topology.cells_per_string"),
+        (4, -1.0, 0, "topology.coupling_conductance_w_per_k"),
+        (0, 1.0, 0, "need cells_per_string"),
+        (4, 0.0, 7, "topology.termination"),
     ] {
+        let topology = pb::Topology {
+            cells_per_string,
+            coupling_conductance_w_per_k,
+            termination,
+            ..Default::default()
+        };
         let e = c
             .create_pack(pb::CreatePackRequest {
                 topology: Some(topology),

@@ -714,7 +714,7 @@ async fn series_strings_round_trip_step_per_string_and_refuse_bad_topologies() {
         ..Default::default()
     };
     let req = pb::CreatePackRequest {
-        topology: Some(topology.clone()),
+        topology: Some(topology),
         variation: Some(pb::CellVariation {
             diffusivity_scale_spread: 0.05,
             heat_generation_spread: 0.05,
@@ -730,7 +730,7 @@ async fn series_strings_round_trip_step_per_string_and_refuse_bad_topologies() {
         (info.num_cells, info.num_strings, info.observation_size),
         (8, 2, 4)
     );
-    let t = info.topology.clone().unwrap();
+    let t = info.topology.unwrap();
     assert_eq!(
         (t.cells_per_string, t.coupling_conductance_w_per_k),
         (4, 1.0)

@@ -58,6 +58,20 @@ async fn watch(
     .into_inner()
 }
 
+/// Steps `id` on the server and `local` in-process alike; asserts they agree bit for bit.
+async fn step_matching(
+    c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
+    local: &mut Pack,
+    id: &str,
+    currents: Vec<f64>,
+) -> pb::StepResponse {
+    let expected = local.step(&currents).unwrap();
+    let size = local.config().observation_size();
+    let r = c.step(step(id, currents)).await.unwrap().into_inner();
+    assert_eq!(r, convert::step_response(id, size, expected));
+    r
+}
+
 /// The same request stepped in-process: what the server must answer, bit for bit.
 fn in_process(req: &pb::CreatePackRequest) -> Pack {
     let reg = registry::Registry::new(registry::Limits::default());
@@ -651,15 +665,7 @@ async fn plating_and_ambient_settings_round_trip_and_reach_the_telemetry() {
     let id = info.pack_id.clone();
     let mut watch = watch(&mut c, &id).await;
     let currents = vec![info.max_current_a, info.max_current_a, 10.0, 0.0];
-    let r = c
-        .step(step(&id, currents.clone()))
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(
-        r,
-        convert::step_response(&id, 4, local.step(&currents).unwrap())
-    );
+    let r = step_matching(&mut c, &mut local, &id, currents).await;
     let m = r.measurements.clone().unwrap();
     for i in 0..4 {
         let eta = m.plating_overpotential_v[i];
@@ -743,16 +749,7 @@ async fn series_strings_round_trip_step_per_string_and_refuse_bad_topologies() {
     assert_eq!(created.observations.len(), 2 * 4, "a BMS view per string");
 
     let id = info.pack_id.clone();
-    let currents = vec![info.max_current_a, 20.0];
-    let r = c
-        .step(step(&id, currents.clone()))
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(
-        r,
-        convert::step_response(&id, 4, local.step(&currents).unwrap())
-    );
+    let r = step_matching(&mut c, &mut local, &id, vec![info.max_current_a, 20.0]).await;
     assert_eq!(
         (r.rewards.len(), r.terminated.len(), r.status.len()),
         (2, 2, 2)

@@ -132,8 +132,9 @@ class ChargingEnv(gym.Env):
         current = np.clip(current, *self._limits)
         r = self._pack.step(current)
         info = _unit_info(r.measurements, self._pack, 0)
-        if r.faults:  # a string names its faulted cells
-            info["fault"] = "; ".join(f"cell {c}: {why}" for c, why in r.faults.items())
+        if r.faults:  # the cell's reason; a string's names its faulted cells
+            reasons = [why if not self._pack.info.num_strings else f"cell {c}: {why}" for c, why in r.faults.items()]
+            info["fault"] = "; ".join(reasons)
         return r.observations[0].astype(np.float64), float(r.rewards[0]), bool(r.terminated[0]), bool(r.truncated[0]), info
 
     def close(self):

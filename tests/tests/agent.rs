@@ -33,6 +33,19 @@ fn agent(args: &[&str]) -> String {
     String::from_utf8(out.stdout).unwrap()
 }
 
+/// `ddpg-agent eval` of `checkpoint` with `extra` flags; its JSON line.
+fn eval(endpoint: &str, checkpoint: &std::path::Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "eval",
+        "--endpoint",
+        endpoint,
+        "--checkpoint",
+        checkpoint.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    agent(&args)
+}
+
 #[test]
 fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
     let server = Server::start(&[]);
@@ -88,15 +101,7 @@ fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
     assert_eq!(rows, 41, "a header and one row per episode");
 
     let checkpoint = dir.join("actor.ot");
-    let eval = || {
-        agent(&[
-            "eval",
-            "--endpoint",
-            &server.endpoint,
-            "--checkpoint",
-            checkpoint.to_str().unwrap(),
-        ])
-    };
+    let eval = || eval(&server.endpoint, &checkpoint, &[]);
     let (first, second) = (eval(), eval());
     assert_eq!(first, second, "a noise-free evaluation is deterministic");
     let e: serde_json::Value = serde_json::from_str(first.trim()).unwrap();
@@ -157,15 +162,7 @@ fn plating_and_ambient_flags_reach_the_plant_and_the_records() {
 
     // eval takes the run's config (ambient observed, plating limit) from beside the checkpoint.
     let checkpoint = dir.join("actor.ot");
-    let eval = agent(&[
-        "eval",
-        "--endpoint",
-        &server.endpoint,
-        "--checkpoint",
-        checkpoint.to_str().unwrap(),
-        "--ambient-k",
-        "308.15",
-    ]);
+    let eval = eval(&server.endpoint, &checkpoint, &["--ambient-k", "308.15"]);
     let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
     assert!(e["max_plating_violation_v"].as_f64().unwrap() >= 0.0, "{e}");
     // The plating-aware governor at 35 °C from SOC 0.3 still charges.
@@ -339,5 +336,64 @@ fn full_state_adaptation_to_the_aged_cell_does_not_collapse() {
         summary["charge_time_s"].as_f64().is_some(),
         "the adapted policy does not charge: {summary}"
     );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn series_flags_reach_the_plant_and_eval_reports_the_string_governor() {
+    let server = Server::start(&[]);
+    let dir = scratch_dir("series");
+    let out = dir.to_str().unwrap();
+    let spread = [
+        "--series",
+        "4",
+        "--diffusivity-spread",
+        "0.05",
+        "--heat-spread",
+        "0.05",
+        "--film-resistance-spread-ohm-m2",
+        "0.005",
+    ];
+    let mut args = vec![
+        "train",
+        "--endpoint",
+        &server.endpoint,
+        "--episodes",
+        "10",
+        "--cells",
+        "2",
+        "--out",
+        out,
+    ];
+    args.extend(spread);
+    agent(&args);
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(
+        config.contains("series = 4") && config.contains("heat_spread = 0.05"),
+        "{config}"
+    );
+    let checkpoint = dir.join("actor.ot");
+    let eval = eval(&server.endpoint, &checkpoint, &[]);
+    let e: serde_json::Value = serde_json::from_str(eval.trim()).unwrap();
+    assert_eq!(e["series"], 4, "{e}");
+    let g = e["string_governor_charge_time_s"].as_f64().unwrap();
+    let one = e["governor_charge_time_s"].as_f64().unwrap();
+    assert!(
+        g >= one && g < 3600.0,
+        "the string's worst cell is no faster: {e}"
+    );
+    assert!(e["voltage_margin_v"].as_f64().is_some(), "{e}");
+    let err = agent_fails(&[
+        "train",
+        "--endpoint",
+        &server.endpoint,
+        "--series",
+        "4",
+        "--obs",
+        "full",
+        "--out",
+        out,
+    ]);
+    assert!(err.contains("BMS view"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }

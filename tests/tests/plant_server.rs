@@ -23,6 +23,14 @@ fn step(pack_id: &str, currents: Vec<f64>) -> pb::StepRequest {
     }
 }
 
+fn reset(pack_id: &str, cells: Vec<u32>) -> pb::ResetCellsRequest {
+    pb::ResetCellsRequest {
+        pack_id: pack_id.to_string(),
+        cells,
+        initial: None,
+    }
+}
+
 /// Creates a pack and returns its id.
 async fn new_pack(
     c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
@@ -48,6 +56,20 @@ async fn watch(
     .await
     .unwrap()
     .into_inner()
+}
+
+/// Steps `id` on the server and `local` in-process alike; asserts they agree bit for bit.
+async fn step_matching(
+    c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
+    local: &mut Pack,
+    id: &str,
+    currents: Vec<f64>,
+) -> pb::StepResponse {
+    let expected = local.step(&currents).unwrap();
+    let size = local.config().observation_size();
+    let r = c.step(step(id, currents)).await.unwrap().into_inner();
+    assert_eq!(r, convert::step_response(id, size, expected));
+    r
 }
 
 /// The same request stepped in-process: what the server must answer, bit for bit.
@@ -135,11 +157,7 @@ async fn every_rpc_works() {
     );
 
     let reset = c
-        .reset_cells(pb::ResetCellsRequest {
-            pack_id: id.clone(),
-            cells: vec![0],
-            initial: None,
-        })
+        .reset_cells(reset(&id, vec![0]))
         .await
         .unwrap()
         .into_inner();
@@ -240,14 +258,7 @@ async fn bad_input_gets_a_status_that_names_the_problem() {
     ] {
         assert_eq!(e.code(), Code::NotFound);
     }
-    let bad_cell = c
-        .reset_cells(pb::ResetCellsRequest {
-            pack_id: id.clone(),
-            cells: vec![9],
-            initial: None,
-        })
-        .await
-        .unwrap_err();
+    let bad_cell = c.reset_cells(reset(&id, vec![9])).await.unwrap_err();
     assert_eq!(bad_cell.code(), Code::InvalidArgument);
     assert!(bad_cell.message().contains("cell 9"));
 
@@ -654,15 +665,7 @@ async fn plating_and_ambient_settings_round_trip_and_reach_the_telemetry() {
     let id = info.pack_id.clone();
     let mut watch = watch(&mut c, &id).await;
     let currents = vec![info.max_current_a, info.max_current_a, 10.0, 0.0];
-    let r = c
-        .step(step(&id, currents.clone()))
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(
-        r,
-        convert::step_response(&id, 4, local.step(&currents).unwrap())
-    );
+    let r = step_matching(&mut c, &mut local, &id, currents).await;
     let m = r.measurements.clone().unwrap();
     for i in 0..4 {
         let eta = m.plating_overpotential_v[i];
@@ -705,4 +708,117 @@ async fn plating_and_ambient_settings_round_trip_and_reach_the_telemetry() {
         .unwrap()
         .into_inner();
     assert_eq!(r.measurements.unwrap().plating_violation_v, vec![0.0]);
+}
+
+#[tokio::test]
+async fn series_strings_round_trip_step_per_string_and_refuse_bad_topologies() {
+    let server = Server::start(&[]);
+    let mut c = server.client().await;
+    let topology = pb::Topology {
+        cells_per_string: 4,
+        coupling_conductance_w_per_k: 1.0,
+        ..Default::default()
+    };
+    let req = pb::CreatePackRequest {
+        topology: Some(topology),
+        variation: Some(pb::CellVariation {
+            diffusivity_scale_spread: 0.05,
+            heat_generation_spread: 0.05,
+            film_resistance_spread_ohm_m2: 0.005,
+        }),
+        seed: 9,
+        ..create(8)
+    };
+    let mut local = in_process(&req);
+    let created = c.create_pack(req).await.unwrap().into_inner();
+    let info = created.info.unwrap();
+    assert_eq!(
+        (info.num_cells, info.num_strings, info.observation_size),
+        (8, 2, 4)
+    );
+    let t = info.topology.unwrap();
+    assert_eq!(
+        (t.cells_per_string, t.coupling_conductance_w_per_k),
+        (4, 1.0)
+    );
+    assert_eq!(
+        t.termination,
+        pb::StringTermination::LowestSoc as i32,
+        "defaults filled in"
+    );
+    assert_eq!(created.observations.len(), 2 * 4, "a BMS view per string");
+
+    let id = info.pack_id.clone();
+    let r = step_matching(&mut c, &mut local, &id, vec![info.max_current_a, 20.0]).await;
+    assert_eq!(
+        (r.rewards.len(), r.terminated.len(), r.status.len()),
+        (2, 2, 2)
+    );
+    let m = r.measurements.unwrap();
+    assert_eq!(m.voltage_v.len(), 8, "measurements stay per cell");
+    assert_eq!(&m.current_a[..4], &[info.max_current_a; 4]);
+    for u in 0..2 {
+        let sum: f64 = m.voltage_v[4 * u..4 * u + 4].iter().sum();
+        assert!((m.string_voltage_v[u] - sum).abs() < 1e-12);
+    }
+    let e = c.step(step(&id, vec![1.0; 8])).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message()
+            .contains("charge_current_a: expected 2 currents, one per string"),
+        "{e:?}"
+    );
+    // Resets name strings.
+    let reset = c
+        .reset_cells(reset(&id, vec![1]))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        (
+            reset.observations.len(),
+            reset.measurements.unwrap().soc.len()
+        ),
+        (4, 4)
+    );
+
+    // (cells_per_string, coupling W/K, termination, the field named)
+    for (cells_per_string, coupling_conductance_w_per_k, termination, field) in [
+        (3, 0.0, 0, "topology.cells_per_string"),
+        (9, 0.0, 0, "topology.cells_per_string"),
+        (4, -1.0, 0, "topology.coupling_conductance_w_per_k"),
+        (0, 1.0, 0, "need cells_per_string"),
+        (4, 0.0, 7, "topology.termination"),
+    ] {
+        let topology = pb::Topology {
+            cells_per_string,
+            coupling_conductance_w_per_k,
+            termination,
+            ..Default::default()
+        };
+        let e = c
+            .create_pack(pb::CreatePackRequest {
+                topology: Some(topology),
+                ..create(8)
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument);
+        assert!(e.message().contains(field), "{field}: {e:?}");
+    }
+    // An unset or all-default topology is today's independent pack, reported as such.
+    let plain = c
+        .create_pack(pb::CreatePackRequest {
+            topology: Some(pb::Topology::default()),
+            ..create(2)
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .info
+        .unwrap();
+    assert_eq!(
+        (plain.topology, plain.num_strings, plain.observation_size),
+        (None, 0, 2)
+    );
 }

@@ -280,6 +280,25 @@ async fn bad_input_gets_a_status_that_names_the_problem() {
         .await
         .unwrap_err();
     assert!(e.message().contains("cell.area_m2"), "{}", e.message());
+    // 900 kB of TOML on one line (this server takes messages up to 1 MiB) with a bad value:
+    // the error names line and column and stays under 1 KiB; it used to echo the whole line,
+    // which clients refuse to read beyond their metadata limit.
+    let huge = format!("name = \"{}\" oops", "y".repeat(900_000));
+    let e = c.create_pack(toml(&huge)).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message().len() <= 1024 && e.message().contains("line 1, column"),
+        "{} bytes: {:.200}",
+        e.message().len(),
+        e.message()
+    );
+    // A 100 kB pack id is quoted, not echoed.
+    let e = c
+        .reset_cells(reset(&"p".repeat(100_000), vec![]))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    assert!(e.message().len() <= 1024, "{} bytes", e.message().len());
 
     let invalid_requests = vec![
         (

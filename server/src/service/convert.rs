@@ -1,6 +1,7 @@
 //! Conversions between `battery.v1` messages and plant types, with validation.
 
 use super::registry::Registry;
+use super::status;
 use crate::model::{Ageing, Grid, Model, ParameterSet};
 use crate::plant::{
     self, CellStart, InitialSpec, Noise, ObservationMode, PackConfig, SeriesStrings, Start,
@@ -11,7 +12,7 @@ use std::sync::Arc;
 use tonic::Status;
 
 fn invalid(msg: impl Into<String>) -> Status {
-    Status::invalid_argument(msg.into())
+    status::invalid_argument(msg.into())
 }
 
 /// The plant's observation mode for a protocol value.

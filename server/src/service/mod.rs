@@ -6,6 +6,7 @@
 pub mod convert;
 pub mod registry;
 pub mod serve;
+pub mod status;
 
 use crate::plant::Pack;
 use battery_proto::v1 as pb;
@@ -61,9 +62,9 @@ impl PlantServer {
                 guard.step(&currents)
             })
             .await
-            .map_err(|e| Status::internal(format!("step task failed: {e}")))?
+            .map_err(|e| status::internal(format!("step task failed: {e}")))?
         };
-        let result = result.map_err(|e| Status::invalid_argument(e.0))?;
+        let result = result.map_err(|e| status::invalid_argument(e.0))?;
         publish(&slot, &req.pack_id, &result);
         Ok(convert::step_response(&req.pack_id, obs_size, result))
     }
@@ -139,8 +140,8 @@ impl PlantService for PlantServer {
         // Building thousands of cells (OCV inversion per cell) is real work: not on the reactor.
         let mut pack = tokio::task::spawn_blocking(move || Pack::new(cfg))
             .await
-            .map_err(|e| Status::internal(format!("create task failed: {e}")))?
-            .map_err(|e| Status::invalid_argument(e.0))?;
+            .map_err(|e| status::internal(format!("create task failed: {e}")))?
+            .map_err(|e| status::invalid_argument(e.0))?;
         let all: Vec<usize> = (0..pack.num_units()).collect();
         let observations = pack.observations(&all);
         let measurements = convert::measurements(pack.measurements(&all));
@@ -168,7 +169,7 @@ impl PlantService for PlantServer {
             req.cells.iter().map(|&c| c as usize).collect()
         };
         pack.reset(&cells, spec.as_ref())
-            .map_err(|e| Status::invalid_argument(e.0))?;
+            .map_err(|e| status::invalid_argument(e.0))?;
         let observations = pack.observations(&cells);
         let measurements = convert::measurements(pack.measurements(&cells));
         Ok(Response::new(pb::ResetCellsResponse {
@@ -214,7 +215,7 @@ impl PlantService for PlantServer {
             loop {
                 tokio::select! {
                     _ = &mut stop => {
-                        let _ = tx.send(Err(Status::unavailable("server is shutting down"))).await;
+                        let _ = tx.send(Err(status::unavailable("server is shutting down"))).await;
                         break;
                     }
                     msg = inbound.message() => match msg {

@@ -1,5 +1,6 @@
 //! The server's packs: who exists, how many cells are in use, who has gone idle.
 
+use super::status;
 use crate::model::Model;
 use crate::plant::Pack;
 use battery_proto::v1 as pb;
@@ -104,20 +105,20 @@ impl Registry {
     pub fn admit(&self, num_cells: usize) -> Result<(), Status> {
         let l = &self.limits;
         if num_cells > l.max_cells_per_pack {
-            return Err(Status::resource_exhausted(format!(
+            return Err(status::resource_exhausted(format!(
                 "num_cells {num_cells} exceeds the limit of {} cells per pack",
                 l.max_cells_per_pack
             )));
         }
         let t = self.table();
         if t.packs.len() >= l.max_packs {
-            return Err(Status::resource_exhausted(format!(
+            return Err(status::resource_exhausted(format!(
                 "the server already holds its limit of {} packs",
                 l.max_packs
             )));
         }
         if t.total_cells + num_cells > l.max_total_cells {
-            return Err(Status::resource_exhausted(format!(
+            return Err(status::resource_exhausted(format!(
                 "{num_cells} more cells would exceed the server's limit of {} cells ({} in use)",
                 l.max_total_cells, t.total_cells
             )));
@@ -199,7 +200,8 @@ impl Registry {
 
 /// The NOT_FOUND status for an unknown pack id.
 pub fn not_found(id: &str) -> Status {
-    Status::not_found(format!(
-        "no pack `{id}` (never created, deleted, or reaped after idling)"
+    status::not_found(format!(
+        "no pack `{}` (never created, deleted, or reaped after idling)",
+        crate::quote::quote(id)
     ))
 }

@@ -22,7 +22,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from battery_sim.client import PlantClient
-from battery_sim.envs import AUTHORS_OCV_V, AUTHORS_TEMP_K, _pack_options
+from battery_sim.envs import AUTHORS_OCV_V, AUTHORS_TEMP_K, _pack_options, _unit_info
 
 # The authors' observation scaling: x -> (x - offset) / scale, per physical quantity.
 _SOC = (0.5, 1.0)
@@ -45,6 +45,8 @@ class PackVecEnv(VecEnv):
         seed: int = 0,
         **pack_options: Any,
     ):
+        if pack_options.get("cells_per_string"):
+            raise ValueError("PackVecEnv steps independent cells; VectorChargingEnv takes strings")
         self._client = PlantClient(address)
         self._pack_opts = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
         self._pack_opts["auto_reset"] = True
@@ -104,7 +106,7 @@ class PackVecEnv(VecEnv):
 
     def step_wait(self):
         r = self._stream.send(self.current_a(self._actions))
-        infos = [{name: values[i] for name, values in r.measurements.items()} for i in range(self.num_envs)]
+        infos = [_unit_info(r.measurements, self._pack, i) for i in range(self.num_envs)]
         dones = np.logical_or(r.terminated, r.truncated)
         for k, cell in enumerate(r.reset_cells):
             infos[cell]["terminal_observation"] = self._scaled(r.final_observations[k])

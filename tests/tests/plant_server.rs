@@ -594,6 +594,42 @@ async fn sigterm_ends_open_streams_and_the_process_exits_cleanly() {
     assert!(exit.success(), "exit status {exit:?}");
 }
 
+/// A caller cannot ask for unbounded work, and a step still running at SIGTERM does not
+/// hold the process past the drain period (5 s) plus 1 s.
+#[tokio::test]
+async fn work_is_capped_and_sigterm_does_not_wait_for_a_long_step() {
+    let mut server = Server::start(&[]);
+    let mut c = server.client().await;
+    let big = |control_step_s| pb::CreatePackRequest {
+        num_cells: 65_536,
+        control_step_s: Some(control_step_s),
+        ..Default::default()
+    };
+    // 65,536 cells x 160 sub-steps is over the default cap of 1e7 cell sub-steps.
+    let e = c.create_pack(big(1600.0)).await.unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted);
+    assert!(
+        e.message().contains("max_cell_substeps_per_step"),
+        "{}",
+        e.message()
+    );
+    // 65,536 x 150 = 9.8e6 is under it: 9-12 s of both cores, well past the drain (a
+    // plain drop of the runtime then exits only when the step ends, 8-10 s after SIGTERM).
+    let id = new_pack(&mut c, big(1500.0)).await;
+    let mut stepper = c.clone();
+    let currents = vec![30.0; 65_536];
+    let _stepping = tokio::spawn(async move { stepper.step(step(&id, currents)).await });
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let started = std::time::Instant::now();
+    let exit = tokio::task::spawn_blocking(move || server.terminate(Duration::from_secs(30)))
+        .await
+        .unwrap();
+    let took = started.elapsed();
+    assert!(exit.is_some(), "the server did not exit");
+    // 5 s of drain, 1 s for the blocking step, and 1.5 s for a loaded machine.
+    assert!(took < Duration::from_millis(7_500), "exit took {took:?}");
+}
+
 #[test]
 fn grpcurl_lists_and_describes_through_reflection() {
     let server = Server::start(&[]);

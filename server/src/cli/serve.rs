@@ -32,6 +32,10 @@ pub struct ServeArgs {
     /// Delete a pack nobody has used for this long, s.
     #[arg(long, default_value_t = Limits::default().idle_timeout.as_secs_f64())]
     pub idle_timeout_s: f64,
+    /// Most work in one step of one pack, in cell sub-steps (cells x ceil(dt / 10 s)); a
+    /// pack over it is refused at creation with RESOURCE_EXHAUSTED.
+    #[arg(long, default_value_t = Limits::default().max_cell_substeps_per_step)]
+    pub max_cell_substeps_per_step: usize,
 }
 
 /// Runs the server until SIGINT or SIGTERM.
@@ -45,6 +49,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
         max_total_cells: a.max_total_cells,
         max_message_bytes: a.max_message_mib << 20,
         idle_timeout: Duration::from_secs_f64(a.idle_timeout_s),
+        max_cell_substeps_per_step: a.max_cell_substeps_per_step,
         ..Limits::default()
     };
     tracing_subscriber::fmt()
@@ -58,11 +63,15 @@ pub fn run(a: ServeArgs) -> Result<()> {
         .worker_threads(a.io_threads.max(1))
         .enable_all()
         .build()?;
-    runtime.block_on(async {
+    let result = runtime.block_on(async {
         let listener = serve::bind(a.addr).await?;
         // One machine-readable line on stdout, for scripts and tests started with port 0.
         println!("listening on {}", listener.local_addr()?);
         std::io::stdout().flush()?;
         serve::serve(listener, limits, serve::termination_signal()).await
-    })
+    });
+    // A step still running on a blocking thread would hold a plain drop of the runtime
+    // for as long as it takes (31 s for one 65,536-cell step of an hour): give it 1 s.
+    runtime.shutdown_timeout(Duration::from_secs(1));
+    result
 }

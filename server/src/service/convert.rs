@@ -210,6 +210,7 @@ pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<P
         cfg.control_step_s = dt;
         cfg.max_steps = (plant::config::DEFAULT_EPISODE_CAP_S / dt).ceil().max(1.0) as u32;
     }
+    registry.admit_step_work(num_cells, cfg.control_step_s)?;
     if let Some(l) = &req.current_limits {
         cfg.min_current_a = l.min_current_a.unwrap_or(cfg.min_current_a);
         cfg.max_current_a = l.max_current_a.unwrap_or(cfg.max_current_a);

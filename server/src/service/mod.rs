@@ -48,11 +48,10 @@ impl PlantServer {
         let slot = self.registry.get(&req.pack_id)?;
         let guard = slot.pack.clone().lock_owned().await;
         let cfg = guard.config();
-        let substeps =
-            (cfg.control_step_s / crate::model::spmet::DEFAULT_MAX_SUBSTEP_S).ceil() as usize;
+        let substeps = registry::substeps_per_step(cfg.control_step_s);
         let obs_size = cfg.observation_size();
         let currents = req.charge_current_a;
-        let result = if slot.num_cells * substeps.max(1) <= INLINE_CELL_SUBSTEPS {
+        let result = if slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS {
             let mut guard = guard;
             guard.step(&currents)
         } else {

@@ -25,6 +25,9 @@ pub struct Limits {
     pub max_control_step_s: f64,
     /// A pack unused for this long is deleted.
     pub idle_timeout: Duration,
+    /// Most work in one step of one pack, cell sub-steps (cells x sub-steps per control
+    /// step): about 7 s of both cores here at the default.
+    pub max_cell_substeps_per_step: usize,
 }
 
 impl Default for Limits {
@@ -36,6 +39,7 @@ impl Default for Limits {
             max_message_bytes: 64 << 20,
             max_control_step_s: 3_600.0,
             idle_timeout: Duration::from_secs(300),
+            max_cell_substeps_per_step: 10_000_000,
         }
     }
 }
@@ -126,6 +130,21 @@ impl Registry {
         Ok(())
     }
 
+    /// Refuses, before any work, a pack whose every step would exceed the work cap.
+    pub fn admit_step_work(&self, num_cells: usize, control_step_s: f64) -> Result<(), Status> {
+        let substeps = substeps_per_step(control_step_s);
+        let work = num_cells.saturating_mul(substeps);
+        let cap = self.limits.max_cell_substeps_per_step;
+        if work > cap {
+            return Err(status::resource_exhausted(format!(
+                "each step of {num_cells} cells at control_step_s {control_step_s} is {work} cell \
+                 sub-steps ({substeps} per cell), over the server's max_cell_substeps_per_step \
+                 of {cap}: use fewer cells or a shorter control step"
+            )));
+        }
+        Ok(())
+    }
+
     /// Stores a new pack under a fresh id; re-checks the limits under the lock.
     pub fn insert(&self, pack: Pack) -> Result<(String, Arc<Slot>), Status> {
         let num_cells = pack.len();
@@ -196,6 +215,13 @@ impl Registry {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+}
+
+/// Sub-steps of one cell in a control step of `control_step_s`.
+pub fn substeps_per_step(control_step_s: f64) -> usize {
+    (control_step_s / crate::model::spmet::DEFAULT_MAX_SUBSTEP_S)
+        .ceil()
+        .max(1.0) as usize
 }
 
 /// The NOT_FOUND status for an unknown pack id.

@@ -216,7 +216,7 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         jobs: usize,
         /// Scenarios of the limits that bind to add, each a reduced-state run per seed on
-        /// the fresh cell with its own report section; they run after the paper's trials.
+        /// the fresh cell with its own report section; queued after the paper's trials.
         #[arg(long, value_enum, value_delimiter = ',')]
         scenarios: Vec<scenarios::Scenario>,
         /// Seeds per scenario (default: --seeds).

@@ -9,14 +9,13 @@ use crate::plots;
 use crate::study::{num, trajectory, Run, NO_TEMP_VIOLATION_K, NO_VOLTAGE_VIOLATION_V};
 use crate::train::{write_json, RunPaths};
 use anyhow::{Context, Result};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use serde_json::Value;
 use std::fmt::Write as _;
 use std::path::Path;
 
 /// A scenario of the study besides the paper's own.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Scenario {
     /// The plating overpotential kept at or above 0 V (penalty -100 per V below).
     Plating,

@@ -31,7 +31,7 @@ pub struct StudyPlan {
     pub aged_episodes: usize,
     /// Trials run at once.
     pub jobs: usize,
-    /// Scenarios of the limits that bind, run after the paper's trials.
+    /// Scenarios of the limits that bind, queued after the paper's trials.
     pub scenarios: Vec<Scenario>,
     /// Seeds per scenario.
     pub scenario_seeds: u64,
@@ -138,13 +138,12 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
     let mut trials: Vec<Trial> = (0..plan.seeds)
         .flat_map(|s| VARIANTS.map(|v| Trial::Paper(v, s)))
         .collect();
-    let paper_trials = trials.len();
     for &scenario in &plan.scenarios {
         trials.extend((0..plan.scenario_seeds).map(|s| Trial::Scenario(scenario, s)));
     }
     let next = AtomicUsize::new(0);
-    let walls = Mutex::new(Vec::new());
-    let paper_done_s = Mutex::new(0.0f64);
+    // Each finished trial with its wall time and when it finished since the start, s.
+    let finished = Mutex::new(Vec::new());
     let started = Instant::now();
     std::thread::scope(|scope| -> Result<()> {
         let workers: Vec<_> = (0..plan.jobs.max(1))
@@ -168,12 +167,7 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
                             trials.len(),
                             trial.name(),
                         );
-                        let mut walls = walls.lock().unwrap();
-                        walls.push((trial.name(), wall));
-                        if matches!(trial, Trial::Paper(..)) {
-                            let done = &mut *paper_done_s.lock().unwrap();
-                            *done = done.max(since_start_s);
-                        }
+                        finished.lock().unwrap().push((trial, wall, since_start_s));
                     }
                 })
             })
@@ -183,12 +177,18 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
         }
         Ok(())
     })?;
-    let mut walls = walls.into_inner().unwrap();
+    let finished = finished.into_inner().unwrap();
+    let paper_s = finished
+        .iter()
+        .filter(|(t, ..)| matches!(t, Trial::Paper(..)))
+        .map(|&(.., done_s)| done_s)
+        .reduce(f64::max);
+    let mut walls: Vec<(String, f64)> = finished.iter().map(|&(t, w, _)| (t.name(), w)).collect();
     walls.sort_by(|a, b| a.0.cmp(&b.0));
     let timing = Timing {
         commit,
         total_s: started.elapsed().as_secs_f64(),
-        paper_s: (paper_trials > 0).then(|| paper_done_s.into_inner().unwrap()),
+        paper_s,
         jobs: plan.jobs,
         trials: walls,
     };
@@ -203,7 +203,7 @@ pub struct Timing {
     pub commit: String,
     /// The whole study, s.
     pub total_s: f64,
-    /// Until the paper's trials had all finished (the scenarios run after them), s.
+    /// Until the last paper trial finished, s (queued after them, scenarios may overlap it).
     #[serde(default)]
     pub paper_s: Option<f64>,
     /// Trials run at once.
@@ -736,7 +736,7 @@ pub fn write_report(out: &Path) -> Result<()> {
     writeln!(md, "## Cost\n")?;
     if let Some(t) = &timing {
         let paper = t.paper_s.filter(|&p| p < t.total_s).map_or(String::new(), |p| {
-            format!(" ({:.1} min until the paper's trials had finished; the scenarios ran after them)", p / 60.0)
+            format!(" ({:.1} min until the paper's trials had finished; the scenarios were queued after them and overlap the last of them)", p / 60.0)
         });
         writeln!(md, "{} trials at a time on this machine, one `battery-sim serve` for all: {:.1} min in all{paper}.\n", t.jobs, t.total_s / 60.0)?;
         writeln!(

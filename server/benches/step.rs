@@ -1,5 +1,6 @@
-//! Cell-stepping throughput: `Batch::step` (parallel, rayon) against the same cells stepped
-//! one after another on one thread (the baseline, measured in the same run).
+//! Cell-stepping throughput: `Batch::step` (parallel, rayon) with the vector and the scalar
+//! stepper, against the same cells stepped one after another on one thread by
+//! `Model::step` (the baseline, measured in the same run).
 //!
 //! Throughput is reported as elements/s where one element is one simulated cell-second,
 //! i.e. criterion's "elem/s" reads as cell-s/s.
@@ -8,14 +9,14 @@
 //! of 12 (auto-reset episodes, rewards and observations included); the strings' cell-s/s
 //! over the independent cells' is printed at the end, measured interleaved in the same run.
 
-use battery_sim::model::{Batch, CellConfig, Model};
+use battery_sim::model::{Batch, CellConfig, Model, Stepper};
 use battery_sim::plant::{InitialSpec, Pack, PackConfig, SeriesStrings, Start};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-fn batch_of(model: &Arc<Model>, cells: usize) -> Batch {
-    let mut b = Batch::new(model.clone());
+fn batch_of(model: &Arc<Model>, cells: usize, stepper: Stepper) -> Batch {
+    let mut b = Batch::new(model.clone()).with_stepper(stepper);
     for i in 0..cells {
         b.push(
             0.3 + 0.4 * (i as f64 / cells as f64),
@@ -38,15 +39,19 @@ fn bench_step(c: &mut Criterion) {
             // Alternate charge and discharge so that cells stay in range however long it runs.
             let up = vec![one_c; cells];
             let down = vec![-one_c; cells];
-            let mut batch = batch_of(&model, cells);
             let mut flip = false;
-            group.bench_function(BenchmarkId::new(format!("batch_dt{dt_s}s"), cells), |b| {
-                b.iter(|| {
-                    flip = !flip;
-                    batch.step(if flip { &up } else { &down }, dt_s);
-                })
-            });
-            assert!(batch.faults().iter().all(Option::is_none));
+            let mut batch = batch_of(&model, cells, Stepper::Scalar);
+            for (stepper, name) in [(Stepper::Vector, "vector"), (Stepper::Scalar, "scalar")] {
+                batch = batch_of(&model, cells, stepper);
+                let id = BenchmarkId::new(format!("batch_{name}_dt{dt_s}s"), cells);
+                group.bench_function(id, |b| {
+                    b.iter(|| {
+                        flip = !flip;
+                        batch.step(if flip { &up } else { &down }, dt_s);
+                    })
+                });
+                assert!(batch.faults().iter().all(Option::is_none));
+            }
             if cells >= 1024 {
                 let cfg = CellConfig::fresh(298.15);
                 let mut states: Vec<Vec<f64>> =

@@ -1,28 +1,83 @@
 //! Physical invariants of the SPMeT model and its agreement with the reference trajectory.
 
 use battery_sim::model::{
-    Ageing, Batch, CellConfig, Fault, Grid, Model, Outputs, ParameterSet, ReferenceCodeDefects,
-    Scratch,
+    Ageing, Batch, CellConfig, Fault, Grid, Lanes, Model, Outputs, ParameterSet, Real,
+    ReferenceCodeDefects, Scratch, Stepper, LANE_COUNT,
 };
 use battery_sim::simulate::{Bound, Limits, Protocol, Runner, StopReason, Trajectory};
 use std::sync::Arc;
 
 const T_AMB_K: f64 = 298.15;
 
+/// Steps one cell with either stepper, as a [`Batch`] would. The vector stepper carries the
+/// cell in every lane, and each step checks that the lanes stay identical bit for bit.
+struct CellStepper {
+    stepper: Stepper,
+    scalar: Option<Scratch>,
+    lanes: Option<(Scratch<Lanes>, Vec<Lanes>)>,
+}
+
+impl CellStepper {
+    fn new(stepper: Stepper) -> Self {
+        Self {
+            stepper,
+            scalar: None,
+            lanes: None,
+        }
+    }
+
+    fn step(
+        &mut self,
+        m: &Model,
+        s: &mut [f64],
+        cfg: &CellConfig,
+        charge_current_a: f64,
+        dt_s: f64,
+    ) -> Result<Outputs, Fault> {
+        match self.stepper {
+            Stepper::Scalar => {
+                let scratch = self.scalar.get_or_insert_with(|| m.scratch());
+                m.step(s, cfg, charge_current_a, dt_s, scratch)
+            }
+            Stepper::Vector => {
+                let (scratch, soa) = self
+                    .lanes
+                    .get_or_insert_with(|| (m.lane_scratch(), Vec::new()));
+                soa.clear();
+                soa.extend(s.iter().map(|&x| Lanes::splat(x)));
+                let cfgs = [cfg; LANE_COUNT];
+                let currents = [charge_current_a; LANE_COUNT];
+                let (out, faults) = m.step_lanes(soa, cfgs, currents, dt_s, scratch);
+                for (x, v) in s.iter_mut().zip(soa.iter()) {
+                    assert!(v
+                        .to_array()
+                        .iter()
+                        .all(|l| l.to_bits() == v.lane(0).to_bits()));
+                    *x = v.lane(0);
+                }
+                assert!(faults.iter().all(|f| *f == faults[0]), "{faults:?}");
+                match faults[0].clone() {
+                    None => Ok(out.lane(0)),
+                    Some(f) => Err(f),
+                }
+            }
+        }
+    }
+}
+
 fn fresh() -> CellConfig {
     CellConfig::fresh(T_AMB_K)
 }
 
 /// Charges from `soc0` at `current_a` for `seconds` with control step `dt_s`; the voltages.
-fn charge(model: &Model, current_a: f64, seconds: f64, dt_s: f64) -> Vec<f64> {
+fn charge(stepper: Stepper, model: &Model, current_a: f64, seconds: f64, dt_s: f64) -> Vec<f64> {
     let cfg = fresh();
     let mut s = model.initial_state(0.3, T_AMB_K, &cfg).unwrap();
-    let mut scratch = model.scratch();
+    let mut cell = CellStepper::new(stepper);
     let steps = (seconds / dt_s).round() as usize;
     (0..steps)
         .map(|_| {
-            model
-                .step(&mut s, &cfg, current_a, dt_s, &mut scratch)
+            cell.step(model, &mut s, &cfg, current_a, dt_s)
                 .unwrap()
                 .voltage_v
         })
@@ -57,8 +112,7 @@ fn with_defects(cathode_uses_anode_diffusivity: bool, ohmic_drop_as_plus_r_el_i:
     Model::new(p, Grid::default()).unwrap()
 }
 
-#[test]
-fn lithium_is_conserved_over_an_hour_of_cycling() {
+fn lithium_is_conserved_over_an_hour_of_cycling(stepper: Stepper) {
     // The bulk mode is the discrete lithium inventory and both fluxes enter it with exactly
     // opposite weights, so only round-off (about 1e-16 per step over 3600 steps) remains;
     // 1e-9 relative leaves five orders of margin and still catches any real leak (a 1 %
@@ -71,14 +125,14 @@ fn lithium_is_conserved_over_an_hour_of_cycling() {
         let cfg = fresh();
         let mut s = m.initial_state(0.4, T_AMB_K, &cfg).unwrap();
         let before = m.solid_lithium_mol(&s, &cfg.ageing);
-        let mut scratch = m.scratch();
+        let mut cell = CellStepper::new(stepper);
         for k in 0..3600 {
             let current = if (k / 300) % 2 == 0 {
                 1.5 * m.one_c_a()
             } else {
                 -m.one_c_a()
             };
-            m.step(&mut s, &cfg, current, 1.0, &mut scratch).unwrap();
+            cell.step(&m, &mut s, &cfg, current, 1.0).unwrap();
         }
         let after = m.solid_lithium_mol(&s, &cfg.ageing);
         assert!(
@@ -88,8 +142,7 @@ fn lithium_is_conserved_over_an_hour_of_cycling() {
     }
 }
 
-#[test]
-fn ohmic_defect_lowers_the_1c_charging_voltage_by_about_130_mv() {
+fn ohmic_defect_lowers_the_1c_charging_voltage_by_about_130_mv(stepper: Stepper) {
     // On the same state only the ohmic term differs: +R_el I instead of -R_el I / A, i.e.
     // V_defect - V = R_el I (1 + 1/A) with I < 0 when charging. spmet.md puts it at about
     // 130 mV at 1C; on the relaxed cell (1000 mol/m^3, 298 K) R_el = 1.27e-3 Ohm m^2 gives
@@ -102,6 +155,7 @@ fn ohmic_defect_lowers_the_1c_charging_voltage_by_about_130_mv() {
     let one_c = ok.one_c_a();
     let mut s = ok.initial_state(0.3, T_AMB_K, &cfg).unwrap();
     let mut scratch = ok.scratch();
+    let mut cell = CellStepper::new(stepper);
     for minute in 0..27 {
         let dv = |current_a: f64, scratch: &mut Scratch| {
             bad.evaluate(&s, &cfg, current_a, scratch).voltage_v
@@ -124,13 +178,14 @@ fn ohmic_defect_lowers_the_1c_charging_voltage_by_about_130_mv() {
         assert!(rel(dv(2.0 * one_c, &mut scratch), 2.0 * dv_1c) < 1e-9);
         assert!(rel(dv(-one_c, &mut scratch), -dv_1c) < 1e-9);
         for _ in 0..60 {
-            ok.step(&mut s, &cfg, one_c, 1.0, &mut scratch).unwrap();
+            cell.step(&ok, &mut s, &cfg, one_c, 1.0).unwrap();
         }
     }
 }
 
-#[test]
-fn cathode_diffusivity_defect_flattens_the_cathode_and_lowers_the_charging_voltage() {
+fn cathode_diffusivity_defect_flattens_the_cathode_and_lowers_the_charging_voltage(
+    stepper: Stepper,
+) {
     // Under constant flux a particle settles (time constant R^2 / (20.19 D) = 169 s for the
     // cathode) to a surface-to-bulk gap j R / (5 D): with the anode's 3.50e-14 m^2/s in place
     // of the cathode's 2.24e-14 the gap shrinks by the ratio 0.64. After 900 s the transient
@@ -140,12 +195,10 @@ fn cathode_diffusivity_defect_flattens_the_cathode_and_lowers_the_charging_volta
     let run = |m: &Model| {
         let cfg = fresh();
         let mut s = m.initial_state(0.3, T_AMB_K, &cfg).unwrap();
-        let mut scratch = m.scratch();
+        let mut cell = CellStepper::new(stepper);
         let mut o = Outputs::default();
         for _ in 0..900 {
-            o = m
-                .step(&mut s, &cfg, m.one_c_a(), 1.0, &mut scratch)
-                .unwrap();
+            o = cell.step(m, &mut s, &cfg, m.one_c_a(), 1.0).unwrap();
         }
         o
     };
@@ -161,22 +214,21 @@ fn cathode_diffusivity_defect_flattens_the_cathode_and_lowers_the_charging_volta
     assert!((-0.026..=-0.016).contains(&dv), "{:.2} mV", dv * 1e3);
 }
 
-#[test]
-fn soc_change_matches_coulomb_counting() {
+fn soc_change_matches_coulomb_counting(stepper: Stepper) {
     // SOC comes from the bulk anode concentration, whose discrete rate is exactly -3 j / R;
     // the only error is round-off, far below 1e-4 (the spec's bound) over a 30-minute
     // charge with control steps of varying length.
     let m = Model::nmc_pouch();
     let cfg = fresh();
     let mut s = m.initial_state(0.3, T_AMB_K, &cfg).unwrap();
-    let mut scratch = m.scratch();
+    let mut cell = CellStepper::new(stepper);
     let mut charge_ah = 0.0;
     let mut t = 0.0;
     let mut last = Outputs::default();
     while t < 1800.0 {
         let dt = if t < 600.0 { 1.0 } else { 30.0 };
         let current = m.one_c_a() * (0.5 + (t / 1800.0));
-        last = m.step(&mut s, &cfg, current, dt, &mut scratch).unwrap();
+        last = cell.step(&m, &mut s, &cfg, current, dt).unwrap();
         charge_ah += current * dt / 3600.0;
         t += dt;
     }
@@ -189,14 +241,13 @@ fn soc_change_matches_coulomb_counting() {
     );
 }
 
-#[test]
-fn after_a_charge_the_cell_relaxes_to_its_ocv_and_ambient() {
+fn after_a_charge_the_cell_relaxes_to_its_ocv_and_ambient(stepper: Stepper) {
     let m = Model::nmc_pouch();
     let cfg = fresh();
     let mut s = m.initial_state(0.3, T_AMB_K, &cfg).unwrap();
-    let mut scratch = m.scratch();
+    let mut cell = CellStepper::new(stepper);
     for _ in 0..60 {
-        m.step(&mut s, &cfg, 1.5 * m.one_c_a(), 10.0, &mut scratch)
+        cell.step(&m, &mut s, &cfg, 1.5 * m.one_c_a(), 10.0)
             .unwrap();
     }
     // Three hours at rest: the slowest diffusion mode (electrolyte, a few hundred seconds)
@@ -205,7 +256,7 @@ fn after_a_charge_the_cell_relaxes_to_its_ocv_and_ambient() {
     // 8 K to below 1e-6 K.
     let mut o = Outputs::default();
     for _ in 0..1080 {
-        o = m.step(&mut s, &cfg, 0.0, 10.0, &mut scratch).unwrap();
+        o = cell.step(&m, &mut s, &cfg, 0.0, 10.0).unwrap();
     }
     assert!(
         (o.voltage_v - o.ocv_v).abs() < 1e-5,
@@ -216,8 +267,7 @@ fn after_a_charge_the_cell_relaxes_to_its_ocv_and_ambient() {
     assert!((o.temp_k - T_AMB_K).abs() < 1e-4, "T {}", o.temp_k);
 }
 
-#[test]
-fn temperature_decays_with_time_constant_m_cp_rth() {
+fn temperature_decays_with_time_constant_m_cp_rth(stepper: Stepper) {
     // A relaxed cell at zero current generates no heat, so T - T_amb = dT0 exp(-t / tau) with
     // tau = m c_p R_th = 423.3 s. The implicit update at 1 s steps has a relative error of
     // t h / (2 tau^2) = 0.12 % of the excess at t = tau; allow 0.2 %.
@@ -227,11 +277,11 @@ fn temperature_decays_with_time_constant_m_cp_rth() {
     let mut s = m.initial_state(0.5, t0_k, &cfg).unwrap();
     let p = &m.params().cell;
     let tau = p.mass_kg * p.heat_capacity_j_kg_k * p.thermal_resistance_k_w;
-    let mut scratch = m.scratch();
+    let mut cell = CellStepper::new(stepper);
     let steps = tau.round() as usize;
     let mut o = Outputs::default();
     for _ in 0..steps {
-        o = m.step(&mut s, &cfg, 0.0, 1.0, &mut scratch).unwrap();
+        o = cell.step(&m, &mut s, &cfg, 0.0, 1.0).unwrap();
     }
     let expected = T_AMB_K + (t0_k - T_AMB_K) * (-(steps as f64) / tau).exp();
     assert!(
@@ -242,10 +292,9 @@ fn temperature_decays_with_time_constant_m_cp_rth() {
     assert_eq!(o.heat_w, 0.0);
 }
 
-#[test]
-fn model_is_deterministic_and_batch_equals_single_cell_stepping() {
+fn model_is_deterministic_and_batch_equals_single_cell_stepping(stepper: Stepper) {
     let m = Arc::new(Model::nmc_pouch());
-    let mut batch = Batch::new(m.clone());
+    let mut batch = Batch::new(m.clone()).with_stepper(stepper);
     let socs = [0.2, 0.3, 0.45, 0.6];
     for (i, &soc) in socs.iter().cycle().take(40).enumerate() {
         batch.push(soc, 298.0 + i as f64 * 0.1, fresh()).unwrap();
@@ -257,12 +306,10 @@ fn model_is_deterministic_and_batch_equals_single_cell_stepping() {
     for (i, &soc) in socs.iter().cycle().take(40).enumerate() {
         let cfg = fresh();
         let mut s = m.initial_state(soc, 298.0 + i as f64 * 0.1, &cfg).unwrap();
-        let mut scratch = m.scratch();
+        let mut cell = CellStepper::new(stepper);
         let mut o = Outputs::default();
         for _ in 0..20 {
-            o = m
-                .step(&mut s, &cfg, currents[i], 30.0, &mut scratch)
-                .unwrap();
+            o = cell.step(&m, &mut s, &cfg, currents[i], 30.0).unwrap();
         }
         assert_eq!(o, batch.outputs()[i], "cell {i}");
         assert_eq!(s.as_slice(), batch.state(i));
@@ -295,14 +342,14 @@ fn crossing_s(times: &[f64], volts: &[f64], level: f64) -> Option<f64> {
 }
 
 /// Voltages of a 1C charge from SOC 0.3 sampled at 1 s, t = 0 first, for `steps` seconds.
-fn reference_charge(model: &Model, current_a: f64, steps: usize) -> Vec<f64> {
+fn reference_charge(stepper: Stepper, model: &Model, current_a: f64, steps: usize) -> Vec<f64> {
     let cfg = fresh();
     let mut s = model.initial_state(0.3, T_AMB_K, &cfg).unwrap();
     let mut scratch = model.scratch();
+    let mut cell = CellStepper::new(stepper);
     let mut v = vec![model.evaluate(&s, &cfg, current_a, &mut scratch).voltage_v];
     v.extend((0..steps).map(|_| {
-        model
-            .step(&mut s, &cfg, current_a, 1.0, &mut scratch)
+        cell.step(model, &mut s, &cfg, current_a, 1.0)
             .unwrap()
             .voltage_v
     }));
@@ -315,11 +362,10 @@ fn rms_mv(a: &[f64], b: &[f64]) -> f64 {
         * 1e3
 }
 
-#[test]
-fn matches_the_1c_reference_trajectory() {
+fn matches_the_1c_reference_trajectory(stepper: Stepper) {
     let rows = reference();
     let m = Model::nmc_pouch();
-    let ours = reference_charge(&m, rows[0][1], rows.len() - 1);
+    let ours = reference_charge(stepper, &m, rows[0][1], rows.len() - 1);
     let times: Vec<f64> = rows.iter().map(|r| r[0]).collect();
     let theirs: Vec<f64> = rows.iter().map(|r| r[2]).collect();
     let rms = rms_mv(&ours, &theirs);
@@ -341,8 +387,7 @@ fn matches_the_1c_reference_trajectory() {
     );
 }
 
-#[test]
-fn the_61_state_grid_is_converged_in_space() {
+fn the_61_state_grid_is_converged_in_space(stepper: Stepper) {
     // Against a grid four times finer everywhere (40 radial, 40 | 20 | 40), the default grid
     // differs by 0.27 mV RMS over the reference charge; 0.5 mV is the same bound as for the
     // time step. A scheme error (such as the salt leak) would show here as a few mV.
@@ -356,14 +401,13 @@ fn the_61_state_grid_is_converged_in_space() {
     )
     .unwrap();
     let one_c = fine.one_c_a();
-    let coarse = reference_charge(&Model::nmc_pouch(), one_c, 1620);
-    let fine = reference_charge(&fine, one_c, 1620);
+    let coarse = reference_charge(stepper, &Model::nmc_pouch(), one_c, 1620);
+    let fine = reference_charge(stepper, &fine, one_c, 1620);
     let rms = rms_mv(&coarse, &fine);
     assert!(rms < 0.5, "{rms:.3} mV");
 }
 
-#[test]
-fn electrolyte_salt_is_conserved_over_cycling() {
+fn electrolyte_salt_is_conserved_over_cycling(stepper: Stepper) {
     // Reactions add salt in one electrode and remove it in the other at the same rate; the
     // discrete inventory must stay put (round-off grows to about 1e-13 over this run).
     let m = Model::nmc_pouch();
@@ -386,14 +430,14 @@ fn electrolyte_salt_is_conserved_over_cycling() {
     );
     let salt = |s: &[f64]| op.salt_per_area(&s[n_solid..n_solid + op.len()]);
     let before = salt(&s);
-    let mut scratch = m.scratch();
+    let mut cell = CellStepper::new(stepper);
     for k in 0..240 {
         let current = if k % 2 == 0 {
             1.8 * m.one_c_a()
         } else {
             -1.8 * m.one_c_a()
         };
-        m.step(&mut s, &cfg, current, 30.0, &mut scratch).unwrap();
+        cell.step(&m, &mut s, &cfg, current, 30.0).unwrap();
     }
     assert!(
         ((salt(&s) - before) / before).abs() < 1e-10,
@@ -403,13 +447,13 @@ fn electrolyte_salt_is_conserved_over_cycling() {
     );
 }
 
-#[test]
-fn halving_the_internal_step_changes_voltage_by_under_half_a_millivolt() {
+fn halving_the_internal_step_changes_voltage_by_under_half_a_millivolt(stepper: Stepper) {
     // The convergence criterion of the model issue, at the control steps the project uses.
     for dt_s in [1.0, 10.0, 30.0, 60.0] {
         let m = Model::nmc_pouch();
-        let coarse = charge(&m, m.one_c_a(), 1620.0, dt_s);
+        let coarse = charge(stepper, &m, m.one_c_a(), 1620.0, dt_s);
         let fine = charge(
+            stepper,
             &m.clone().with_max_substep_s(m_default() / 2.0),
             m.one_c_a(),
             1620.0,
@@ -428,11 +472,10 @@ fn m_default() -> f64 {
     battery_sim::model::spmet::DEFAULT_MAX_SUBSTEP_S
 }
 
-#[test]
-fn stable_at_every_control_step_from_1_to_60_s() {
+fn stable_at_every_control_step_from_1_to_60_s(stepper: Stepper) {
     let m = Model::nmc_pouch();
     for dt_s in [1.0, 2.0, 5.0, 13.0, 30.0, 45.0, 60.0] {
-        let v = charge(&m, 1.8 * m.one_c_a(), 600.0, dt_s);
+        let v = charge(stepper, &m, 1.8 * m.one_c_a(), 600.0, dt_s);
         assert!(
             v.iter().all(|x| x.is_finite() && *x > 3.5 && *x < 4.6),
             "dt {dt_s}: {v:?}"
@@ -440,10 +483,9 @@ fn stable_at_every_control_step_from_1_to_60_s() {
     }
 }
 
-#[test]
-fn an_overdriven_cell_faults_and_its_neighbours_carry_on() {
+fn an_overdriven_cell_faults_and_its_neighbours_carry_on(stepper: Stepper) {
     let m = Arc::new(Model::nmc_pouch());
-    let mut batch = Batch::new(m.clone());
+    let mut batch = Batch::new(m.clone()).with_stepper(stepper);
     for _ in 0..3 {
         batch.push(0.5, T_AMB_K, fresh()).unwrap();
     }
@@ -806,3 +848,154 @@ fn a_string_of_identical_cells_is_governed_like_one_cell() {
         .zip(&one.samples)
         .all(|(c, s)| c.iter().all(|o| *o == s.outputs)));
 }
+
+/// The largest difference of each output between the vector and the scalar stepper over
+/// `seconds` of 1C and 1.8C charges and random currents, stepped by `dt_s`.
+fn stepper_disagreement(dt_s: f64, seconds: f64) -> Outputs {
+    use rand::{Rng, SeedableRng};
+    let m = Arc::new(Model::nmc_pouch());
+    let one_c = m.one_c_a();
+    let mut aged = fresh();
+    aged.ageing.film_resistance_n_ohm_m2 = 0.01;
+    aged.ageing.diffusivity_scale = 0.5;
+    aged.ambient_temp_k = 308.15;
+    // 1C and 1.8C charges (each rests once at SOC 0.8), then random currents in
+    // [-2C, 2C] that turn back before either end of the SOC window, fresh and aged.
+    let cells = [
+        (0.3, fresh()),
+        (0.3, fresh()),
+        (0.5, fresh()),
+        (0.5, aged),
+        (0.3, aged),
+    ];
+    let batch = |stepper| {
+        let mut b = Batch::new(m.clone()).with_stepper(stepper);
+        for (soc, cfg) in cells {
+            b.push(soc, cfg.ambient_temp_k, cfg).unwrap();
+        }
+        b
+    };
+    let (mut vector, mut scalar) = (batch(Stepper::Vector), batch(Stepper::Scalar));
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let mut worst: Outputs = Outputs::default();
+    for _ in 0..(seconds / dt_s) as usize {
+        let o = scalar.outputs();
+        let random = |rng: &mut rand::rngs::StdRng, soc: f64| {
+            let c: f64 = rng.gen_range(-2.0..2.0);
+            one_c
+                * if soc > 0.85 {
+                    -c.abs()
+                } else if soc < 0.2 {
+                    c.abs()
+                } else {
+                    c
+                }
+        };
+        let currents = [
+            if o[0].soc < 0.8 { one_c } else { 0.0 },
+            if o[1].soc < 0.8 { 1.8 * one_c } else { 0.0 },
+            random(&mut rng, o[2].soc),
+            random(&mut rng, o[3].soc),
+            if o[4].soc < 0.8 { 1.8 * one_c } else { 0.0 },
+        ];
+        vector.step(&currents, dt_s);
+        scalar.step(&currents, dt_s);
+        assert_eq!(vector.faults(), scalar.faults());
+        for (v, s) in vector.outputs().iter().zip(scalar.outputs()) {
+            let d = |f: fn(&Outputs) -> f64| (f(v) - f(s)).abs();
+            macro_rules! track {
+                ($($field:ident),*) => { $(worst.$field = worst.$field.max(d(|o| o.$field));)* };
+            }
+            track!(
+                current_a,
+                voltage_v,
+                temp_k,
+                soc,
+                theta_bulk_n,
+                theta_bulk_p,
+                theta_surf_n,
+                theta_surf_p,
+                ocv_v,
+                eta_n_v,
+                eta_p_v,
+                heat_w,
+                ce_anode_collector_mol_m3,
+                ce_anode_separator_mol_m3,
+                ce_separator_cathode_mol_m3,
+                ce_cathode_collector_mol_m3,
+                plating_overpotential_v
+            );
+        }
+    }
+    assert!(scalar.faults().iter().all(Option::is_none));
+    worst
+}
+
+#[test]
+fn the_vector_stepper_agrees_with_the_scalar_one_on_every_output() {
+    // The issue's bound is 1e-9 V and 1e-9 K; it is applied to every output in its own unit
+    // (stoichiometries and SOC dimensionless, heat in W, concentrations around 1000 mol/m^3
+    // to 1e-9 relative). The two differ only in the last bits of exp, ln and sin/cos (a few
+    // ulp, see `lanes`), so after thousands of steps we expect 1e-12 or less: the bound
+    // leaves room, yet a single wrong term in the vector path would show as millivolts.
+    for (dt_s, seconds) in [(1.0, 3600.0), (30.0, 3600.0)] {
+        let w = stepper_disagreement(dt_s, seconds);
+        eprintln!("dt {dt_s} s: {w:?}");
+        for (name, value, bound) in [
+            ("voltage", w.voltage_v, 1e-9),
+            ("temperature", w.temp_k, 1e-9),
+            ("soc", w.soc, 1e-9),
+            ("theta_bulk_n", w.theta_bulk_n, 1e-9),
+            ("theta_bulk_p", w.theta_bulk_p, 1e-9),
+            ("theta_surf_n", w.theta_surf_n, 1e-9),
+            ("theta_surf_p", w.theta_surf_p, 1e-9),
+            ("ocv", w.ocv_v, 1e-9),
+            ("eta_n", w.eta_n_v, 1e-9),
+            ("eta_p", w.eta_p_v, 1e-9),
+            ("plating", w.plating_overpotential_v, 1e-9),
+            ("heat", w.heat_w, 1e-9),
+            ("ce collector n", w.ce_anode_collector_mol_m3, 1e-6),
+            ("ce n|sep", w.ce_anode_separator_mol_m3, 1e-6),
+            ("ce sep|p", w.ce_separator_cathode_mol_m3, 1e-6),
+            ("ce collector p", w.ce_cathode_collector_mol_m3, 1e-6),
+        ] {
+            assert!(value <= bound, "dt {dt_s} s: {name} differs by {value:e}");
+        }
+        assert_eq!(w.current_a, 0.0);
+    }
+}
+
+/// Every physics test that steps cells runs once per stepper. (The protocol tests above step
+/// through `simulate::Runner`, which is scalar, as the offline commands are.)
+macro_rules! on_both_steppers {
+    ($($name:ident),* $(,)?) => {
+        mod scalar {
+            $(#[test]
+            fn $name() {
+                super::$name(super::Stepper::Scalar)
+            })*
+        }
+        mod vector {
+            $(#[test]
+            fn $name() {
+                super::$name(super::Stepper::Vector)
+            })*
+        }
+    };
+}
+
+on_both_steppers!(
+    lithium_is_conserved_over_an_hour_of_cycling,
+    ohmic_defect_lowers_the_1c_charging_voltage_by_about_130_mv,
+    cathode_diffusivity_defect_flattens_the_cathode_and_lowers_the_charging_voltage,
+    soc_change_matches_coulomb_counting,
+    after_a_charge_the_cell_relaxes_to_its_ocv_and_ambient,
+    temperature_decays_with_time_constant_m_cp_rth,
+    model_is_deterministic_and_batch_equals_single_cell_stepping,
+    matches_the_1c_reference_trajectory,
+    the_61_state_grid_is_converged_in_space,
+    electrolyte_salt_is_conserved_over_cycling,
+    halving_the_internal_step_changes_voltage_by_under_half_a_millivolt,
+    stable_at_every_control_step_from_1_to_60_s,
+    an_overdriven_cell_faults_and_its_neighbours_carry_on,
+);

@@ -2,9 +2,13 @@
 //!
 //! States live in one flat buffer, one contiguous row per cell, so a worker streams through
 //! memory; rayon splits the rows into chunks of [`CHUNK`] cells to amortise scheduling.
+//! The vector stepper (the default) then moves the chunk's cells [`LANE_COUNT`] at a time:
+//! it transposes their rows into one structure of arrays (a few hundred moves, small against
+//! a sub-step's work) and steps them in the lanes of one SIMD vector.
 
 use super::ageing::CellConfig;
 use super::coupling::exchange_heat;
+use super::lanes::{Lanes, LANE_COUNT};
 use super::outputs::{Fault, Outputs};
 use super::spmet::{Model, Scratch};
 use rayon::prelude::*;
@@ -15,10 +19,21 @@ use std::sync::Arc;
 /// scheduling cost (about a microsecond) is small against its work.
 pub const CHUNK: usize = 16;
 
+/// How a batch steps its cells: both run the same equations (see [`super::lanes`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Stepper {
+    /// One cell at a time, with libm's functions.
+    Scalar,
+    /// [`LANE_COUNT`] cells at a time in the lanes of a SIMD vector.
+    #[default]
+    Vector,
+}
+
 /// A batch of cells sharing one model; each with its own state, configuration and status.
 #[derive(Debug, Clone)]
 pub struct Batch {
     model: Arc<Model>,
+    stepper: Stepper,
     states: Vec<f64>,
     configs: Vec<CellConfig>,
     outputs: Vec<Outputs>,
@@ -30,11 +45,18 @@ impl Batch {
     pub fn new(model: Arc<Model>) -> Self {
         Self {
             model,
+            stepper: Stepper::default(),
             states: Vec::new(),
             configs: Vec::new(),
             outputs: Vec::new(),
             faults: Vec::new(),
         }
+    }
+
+    /// The same batch stepped by `stepper`.
+    pub fn with_stepper(mut self, stepper: Stepper) -> Self {
+        self.stepper = stepper;
+        self
     }
 
     /// The shared model.
@@ -96,6 +118,7 @@ impl Batch {
             assert_eq!(a.len(), self.len(), "one flag per cell");
         }
         let model = &*self.model;
+        let stepper = self.stepper;
         let n = model.state_len();
         self.states
             .par_chunks_mut(n * CHUNK)
@@ -105,15 +128,24 @@ impl Batch {
             .zip(charge_current_a.par_chunks(CHUNK))
             .enumerate()
             .for_each_init(
-                || model.scratch(),
+                || WorkerScratch::new(model),
                 |scratch, (k, ((((states, outs), faults), cfgs), currents))| {
                     let active = match active {
                         Some(a) => &a[k * CHUNK..(k * CHUNK + cfgs.len())],
                         None => &[true; CHUNK][..cfgs.len()],
                     };
-                    step_chunk(
-                        model, scratch, states, outs, faults, cfgs, currents, active, dt_s,
-                    );
+                    let chunk = Chunk {
+                        states,
+                        outs,
+                        faults,
+                        cfgs,
+                        currents,
+                        active,
+                    };
+                    match stepper {
+                        Stepper::Scalar => chunk.step_scalar(model, &mut scratch.scalar, dt_s),
+                        Stepper::Vector => chunk.step_vector(model, scratch, dt_s),
+                    }
                 },
             );
     }
@@ -162,26 +194,88 @@ impl Batch {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn step_chunk(
-    model: &Model,
-    scratch: &mut Scratch,
-    states: &mut [f64],
-    outs: &mut [Outputs],
-    faults: &mut [Option<Fault>],
-    cfgs: &[CellConfig],
-    currents: &[f64],
-    active: &[bool],
-    dt_s: f64,
-) {
-    let n = model.state_len();
-    for (i, state) in states.chunks_exact_mut(n).enumerate() {
-        if faults[i].is_some() || !active[i] {
-            continue;
+/// One worker's memory for either stepper.
+struct WorkerScratch {
+    scalar: Scratch,
+    lanes: Scratch<Lanes>,
+    /// The states of the cells in the lanes, state by state.
+    soa: Vec<Lanes>,
+}
+
+impl WorkerScratch {
+    fn new(model: &Model) -> Self {
+        Self {
+            scalar: model.scratch(),
+            lanes: model.lane_scratch(),
+            soa: vec![Lanes::splat(0.0); model.state_len()],
         }
-        match model.step(state, &cfgs[i], currents[i], dt_s, scratch) {
-            Ok(o) => outs[i] = o,
-            Err(f) => faults[i] = Some(f),
+    }
+}
+
+/// The rows of one rayon task: at most [`CHUNK`] cells.
+struct Chunk<'a> {
+    states: &'a mut [f64],
+    outs: &'a mut [Outputs],
+    faults: &'a mut [Option<Fault>],
+    cfgs: &'a [CellConfig],
+    currents: &'a [f64],
+    active: &'a [bool],
+}
+
+impl Chunk<'_> {
+    /// Whether cell `i` moves this step.
+    fn moves(&self, i: usize) -> bool {
+        self.faults[i].is_none() && self.active[i]
+    }
+
+    fn step_scalar(self, model: &Model, scratch: &mut Scratch, dt_s: f64) {
+        let n = model.state_len();
+        for (i, state) in self.states.chunks_exact_mut(n).enumerate() {
+            if !(self.faults[i].is_none() && self.active[i]) {
+                continue;
+            }
+            match model.step(state, &self.cfgs[i], self.currents[i], dt_s, scratch) {
+                Ok(o) => self.outs[i] = o,
+                Err(f) => self.faults[i] = Some(f),
+            }
+        }
+    }
+
+    fn step_vector(self, model: &Model, scratch: &mut WorkerScratch, dt_s: f64) {
+        let n = model.state_len();
+        let mut moving = [0usize; CHUNK];
+        let mut count = 0;
+        for i in (0..self.cfgs.len()).filter(|&i| self.moves(i)) {
+            moving[count] = i;
+            count += 1;
+        }
+        for group in moving[..count].chunks(LANE_COUNT) {
+            // A short last group repeats its last cell in the spare lanes; they are discarded.
+            let cell = |lane: usize| group[lane.min(group.len() - 1)];
+            for (s, v) in scratch.soa.iter_mut().enumerate() {
+                *v = Lanes::from(std::array::from_fn::<f64, LANE_COUNT, _>(|l| {
+                    self.states[cell(l) * n + s]
+                }));
+            }
+            let (out, faults) = model.step_lanes(
+                &mut scratch.soa,
+                std::array::from_fn(|l| &self.cfgs[cell(l)]),
+                std::array::from_fn(|l| self.currents[cell(l)]),
+                dt_s,
+                &mut scratch.lanes,
+            );
+            for (l, (&i, fault)) in group.iter().zip(faults).enumerate() {
+                match fault {
+                    None => {
+                        self.outs[i] = out.lane(l);
+                        let row = &mut self.states[i * n..(i + 1) * n];
+                        for (x, v) in row.iter_mut().zip(&scratch.soa) {
+                            *x = v.as_array_ref()[l];
+                        }
+                    }
+                    Some(f) => self.faults[i] = Some(f),
+                }
+            }
         }
     }
 }

@@ -3,6 +3,8 @@
 //! Each property is either a built-in named correlation (the functions of
 //! `shared/reference/spmet.md`) or a user table interpolated linearly and clamped at its ends.
 
+use super::electrolyte::sum;
+use super::lanes::Real;
 use serde::Deserialize;
 
 /// A table of points `(x, y)` with strictly increasing `x`, interpolated linearly.
@@ -86,28 +88,26 @@ impl Ocp {
     }
 
     /// Open-circuit potential (V) at stoichiometry `theta`.
-    pub fn potential_v(&self, theta: f64) -> f64 {
+    pub fn potential_v<R: Real>(&self, theta: R) -> R {
         match self {
-            Self::GraphiteLgc => (0..7)
-                .map(|i| {
-                    let z = (theta - GRAPHITE_B[i]) / GRAPHITE_C[i];
-                    GRAPHITE_A[i] * (-z * z).exp()
-                })
-                .sum(),
+            Self::GraphiteLgc => sum((0..7).map(|i| {
+                let z = (theta - GRAPHITE_B[i]) / GRAPHITE_C[i];
+                (-z * z).exp() * GRAPHITE_A[i]
+            })),
             Self::NmcLgc => {
                 // cos(k w th), sin(k w th) by the angle-addition recurrence: one sin/cos pair.
-                let (s1, c1) = (NMC_W * theta).sin_cos();
+                let (s1, c1) = (theta * NMC_W).sin_cos();
                 let (mut s, mut c) = (s1, c1);
-                let mut u = 1.972;
+                let mut u = R::splat(1.972);
                 for k in 0..7 {
-                    u += NMC_A[k] * c + NMC_B[k] * s;
+                    u += c * NMC_A[k] + s * NMC_B[k];
                     let next_c = c * c1 - s * s1;
                     s = s * c1 + c * s1;
                     c = next_c;
                 }
                 u
             }
-            Self::Table(t) => t.eval(theta),
+            Self::Table(t) => theta.map(|x| t.eval(x)),
         }
     }
 }
@@ -141,25 +141,26 @@ impl ElectrolyteProperty {
     /// Value at concentration `c_mol_m3` and temperature `temp_k`, before any Arrhenius factor.
     ///
     /// `t_plus` and `ref_temp_k` are needed by the thermodynamic factor only.
-    pub fn eval(&self, c_mol_m3: f64, temp_k: f64, t_plus: f64, ref_temp_k: f64) -> f64 {
+    pub fn eval<R: Real>(&self, c_mol_m3: R, temp_k: R, t_plus: f64, ref_temp_k: f64) -> R {
         let c = c_mol_m3 * 1e-3; // the fits take mol/L
+        let k = R::splat;
         match self {
             Self::DiffusivityValoenReimers => {
-                let tg = 0.0094 + 2.8023 * c;
-                let d0 = -2.4887 - 822.3727 / (temp_k - tg);
-                let d1 = 1.0369 - 407.9648 / (temp_k - tg);
-                1e-4 * 10f64.powf(d0 + d1 * c)
+                let tg = c * 2.8023 + 0.0094;
+                let d0 = k(-2.4887) - k(822.3727) / (temp_k - tg);
+                let d1 = k(1.0369) - k(407.9648) / (temp_k - tg);
+                (d0 + d1 * c).exp10() * 1e-4
             }
             Self::ConductivityLgcFit => {
                 let dc = c - 1.0;
-                0.918 * c * c * (-0.091 * dc * dc - 0.682 * dc).exp()
+                c * 0.918 * c * (dc * -0.091 * dc - dc * 0.682).exp()
             }
             Self::ThermodynamicFactorValoenReimers => {
-                (0.601 - 0.24 * c.sqrt()
-                    + 0.982 * (1.0 - 0.0052 * (temp_k - ref_temp_k)) * c * c.sqrt())
+                (k(0.601) - c.sqrt() * 0.24
+                    + (k(1.0) - (temp_k - ref_temp_k) * 0.0052) * 0.982 * c * c.sqrt())
                     / (1.0 - t_plus)
             }
-            Self::Table(t) => t.eval(c_mol_m3),
+            Self::Table(t) => c_mol_m3.map(|x| t.eval(x)),
         }
     }
 }

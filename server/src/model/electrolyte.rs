@@ -7,6 +7,8 @@
 //! form `d/dx (D_eff dc/dx)` with the effective diffusivity at a face the mean of its two
 //! nodes; a sub-step is linearly implicit (`D` frozen at its start) and solved as banded systems (see [`ElectrolyteOperator::implicit_step`]).
 
+use super::lanes::Real;
+
 /// Most off-diagonals a row reaches after eliminating the boundary nodes.
 const BAND: usize = 2;
 const WIDTH: usize = 2 * BAND + 1;
@@ -216,13 +218,13 @@ impl ElectrolyteOperator {
 
     /// The four boundary concentrations: x = 0, anode|sep, sep|cathode, x = L.
     #[inline]
-    pub fn boundary_values(&self, interior: &[f64]) -> [f64; 4] {
+    pub fn boundary_values<R: Real>(&self, interior: &[R]) -> [R; 4] {
         self.eliminations
-            .map(|e| e.iter().map(|&(i, w)| w * interior[i]).sum())
+            .map(|e| sum(e.iter().map(|&(i, w)| interior[i] * w)))
     }
 
     /// Fills `full` (length `full_len`) with every node's concentration.
-    pub fn full_profile(&self, interior: &[f64], full: &mut [f64]) {
+    pub fn full_profile<R: Real>(&self, interior: &[R], full: &mut [R]) {
         let b = self.boundary_values(interior);
         for (i, slot) in full.iter_mut().enumerate() {
             let k = self.interior_of[i];
@@ -240,11 +242,11 @@ impl ElectrolyteOperator {
 
     /// Trapezoidal average concentration of each region, from the full profile.
     #[inline]
-    pub fn region_averages(&self, full: &[f64]) -> [f64; 3] {
+    pub fn region_averages<R: Real>(&self, full: &[R]) -> [R; 3] {
         [0, 1, 2].map(|r| {
             let (a, b) = (self.boundary_nodes[r], self.boundary_nodes[r + 1]);
-            let inner: f64 = full[a + 1..b].iter().sum();
-            (inner + 0.5 * (full[a] + full[b])) / (b - a) as f64
+            let inner = sum(full[a + 1..b].iter().copied());
+            (inner + (full[a] + full[b]) * 0.5) / (b - a) as f64
         })
     }
 
@@ -269,13 +271,13 @@ impl ElectrolyteOperator {
     /// `diffusivity_m2_s` holds the salt diffusivity at every full-grid node (overwritten
     /// with face values); `source` is
     /// `(1 - t+) a j` per region; `work` is scratch of at least `len() * 7` values.
-    pub fn implicit_step(
+    pub fn implicit_step<R: Real>(
         &self,
-        interior: &mut [f64],
-        diffusivity_m2_s: &mut [f64],
-        source: [f64; 3],
+        interior: &mut [R],
+        diffusivity_m2_s: &mut [R],
+        source: [R; 3],
         dt_s: f64,
-        work: &mut [f64],
+        work: &mut [R],
     ) {
         let n = self.len();
         let (band, rest) = work.split_at_mut(n * WIDTH);
@@ -287,30 +289,29 @@ impl ElectrolyteOperator {
         // Stage 1 right-hand side: c + d K c + gamma dt s.
         old.copy_from_slice(&interior[..n]);
         for row in 0..n {
-            let kc: f64 = (row.saturating_sub(BAND)..(row + BAND + 1).min(n))
-                .map(|col| band[row * WIDTH + BAND + col - row] * old[col])
-                .sum();
-            stage[row] = old[row] + d * kc + gamma * dt_s * self.source_at(row, source);
+            let kc = sum((row.saturating_sub(BAND)..(row + BAND + 1).min(n))
+                .map(|col| band[row * WIDTH + BAND + col - row] * old[col]));
+            stage[row] = old[row] + kc * d + self.source_at(row, source) * (gamma * dt_s);
         }
         // Turn K into I - d K and factor it.
         for v in band.iter_mut() {
-            *v *= -d;
+            *v *= R::splat(-d);
         }
         for row in 0..n {
-            band[row * WIDTH + BAND] += 1.0;
+            band[row * WIDTH + BAND] += R::splat(1.0);
         }
         factor_banded(band, n);
         solve_factored(band, stage, n);
         let a = 1.0 / (gamma * (2.0 - gamma));
         let b = (1.0 - gamma) * (1.0 - gamma) / (gamma * (2.0 - gamma));
         for row in 0..n {
-            interior[row] = a * stage[row] - b * old[row] + d * self.source_at(row, source);
+            interior[row] = stage[row] * a - old[row] * b + self.source_at(row, source) * d;
         }
         solve_factored(band, interior, n);
     }
 
     #[inline]
-    fn source_at(&self, row: usize, source: [f64; 3]) -> f64 {
+    fn source_at<R: Real>(&self, row: usize, source: [R; 3]) -> R {
         let r = self.row_region[row] as usize;
         source[r] / self.porosity[r]
     }
@@ -322,16 +323,16 @@ impl ElectrolyteOperator {
     /// node share their group's mean. The one-sided closures balance the fluxes of such a
     /// group only when its faces carry one diffusivity; with independent values the scheme
     /// leaked 9 % of the salt over a 1C charge, in which D varies twofold across the cell.
-    fn assemble(&self, diffusivity_m2_s: &mut [f64], band: &mut [f64]) {
+    fn assemble<R: Real>(&self, diffusivity_m2_s: &mut [R], band: &mut [R]) {
         let faces = self.full_len() - 1;
         for f in 0..faces {
-            diffusivity_m2_s[f] = 0.5 * (diffusivity_m2_s[f] + diffusivity_m2_s[f + 1]);
+            diffusivity_m2_s[f] = (diffusivity_m2_s[f] + diffusivity_m2_s[f + 1]) * 0.5;
         }
         for group in &self.face_groups {
-            let mean = diffusivity_m2_s[group.clone()].iter().sum::<f64>() / group.len() as f64;
+            let mean = sum(diffusivity_m2_s[group.clone()].iter().copied()) / group.len() as f64;
             diffusivity_m2_s[group.clone()].fill(mean);
         }
-        band.fill(0.0);
+        band.fill(R::splat(0.0));
         for (st, out) in self.stencil.iter().zip(band.chunks_exact_mut(WIDTH)) {
             let d_left = diffusivity_m2_s[st.full - 1] * st.scale;
             let d_right = diffusivity_m2_s[st.full] * st.scale;
@@ -345,8 +346,14 @@ impl ElectrolyteOperator {
     }
 }
 
+/// The sum of `terms` in order, from -0.0 as `Iterator::sum` adds `f64`s (bit for bit).
+#[inline]
+pub(crate) fn sum<R: Real>(terms: impl Iterator<Item = R>) -> R {
+    terms.fold(R::splat(-0.0), |acc, t| acc + t)
+}
+
 /// LU-factors a banded matrix in place (no pivoting: `I - d K` is diagonally dominant).
-fn factor_banded(band: &mut [f64], n: usize) {
+fn factor_banded<R: Real>(band: &mut [R], n: usize) {
     let a = |r: usize, c: usize| r * WIDTH + BAND + c - r;
     for k in 0..n {
         let pivot = band[a(k, k)];
@@ -354,14 +361,15 @@ fn factor_banded(band: &mut [f64], n: usize) {
             let f = band[a(r, k)] / pivot;
             band[a(r, k)] = f;
             for c in k + 1..(k + BAND + 1).min(n) {
-                band[a(r, c)] -= f * band[a(k, c)];
+                let u = band[a(k, c)];
+                band[a(r, c)] -= f * u;
             }
         }
     }
 }
 
 /// Solves with a matrix factored by [`factor_banded`], in place.
-fn solve_factored(band: &[f64], rhs: &mut [f64], n: usize) {
+fn solve_factored<R: Real>(band: &[R], rhs: &mut [R], n: usize) {
     let a = |r: usize, c: usize| r * WIDTH + BAND + c - r;
     for r in 0..n {
         let mut s = rhs[r];

@@ -9,13 +9,15 @@ pub mod batch;
 pub mod correlations;
 pub mod coupling;
 pub mod electrolyte;
+pub mod lanes;
 pub mod outputs;
 pub mod params;
 pub mod particle;
 pub mod spmet;
 
 pub use ageing::{Ageing, CellConfig};
-pub use batch::Batch;
+pub use batch::{Batch, Stepper};
+pub use lanes::{Lanes, Real, LANE_COUNT};
 pub use outputs::{Fault, Outputs};
 pub use params::{ParameterSet, ReferenceCodeDefects};
 pub use spmet::{Grid, Model, Scratch};

@@ -17,6 +17,8 @@
 //! profile of a constant flux, `d z_0 / dt = -3 j / R` holds exactly. Coulomb counting and
 //! lithium conservation therefore hold to round-off.
 
+use super::electrolyte::sum;
+use super::lanes::Real;
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
 /// Spectral form of the discretised diffusion operator of one particle.
@@ -135,9 +137,9 @@ impl ParticleOperator {
 
     /// Advances the modes exactly over `dt_s` at diffusivity `d_m2_s` and flux `j_mol_m2_s`.
     #[inline]
-    pub fn advance(&self, modes: &mut [f64], d_m2_s: f64, j_mol_m2_s: f64, dt_s: f64) {
+    pub fn advance<R: Real>(&self, modes: &mut [R], d_m2_s: R, j_mol_m2_s: R, dt_s: f64) {
         let rate = d_m2_s / (self.spacing_m * self.spacing_m);
-        modes[0] += self.forcing[0] * j_mol_m2_s * dt_s;
+        modes[0] += j_mol_m2_s * self.forcing[0] * dt_s;
         let rest = modes[1..]
             .iter_mut()
             .zip(&self.lambda[1..])
@@ -145,21 +147,21 @@ impl ParticleOperator {
         for ((z, &lambda), &g) in rest {
             let mu = rate * lambda;
             let em1 = (mu * dt_s).exp_m1();
-            *z += em1 * *z + g * j_mol_m2_s * em1 / mu;
+            *z += em1 * *z + j_mol_m2_s * g * em1 / mu;
         }
     }
 
     /// Bulk (volume-average) concentration, mol/m^3.
     #[inline]
-    pub fn bulk(&self, modes: &[f64]) -> f64 {
+    pub fn bulk<R: Real>(&self, modes: &[R]) -> R {
         modes[0]
     }
 
     /// Surface concentration at diffusivity `d_m2_s` and flux `j_mol_m2_s`, mol/m^3.
     #[inline]
-    pub fn surface(&self, modes: &[f64], d_m2_s: f64, j_mol_m2_s: f64) -> f64 {
-        let s: f64 = self.surface_row.iter().zip(modes).map(|(a, z)| a * z).sum();
-        s - 2.0 * self.spacing_m * j_mol_m2_s / (3.0 * d_m2_s)
+    pub fn surface<R: Real>(&self, modes: &[R], d_m2_s: R, j_mol_m2_s: R) -> R {
+        let s = sum(self.surface_row.iter().zip(modes).map(|(&a, &z)| z * a));
+        s - j_mol_m2_s * (2.0 * self.spacing_m) / (d_m2_s * 3.0)
     }
 
     /// Interior nodal concentrations from modes, mol/m^3.

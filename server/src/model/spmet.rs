@@ -7,8 +7,9 @@
 
 use super::ageing::{Ageing, CellConfig};
 use super::electrolyte::ElectrolyteOperator;
+use super::lanes::{Lanes, Real, LANE_COUNT};
 use super::outputs::{Fault, Outputs};
-use super::params::{ParameterSet, FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R};
+use super::params::{ParameterSet, FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R_GAS};
 use super::particle::ParticleOperator;
 
 /// Temperatures outside this range fault the cell: the correlations are not meant for them.
@@ -60,25 +61,41 @@ impl Grid {
 /// Default upper bound on the internal sub-step, s (see the convergence table in README).
 pub const DEFAULT_MAX_SUBSTEP_S: f64 = 10.0;
 
-/// Reusable working memory for stepping one cell.
+/// Reusable working memory for stepping one cell (`f64`) or one vector of cells ([`Lanes`]).
 #[derive(Debug, Clone)]
-pub struct Scratch {
-    full_ce: Vec<f64>,
-    diffusivity: Vec<f64>,
-    band: Vec<f64>,
-    backup: Vec<f64>,
+pub struct Scratch<R = f64> {
+    full_ce: Vec<R>,
+    diffusivity: Vec<R>,
+    band: Vec<R>,
+    backup: Vec<R>,
 }
 
-/// Constants of one cell that follow from its parameter set and its ageing.
+/// Constants of a cell (of one cell per lane) that follow from its parameter set and ageing.
 #[derive(Debug, Clone, Copy)]
-struct CellConstants {
-    a_n: f64,
-    a_p: f64,
-    film_n: f64,
-    film_p: f64,
-    d_scale: f64,
-    heat_factor: f64,
-    ambient_k: f64,
+struct CellConstants<R = f64> {
+    a_n: R,
+    a_p: R,
+    film_n: R,
+    film_p: R,
+    d_scale: R,
+    heat_factor: R,
+    ambient_k: R,
+}
+
+impl<R: Real> CellConstants<R> {
+    /// Lane `i` takes the constants of `cells[i]`.
+    fn gather(cells: &[CellConstants]) -> Self {
+        let lanes = |f: fn(&CellConstants) -> f64| R::from_fn(|i| f(&cells[i]));
+        Self {
+            a_n: lanes(|k| k.a_n),
+            a_p: lanes(|k| k.a_p),
+            film_n: lanes(|k| k.film_n),
+            film_p: lanes(|k| k.film_p),
+            d_scale: lanes(|k| k.d_scale),
+            heat_factor: lanes(|k| k.heat_factor),
+            ambient_k: lanes(|k| k.ambient_k),
+        }
+    }
 }
 
 /// An SPMeT model: a parameter set on a grid. Immutable; shared by every cell of a batch.
@@ -181,26 +198,36 @@ impl Model {
 
     /// Working memory for [`Model::step`].
     pub fn scratch(&self) -> Scratch {
+        self.scratch_of()
+    }
+
+    /// Working memory for [`Model::step_lanes`].
+    pub fn lane_scratch(&self) -> Scratch<Lanes> {
+        self.scratch_of()
+    }
+
+    fn scratch_of<R: Real>(&self) -> Scratch<R> {
         let full = self.electrolyte.full_len();
+        let zero = R::splat(0.0);
         Scratch {
-            full_ce: vec![0.0; full],
-            diffusivity: vec![0.0; full],
-            band: vec![0.0; self.electrolyte.len() * 7],
-            backup: vec![0.0; self.state_len()],
+            full_ce: vec![zero; full],
+            diffusivity: vec![zero; full],
+            band: vec![zero; self.electrolyte.len() * 7],
+            backup: vec![zero; self.state_len()],
         }
     }
 
-    fn split<'a>(&self, s: &'a [f64]) -> (&'a [f64], &'a [f64], &'a [f64], f64) {
+    fn split<'a, R: Real>(&self, s: &'a [R]) -> (&'a [R], &'a [R], &'a [R], R) {
         let (zn, rest) = s.split_at(self.anode.len());
         let (zp, rest) = rest.split_at(self.cathode.len());
         let (ce, t) = rest.split_at(self.electrolyte.len());
         (zn, zp, ce, t[0])
     }
 
-    fn split_mut<'a>(
+    fn split_mut<'a, R: Real>(
         &self,
-        s: &'a mut [f64],
-    ) -> (&'a mut [f64], &'a mut [f64], &'a mut [f64], &'a mut f64) {
+        s: &'a mut [R],
+    ) -> (&'a mut [R], &'a mut [R], &'a mut [R], &'a mut R) {
         let (zn, rest) = s.split_at_mut(self.anode.len());
         let (zp, rest) = rest.split_at_mut(self.cathode.len());
         let (ce, t) = rest.split_at_mut(self.electrolyte.len());
@@ -322,11 +349,12 @@ impl Model {
         out[nn + np + ce.len()] = t;
     }
 
-    fn arrhenius(&self, activation_j_mol: f64, temp_k: f64) -> f64 {
-        (activation_j_mol / R * (1.0 / self.params.cell.reference_temp_k - 1.0 / temp_k)).exp()
+    fn arrhenius<R: Real>(&self, activation_j_mol: f64, temp_k: R) -> R {
+        let inv_ref = 1.0 / self.params.cell.reference_temp_k;
+        ((R::splat(inv_ref) - R::splat(1.0) / temp_k) * (activation_j_mol / R_GAS)).exp()
     }
 
-    fn solid_diffusivities(&self, k: &CellConstants, temp_k: f64) -> (f64, f64) {
+    fn solid_diffusivities<R: Real>(&self, k: &CellConstants<R>, temp_k: R) -> (R, R) {
         let p = &self.params;
         (
             k.d_scale
@@ -339,12 +367,12 @@ impl Model {
     }
 
     /// Pore-wall molar fluxes (anode, cathode), mol/(m^2 s), for the echem current `i_a`.
-    fn fluxes(&self, k: &CellConstants, i_a: f64) -> (f64, f64) {
+    fn fluxes<R: Real>(&self, k: &CellConstants<R>, i_a: R) -> (R, R) {
         let p = &self.params;
         let area = p.cell.area_m2;
         (
-            i_a / (F * k.a_n * area * p.anode.thickness_m),
-            -i_a / (F * k.a_p * area * p.cathode.thickness_m),
+            i_a / (k.a_n * F * area * p.anode.thickness_m),
+            -i_a / (k.a_p * F * area * p.cathode.thickness_m),
         )
     }
 
@@ -360,14 +388,15 @@ impl Model {
         self.outputs(state, &k, -charge_current_a, scratch)
     }
 
-    fn outputs(
+    fn outputs<R: Real>(
         &self,
-        state: &[f64],
-        k: &CellConstants,
-        i_a: f64,
-        scratch: &mut Scratch,
-    ) -> Outputs {
+        state: &[R],
+        k: &CellConstants<R>,
+        i_a: R,
+        scratch: &mut Scratch<R>,
+    ) -> Outputs<R> {
         let p = &self.params;
+        let c = R::splat;
         let (zn, zp, ce, temp_k) = self.split(state);
         let area = p.cell.area_m2;
         let el = &p.electrolyte;
@@ -392,15 +421,15 @@ impl Model {
         let bnd = self.electrolyte.boundary_values(ce);
 
         let alpha = p.cell.charge_transfer_coefficient;
-        let rt_f = R * temp_k / F;
-        let exchange = |kref: f64, e_act: f64, ce_avg: f64, css: f64, cmax: f64| {
-            let x = ce_avg * (cmax - css) * css;
+        let rt_f = temp_k * R_GAS / F;
+        let exchange = |kref: f64, e_act: f64, ce_avg: R, css: R, cmax: f64| {
+            let x = ce_avg * (c(cmax) - css) * css;
             let pow = if alpha == 0.5 {
                 x.sqrt()
             } else {
                 x.powf(alpha)
             };
-            kref * self.arrhenius(e_act, temp_k) * pow
+            self.arrhenius(e_act, temp_k) * kref * pow
         };
         let i0_n = exchange(
             p.anode.rate_constant_ref,
@@ -416,8 +445,8 @@ impl Model {
             css_p,
             cmax_p,
         );
-        let eta_n = rt_f / alpha * (i_a / (2.0 * k.a_n * area * ln * i0_n)).asinh();
-        let eta_p = rt_f / alpha * (-i_a / (2.0 * k.a_p * area * lp * i0_p)).asinh();
+        let eta_n = rt_f / alpha * (i_a / (k.a_n * 2.0 * area * ln * i0_n)).asinh();
+        let eta_p = rt_f / alpha * (-i_a / (k.a_p * 2.0 * area * lp * i0_p)).asinh();
 
         let t_plus = el.transference_number;
         let t_ref = p.cell.reference_temp_k;
@@ -425,9 +454,10 @@ impl Model {
         let bf = self.electrolyte.bruggeman_factor;
         let kappa_eff = [0, 1, 2]
             .map(|r| el.conductivity.eval(avg[r], temp_k, t_plus, t_ref) * kappa_arr * bf[r]);
-        let r_el = ln / (2.0 * kappa_eff[0]) + ls / kappa_eff[1] + lp / (2.0 * kappa_eff[2]);
+        let r_el =
+            c(ln) / (kappa_eff[0] * 2.0) + c(ls) / kappa_eff[1] + c(lp) / (kappa_eff[2] * 2.0);
         let tdf = [0, 1, 2].map(|r| el.thermodynamic_factor.eval(avg[r], temp_k, t_plus, t_ref));
-        let conc_factor = 2.0 * rt_f * (1.0 - t_plus);
+        let conc_factor = rt_f * 2.0 * (1.0 - t_plus);
         let conc = conc_factor
             * (tdf[0] * (bnd[1] / bnd[0]).ln()
                 + tdf[1] * (bnd[2] / bnd[1]).ln()
@@ -448,8 +478,8 @@ impl Model {
         // the anode's mean electrolyte potential; with a uniform reaction the ionic current
         // grows linearly across the anode, so phi_e(L_n) - mean = -I L_n / (3 A kappa_eff,n)
         // plus the diffusion potential between the anode's mean and its separator side.
-        let phi_e_rise =
-            -i_a * ln / (3.0 * area * kappa_eff[0]) + conc_factor * tdf[0] * (bnd[1] / avg[0]).ln();
+        let phi_e_rise = -i_a * ln / (kappa_eff[0] * (3.0 * area))
+            + conc_factor * tdf[0] * (bnd[1] / avg[0]).ln();
         let plating = u_n_ss + eta_n + film_drop_n - phi_e_rise;
 
         let a = &p.anode;
@@ -489,27 +519,67 @@ impl Model {
         scratch: &mut Scratch,
     ) -> Result<Outputs, Fault> {
         let k = self.constants(cfg);
-        let i_a = -charge_current_a;
+        let mut fault = [None];
+        let out = self.advance(state, &k, -charge_current_a, dt_s, scratch, &mut fault);
+        match fault {
+            [None] => Ok(out),
+            [Some(f)] => Err(f),
+        }
+    }
+
+    /// Advances [`LANE_COUNT`] cells side by side, one per lane, as [`Model::step`] does one.
+    ///
+    /// `states[s]` holds state `s` of every cell (structure of arrays). Returns each lane's
+    /// outputs and fault; a faulted lane's state is left as it was before the step, the
+    /// others go on.
+    pub fn step_lanes(
+        &self,
+        states: &mut [Lanes],
+        cfgs: [&CellConfig; LANE_COUNT],
+        charge_current_a: [f64; LANE_COUNT],
+        dt_s: f64,
+        scratch: &mut Scratch<Lanes>,
+    ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
+        let k = CellConstants::gather(&cfgs.map(|c| self.constants(c)));
+        let i_a = -Lanes::from(charge_current_a);
+        let mut faults = [None, None, None, None];
+        let out = self.advance(states, &k, i_a, dt_s, scratch, &mut faults);
+        (out, faults)
+    }
+
+    /// The stepper behind [`Model::step`] and [`Model::step_lanes`]: the same equations in the
+    /// same order for one cell or a vector of them. `faults[i]` receives lane `i`'s first
+    /// fault; a lane that faults is restored from the step's start.
+    fn advance<R: Real>(
+        &self,
+        state: &mut [R],
+        k: &CellConstants<R>,
+        i_a: R,
+        dt_s: f64,
+        scratch: &mut Scratch<R>,
+        faults: &mut [Option<Fault>],
+    ) -> Outputs<R> {
         let p = &self.params;
         let substeps = (dt_s / self.max_substep_s).ceil().max(1.0);
         let h = dt_s / substeps;
-        let (jn, jp) = self.fluxes(&k, i_a);
+        let (jn, jp) = self.fluxes(k, i_a);
         let el = &p.electrolyte;
         let t_plus = el.transference_number;
         let area = p.cell.area_m2;
         // (1 - t+) a j per region: the electrode's reaction feeds its electrolyte.
         let source = [
-            (1.0 - t_plus) * i_a / (F * area * p.anode.thickness_m),
-            0.0,
-            -(1.0 - t_plus) * i_a / (F * area * p.cathode.thickness_m),
+            i_a * (1.0 - t_plus) / (F * area * p.anode.thickness_m),
+            R::splat(0.0),
+            i_a * -(1.0 - t_plus) / (F * area * p.cathode.thickness_m),
         ];
         let heat_capacity = self.heat_capacity_j_per_k();
         let r_th = p.cell.thermal_resistance_k_w;
         let t_ref = p.cell.reference_temp_k;
+        let last = state.len() - 1;
         scratch.backup.copy_from_slice(state);
         for _ in 0..substeps as usize {
-            let temp_k = state[state.len() - 1];
-            let (dn, dp) = self.solid_diffusivities(&k, temp_k);
+            let temp_k = state[last];
+            let (dn, dp) = self.solid_diffusivities(k, temp_k);
             {
                 let (zn, zp, ce, _) = self.split_mut(state);
                 self.anode.advance(zn, dn, jn, h);
@@ -517,7 +587,7 @@ impl Model {
                 self.electrolyte.full_profile(ce, &mut scratch.full_ce);
                 let d_arr = self.arrhenius(el.diffusivity_activation_j_mol, temp_k);
                 for (d, &c) in scratch.diffusivity.iter_mut().zip(&scratch.full_ce) {
-                    *d = el.diffusivity.eval(c.max(1e-3), temp_k, t_plus, t_ref) * d_arr;
+                    *d = el.diffusivity.eval(c.max_f64(1e-3), temp_k, t_plus, t_ref) * d_arr;
                 }
                 self.electrolyte.implicit_step(
                     ce,
@@ -527,65 +597,97 @@ impl Model {
                     &mut scratch.band,
                 );
             }
-            let out = self.outputs(state, &k, i_a, scratch);
-            let t = state.len() - 1;
-            state[t] = (temp_k + h / heat_capacity * (out.heat_w + k.ambient_k / r_th))
+            let o = self.outputs(state, k, i_a, scratch);
+            state[last] = (temp_k + (o.heat_w + k.ambient_k / r_th) * (h / heat_capacity))
                 / (1.0 + h / (heat_capacity * r_th));
-            if let Err(f) = self.check(state, &out) {
-                state.copy_from_slice(&scratch.backup);
-                return Err(f);
+            if self.check(state, &o, faults) {
+                return self.restore_faulted(state, &scratch.backup, faults, o);
             }
         }
         // Re-evaluate at the final temperature: the loop's outputs used the sub-step's start.
-        let out = self.outputs(state, &k, i_a, scratch);
-        if let Err(f) = self.check(state, &out) {
-            state.copy_from_slice(&scratch.backup);
-            return Err(f);
-        }
-        Ok(out)
+        let o = self.outputs(state, k, i_a, scratch);
+        self.check(state, &o, faults);
+        self.restore_faulted(state, &scratch.backup, faults, o)
     }
 
-    fn check(&self, state: &[f64], o: &Outputs) -> Result<(), Fault> {
-        for (electrode, which, value) in [
-            ("anode", "surface", o.theta_surf_n),
-            ("cathode", "surface", o.theta_surf_p),
-            ("anode", "bulk", o.theta_bulk_n),
-            ("cathode", "bulk", o.theta_bulk_p),
-        ] {
-            if !(value > 0.0 && value < 1.0) {
-                return Err(Fault::Stoichiometry {
-                    electrode,
-                    which,
-                    value,
+    /// Puts every faulted lane of `state` back to `backup`; passes `out` through.
+    fn restore_faulted<R: Real>(
+        &self,
+        state: &mut [R],
+        backup: &[R],
+        faults: &[Option<Fault>],
+        out: Outputs<R>,
+    ) -> Outputs<R> {
+        if faults.iter().all(Option::is_some) {
+            state.copy_from_slice(backup);
+        } else if faults.iter().any(Option::is_some) {
+            for (s, b) in state.iter_mut().zip(backup) {
+                let (now, before) = (*s, *b);
+                *s = R::from_fn(|i| match faults[i] {
+                    Some(_) => before.lane(i),
+                    None => now.lane(i),
                 });
             }
         }
+        out
+    }
+
+    /// Records the first fault of each lane that has none yet; true when every lane has one.
+    fn check<R: Real>(&self, state: &[R], o: &Outputs<R>, faults: &mut [Option<Fault>]) -> bool {
         let (_, _, ce, temp_k) = self.split(state);
         let bnd = self.electrolyte.boundary_values(ce);
-        let min_ce = ce.iter().chain(&bnd).copied().fold(f64::INFINITY, f64::min);
-        if min_ce.is_nan() || min_ce <= 0.0 {
-            return Err(Fault::ElectrolyteDepleted {
-                value_mol_m3: min_ce,
-            });
-        }
-        if !(temp_k >= TEMP_RANGE_K.0 && temp_k <= TEMP_RANGE_K.1) {
-            return Err(Fault::Temperature {
-                temp_k,
-                min_k: TEMP_RANGE_K.0,
-                max_k: TEMP_RANGE_K.1,
-            });
-        }
-        for (quantity, v) in [
-            ("voltage", o.voltage_v),
-            ("heat generation", o.heat_w),
-            ("anode overpotential", o.eta_n_v),
-            ("cathode overpotential", o.eta_p_v),
-            ("plating overpotential", o.plating_overpotential_v),
-        ] {
-            if !v.is_finite() {
-                return Err(Fault::NotFinite { quantity });
+        let min_ce = ce
+            .iter()
+            .chain(&bnd)
+            .copied()
+            .fold(R::splat(f64::INFINITY), R::min);
+        for (i, fault) in faults.iter_mut().enumerate() {
+            if fault.is_none() {
+                *fault = check_cell(&o.lane(i), min_ce.lane(i), temp_k.lane(i)).err();
             }
         }
-        Ok(())
+        faults.iter().all(Option::is_some)
     }
+}
+
+/// Checks one cell's outputs, its lowest electrolyte concentration and its temperature.
+fn check_cell(o: &Outputs, min_ce: f64, temp_k: f64) -> Result<(), Fault> {
+    for (electrode, which, value) in [
+        ("anode", "surface", o.theta_surf_n),
+        ("cathode", "surface", o.theta_surf_p),
+        ("anode", "bulk", o.theta_bulk_n),
+        ("cathode", "bulk", o.theta_bulk_p),
+    ] {
+        if !(value > 0.0 && value < 1.0) {
+            return Err(Fault::Stoichiometry {
+                electrode,
+                which,
+                value,
+            });
+        }
+    }
+    if min_ce.is_nan() || min_ce <= 0.0 {
+        return Err(Fault::ElectrolyteDepleted {
+            value_mol_m3: min_ce,
+        });
+    }
+    if !(temp_k >= TEMP_RANGE_K.0 && temp_k <= TEMP_RANGE_K.1) {
+        return Err(Fault::Temperature {
+            temp_k,
+            min_k: TEMP_RANGE_K.0,
+            max_k: TEMP_RANGE_K.1,
+        });
+    }
+    for (quantity, v) in [
+        ("voltage", o.voltage_v),
+        ("heat generation", o.heat_w),
+        ("anode overpotential", o.eta_n_v),
+        ("cathode overpotential", o.eta_p_v),
+        ("plating overpotential", o.plating_overpotential_v),
+    ] {
+        if !v.is_finite() {
+            return Err(Fault::NotFinite { quantity });
+        }
+    }
+    Ok(())
 }

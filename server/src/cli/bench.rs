@@ -3,14 +3,13 @@
 //! K clients, each on its own connection with its own pack of N cells, step as fast as the
 //! server answers for a bounded time and count. It first measures the in-process batched
 //! model on the same pack size and control step (the baseline, same run) and reports the
-//! gRPC throughput as a ratio of it.
+//! gRPC throughput as a ratio of it. With `--in-process` it runs no load and compares the
+//! vector and the scalar stepper instead (see [`super::bench_in_process`]).
 
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
-use battery_sim::model::{Batch, CellConfig, Model};
 use clap::Args;
 use pb::plant_service_client::PlantServiceClient;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tonic::transport::Channel;
 
@@ -18,8 +17,12 @@ use tonic::transport::Channel;
 #[derive(Debug, Args)]
 pub struct BenchArgs {
     /// Server to load, e.g. http://127.0.0.1:50051.
+    #[arg(long, required_unless_present = "in_process")]
+    pub endpoint: Option<String>,
+    /// No server: step the vector and the scalar stepper on the same cells in one run and
+    /// report cell-seconds per second of each and their ratio.
     #[arg(long)]
-    pub endpoint: String,
+    pub in_process: bool,
     /// Concurrent clients, each with its own connection and pack.
     #[arg(long, default_value_t = 1)]
     pub clients: usize,
@@ -60,14 +63,17 @@ pub fn run(a: BenchArgs) -> Result<()> {
         a.seconds > 0.0 && a.seconds <= 3600.0,
         "--seconds must lie in (0, 3600]"
     );
+    if a.in_process {
+        return super::bench_in_process::run(a.cells as usize, a.dt, a.seconds);
+    }
     let baseline = if a.no_baseline {
         None
     } else {
-        Some(in_process_cell_steps_per_s(
+        Some(super::bench_in_process::cell_steps_per_s(
             a.cells as usize,
             a.dt,
             a.seconds.min(3.0),
-        ))
+        )?)
     };
     // One thread: the load generator's own cross-thread wake-ups would otherwise dominate
     // the latency of small steps.
@@ -119,35 +125,18 @@ pub fn run(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Cell-steps per second of an in-process batch of `cells` at control step `dt_s`.
-fn in_process_cell_steps_per_s(cells: usize, dt_s: f64, seconds: f64) -> f64 {
-    let model = Arc::new(Model::nmc_pouch());
-    let mut batch = Batch::new(model.clone());
-    for _ in 0..cells {
-        let _ = batch.push(0.3, 298.15, CellConfig::fresh(298.15));
-    }
-    let up = vec![model.one_c_a(); cells];
-    let down = vec![-model.one_c_a(); cells];
-    let start = Instant::now();
-    let mut steps = 0u64;
-    while start.elapsed().as_secs_f64() < seconds {
-        batch.step(if steps % 2 == 0 { &up } else { &down }, dt_s);
-        steps += 1;
-    }
-    steps as f64 * cells as f64 / start.elapsed().as_secs_f64()
-}
-
 async fn load(a: &BenchArgs) -> Result<(Vec<ClientReport>, f64)> {
     let mut clients = Vec::new();
+    let endpoint = a.endpoint.clone().context("--endpoint is required")?;
     for _ in 0..a.clients {
-        let channel = Channel::from_shared(a.endpoint.clone())
+        let channel = Channel::from_shared(endpoint.clone())
             .context("bad --endpoint")?
             .tcp_nodelay(true)
             .initial_stream_window_size(battery_sim::service::serve::HTTP2_WINDOW_BYTES)
             .initial_connection_window_size(battery_sim::service::serve::HTTP2_WINDOW_BYTES)
             .connect()
             .await
-            .with_context(|| format!("cannot connect to {}", a.endpoint))?;
+            .with_context(|| format!("cannot connect to {endpoint}"))?;
         let mut client = PlantServiceClient::new(channel).max_decoding_message_size(usize::MAX);
         let created = client
             .create_pack(pb::CreatePackRequest {

@@ -120,6 +120,20 @@ impl Batch {
         let model = &*self.model;
         let stepper = self.stepper;
         let n = model.state_len();
+        if self.len() <= CHUNK {
+            // One chunk: handing it to a pool thread and waiting for it costs two cross-thread
+            // wake-ups, more than a small pack's whole step.
+            let chunk = Chunk {
+                states: &mut self.states,
+                outs: &mut self.outputs,
+                faults: &mut self.faults,
+                cfgs: &self.configs,
+                currents: charge_current_a,
+                active: active.unwrap_or(&[true; CHUNK][..self.configs.len()]),
+            };
+            chunk.step(stepper, model, &mut WorkerScratch::new(model), dt_s);
+            return;
+        }
         self.states
             .par_chunks_mut(n * CHUNK)
             .zip(self.outputs.par_chunks_mut(CHUNK))
@@ -142,10 +156,7 @@ impl Batch {
                         currents,
                         active,
                     };
-                    match stepper {
-                        Stepper::Scalar => chunk.step_scalar(model, &mut scratch.scalar, dt_s),
-                        Stepper::Vector => chunk.step_vector(model, scratch, dt_s),
-                    }
+                    chunk.step(stepper, model, scratch, dt_s);
                 },
             );
     }
@@ -223,15 +234,17 @@ struct Chunk<'a> {
 }
 
 impl Chunk<'_> {
-    /// Whether cell `i` moves this step.
-    fn moves(&self, i: usize) -> bool {
-        self.faults[i].is_none() && self.active[i]
+    fn step(self, stepper: Stepper, model: &Model, scratch: &mut WorkerScratch, dt_s: f64) {
+        match stepper {
+            Stepper::Scalar => self.step_scalar(model, &mut scratch.scalar, dt_s),
+            Stepper::Vector => self.step_vector(model, scratch, dt_s),
+        }
     }
 
     fn step_scalar(self, model: &Model, scratch: &mut Scratch, dt_s: f64) {
         let n = model.state_len();
         for (i, state) in self.states.chunks_exact_mut(n).enumerate() {
-            if !(self.faults[i].is_none() && self.active[i]) {
+            if self.faults[i].is_some() || !self.active[i] {
                 continue;
             }
             match model.step(state, &self.cfgs[i], self.currents[i], dt_s, scratch) {
@@ -245,7 +258,7 @@ impl Chunk<'_> {
         let n = model.state_len();
         let mut moving = [0usize; CHUNK];
         let mut count = 0;
-        for i in (0..self.cfgs.len()).filter(|&i| self.moves(i)) {
+        for i in (0..self.cfgs.len()).filter(|&i| self.faults[i].is_none() && self.active[i]) {
             moving[count] = i;
             count += 1;
         }

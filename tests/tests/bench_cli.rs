@@ -1,0 +1,54 @@
+//! `battery-sim bench --in-process`: the real binary, checked for what it reports, never for
+//! how fast (figures belong in docs/performance.md, not in assertions).
+
+use battery_e2e::binary;
+use std::process::Command;
+
+fn last_json_line(stdout: &[u8]) -> serde_json::Value {
+    let text = String::from_utf8_lossy(stdout);
+    let line = text.lines().last().expect("bench prints something");
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}"))
+}
+
+#[test]
+fn in_process_bench_reports_both_steppers_and_their_ratio() {
+    let out = Command::new(binary("battery-sim"))
+        .args(["bench", "--in-process", "--cells", "9", "--dt", "30"])
+        .args(["--seconds", "0.5"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = last_json_line(&out.stdout);
+    let number = |k: &str| j[k].as_f64().unwrap_or_else(|| panic!("no {k} in {j}"));
+    let (vector, scalar) = (number("cell_s_per_s"), number("scalar_cell_s_per_s"));
+    assert!(vector > 0.0 && scalar > 0.0 && vector.is_finite() && scalar.is_finite());
+    assert!((number("ratio") - vector / scalar).abs() < 1e-3 * vector / scalar + 1e-3);
+    assert!(number("threads") >= 1.0);
+    assert_eq!(number("cells"), 9.0);
+}
+
+#[test]
+fn bench_needs_an_endpoint_unless_in_process() {
+    let out = Command::new(binary("battery-sim"))
+        .args(["bench", "--cells", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--endpoint"), "{err}");
+}
+
+#[test]
+fn in_process_bench_rejects_a_bad_control_step() {
+    let out = Command::new(binary("battery-sim"))
+        .args(["bench", "--in-process", "--dt=-1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--dt"), "{err}");
+}

@@ -182,13 +182,18 @@ impl Real for Lanes {
         // series instead. With 17 terms the truncation error is under 0.5^17 / 17! (2e-20)
         // relative, so the result is as good as Horner's rounding (a few ulp). At |x| >= 0.5
         // the subtraction costs at most a factor 1 / (1 - e^-0.5) = 2.5 in relative error.
+        let direct = Real::exp(self) - 1.0;
+        let small = self.abs().cmp_lt(Lanes::splat(0.5));
+        if small.none() {
+            // The fast particle modes: no lane needs the series.
+            return direct;
+        }
         let mut poly = Lanes::splat(INV_FACTORIALS[15]);
         for &c in INV_FACTORIALS[..15].iter().rev() {
             poly = poly.mul_add(self, Lanes::splat(c));
         }
         let series = (poly * self).mul_add(self, self);
-        let direct = Real::exp(self) - 1.0;
-        self.abs().cmp_lt(Lanes::splat(0.5)).blend(series, direct)
+        small.blend(series, direct)
     }
     #[inline]
     fn exp10(self) -> Self {

@@ -96,6 +96,24 @@ impl Batch {
             assert_eq!(a.len(), self.len(), "one flag per cell");
         }
         let model = &*self.model;
+        if self.len() <= CHUNK {
+            // One chunk: rayon would hand it to a pool thread and block this one until it
+            // is done, a cross-thread hand-off that costs about 1 us of a 1-cell 1 s step
+            // of 2.5 us (more when the pool's threads have gone to sleep).
+            let all = [true; CHUNK];
+            step_chunk(
+                model,
+                &mut model.scratch(),
+                &mut self.states,
+                &mut self.outputs,
+                &mut self.faults,
+                &self.configs,
+                charge_current_a,
+                active.unwrap_or(&all[..self.configs.len()]),
+                dt_s,
+            );
+            return;
+        }
         let n = model.state_len();
         self.states
             .par_chunks_mut(n * CHUNK)

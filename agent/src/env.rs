@@ -184,16 +184,11 @@ pub struct PackEnv {
     pub info: pb::PackInfo,
 }
 
-/// Connects to the plant server.
+/// Connects to the plant server at `endpoint` (`http://HOST:PORT` or `unix:PATH`).
 pub async fn connect(endpoint: &str) -> Result<PlantServiceClient<Channel>> {
-    let channel = Channel::from_shared(endpoint.to_string())
-        .context("bad --endpoint")?
-        .tcp_nodelay(true)
-        .initial_stream_window_size(16 << 20)
-        .initial_connection_window_size(16 << 20)
-        .connect()
+    let channel = battery_sim::transport::connect(endpoint)
         .await
-        .with_context(|| format!("cannot reach the plant server at {endpoint}"))?;
+        .context("cannot reach the plant server")?;
     Ok(PlantServiceClient::new(channel).max_decoding_message_size(256 << 20))
 }
 

@@ -29,7 +29,7 @@ struct Cli {
 /// Flags that override the training configuration (file or defaults).
 #[derive(Debug, clap::Args)]
 struct TrainFlags {
-    /// Plant server.
+    /// Plant server: http://HOST:PORT or unix:PATH.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     endpoint: String,
     /// A TOML file with any TrainConfig fields (see runs/*/config.toml for the full set).

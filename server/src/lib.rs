@@ -6,3 +6,4 @@ pub mod plant;
 pub mod quote;
 pub mod service;
 pub mod simulate;
+pub mod transport;

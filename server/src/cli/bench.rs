@@ -3,11 +3,14 @@
 //! K clients, each on its own connection with its own pack of N cells, step as fast as the
 //! server answers for a bounded time and count. It first measures the in-process batched
 //! model on the same pack size and control step (the baseline, same run) and reports the
-//! gRPC throughput as a ratio of it.
+//! gRPC throughput as a ratio of it. Around the load it times a raw ping-pong over the same
+//! transport (TCP or Unix socket), the floor under the round trip, and prints both.
 
+use super::pingpong;
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
 use battery_sim::model::{Batch, CellConfig, Model};
+use battery_sim::transport::{self, Address};
 use clap::Args;
 use pb::plant_service_client::PlantServiceClient;
 use std::sync::Arc;
@@ -17,7 +20,7 @@ use tonic::transport::Channel;
 /// Flags of `battery-sim bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Server to load, e.g. http://127.0.0.1:50051.
+    /// Server to load: http://HOST:PORT or unix:PATH.
     #[arg(long)]
     pub endpoint: String,
     /// Concurrent clients, each with its own connection and pack.
@@ -43,6 +46,12 @@ pub struct BenchArgs {
     pub no_baseline: bool,
 }
 
+/// Longest the raw ping-pong runs on each side of the load, s.
+const RAW_SECONDS: f64 = 1.0;
+
+/// Most raw round trips on each side of the load.
+const RAW_MAX_ROUND_TRIPS: usize = 100_000;
+
 #[derive(Debug, Default)]
 struct ClientReport {
     steps: u64,
@@ -60,6 +69,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
         a.seconds > 0.0 && a.seconds <= 3600.0,
         "--seconds must lie in (0, 3600]"
     );
+    let raw_transport = match Address::endpoint(&a.endpoint).context("bad --endpoint")? {
+        Address::Unix(_) => pingpong::Transport::Unix,
+        Address::Tcp(_) | Address::TcpUri(_) => pingpong::Transport::Tcp,
+    };
     let baseline = if a.no_baseline {
         None
     } else {
@@ -74,18 +87,23 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
+    // Half the raw ping-pong before the load and half after, so that a machine whose load
+    // changes during the run weighs on both figures alike.
+    let raw_time = Duration::from_secs_f64((a.seconds / 2.0).min(RAW_SECONDS));
+    let mut raw_us = pingpong::round_trips_us(raw_transport, raw_time, RAW_MAX_ROUND_TRIPS)?;
     let (reports, wall_s) = runtime.block_on(load(&a))?;
+    raw_us.extend(pingpong::round_trips_us(
+        raw_transport,
+        raw_time,
+        RAW_MAX_ROUND_TRIPS,
+    )?);
+    raw_us.sort_unstable();
+    let raw_p50_us = percentile(&raw_us, 0.5);
     let steps: u64 = reports.iter().map(|r| r.steps).sum();
     let errors: u64 = reports.iter().map(|r| r.errors).sum();
     let mut lat: Vec<u32> = reports.into_iter().flat_map(|r| r.latencies_us).collect();
     lat.sort_unstable();
-    let pct = |q: f64| {
-        if lat.is_empty() {
-            0
-        } else {
-            lat[((lat.len() - 1) as f64 * q).round() as usize]
-        }
-    };
+    let pct = |q: f64| percentile(&lat, q);
     let cell_steps_per_s = steps as f64 * a.cells as f64 / wall_s;
     println!(
         "{} clients x {} cells, dt {} s, {}: {} steps in {:.2} s",
@@ -103,20 +121,40 @@ pub fn run(a: BenchArgs) -> Result<()> {
         pct(0.99),
         errors
     );
+    println!(
+        "raw ping-pong over {}, {} bytes each way: p50 {} us ({} round trips); gRPC p50 - raw p50 = {} us",
+        raw_transport.name(),
+        pingpong::MESSAGE_BYTES,
+        raw_p50_us,
+        raw_us.len(),
+        i64::from(pct(0.5)) - i64::from(raw_p50_us)
+    );
     let ratio = baseline.map(|b| {
-        println!("in-process baseline (same pack size and dt): {b:.0} cell-steps/s; gRPC / in-process = {:.2}", cell_steps_per_s / b);
+        println!("in-process baseline (same pack size and dt): {b:.0} cell-steps/s, {:.1} us a step; gRPC / in-process = {:.2}", a.cells as f64 / b * 1e6, cell_steps_per_s / b);
         cell_steps_per_s / b
     });
     println!(
-        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}}}",
+        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}, \"in_process_step_us\": {}, \"raw_p50_us\": {}, \"transport\": \"{}\"}}",
         cell_steps_per_s,
         pct(0.5),
         pct(0.99),
         errors,
         baseline.map_or("null".to_string(), |b| format!("{b:.1}")),
-        ratio.map_or("null".to_string(), |r| format!("{r:.3}"))
+        ratio.map_or("null".to_string(), |r| format!("{r:.3}")),
+        baseline.map_or("null".to_string(), |b| format!("{:.1}", a.cells as f64 / b * 1e6)),
+        raw_p50_us,
+        raw_transport.name()
     );
     Ok(())
+}
+
+/// The `q` quantile of sorted `values` (0 when empty).
+fn percentile(values: &[u32], q: f64) -> u32 {
+    if values.is_empty() {
+        0
+    } else {
+        values[((values.len() - 1) as f64 * q).round() as usize]
+    }
 }
 
 /// Cell-steps per second of an in-process batch of `cells` at control step `dt_s`.
@@ -140,14 +178,7 @@ fn in_process_cell_steps_per_s(cells: usize, dt_s: f64, seconds: f64) -> f64 {
 async fn load(a: &BenchArgs) -> Result<(Vec<ClientReport>, f64)> {
     let mut clients = Vec::new();
     for _ in 0..a.clients {
-        let channel = Channel::from_shared(a.endpoint.clone())
-            .context("bad --endpoint")?
-            .tcp_nodelay(true)
-            .initial_stream_window_size(battery_sim::service::serve::HTTP2_WINDOW_BYTES)
-            .initial_connection_window_size(battery_sim::service::serve::HTTP2_WINDOW_BYTES)
-            .connect()
-            .await
-            .with_context(|| format!("cannot connect to {}", a.endpoint))?;
+        let channel = transport::connect(&a.endpoint).await?;
         let mut client = PlantServiceClient::new(channel).max_decoding_message_size(usize::MAX);
         let created = client
             .create_pack(pb::CreatePackRequest {

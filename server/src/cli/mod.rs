@@ -1,5 +1,6 @@
 //! Command-line front ends; each subcommand parses its flags and hands over to the library.
 
 pub mod bench;
+pub mod pingpong;
 pub mod serve;
 pub mod simulate;

@@ -3,17 +3,18 @@
 use anyhow::Result;
 use battery_sim::service::registry::Limits;
 use battery_sim::service::serve;
+use battery_sim::transport::{Address, Listener};
 use clap::Args;
 use std::io::Write;
-use std::net::SocketAddr;
 use std::time::Duration;
 
 /// Flags of `battery-sim serve`.
 #[derive(Debug, Args)]
 pub struct ServeArgs {
-    /// Address to listen on; loopback by default. Port 0 picks a free port (printed at start).
+    /// Address to listen on: IP:PORT (loopback by default; port 0 picks a free port, printed
+    /// at start) or unix:PATH (a Unix socket, removed at exit).
     #[arg(long, default_value = "127.0.0.1:50051")]
-    pub addr: SocketAddr,
+    pub addr: Address,
     /// Most cells in one pack.
     #[arg(long, default_value_t = Limits::default().max_cells_per_pack)]
     pub max_cells_per_pack: usize,
@@ -64,7 +65,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
         .enable_all()
         .build()?;
     let result = runtime.block_on(async {
-        let listener = serve::bind(a.addr).await?;
+        let listener = Listener::bind(&a.addr).await?;
         // One machine-readable line on stdout, for scripts and tests started with port 0.
         println!("listening on {}", listener.local_addr()?);
         std::io::stdout().flush()?;

@@ -2,20 +2,19 @@
 
 use super::registry::{Limits, Registry};
 use super::PlantServer;
+use crate::transport::{Listener, HTTP2_WINDOW_BYTES};
 use battery_proto::v1 as pb;
 use pb::plant_service_server::PlantServiceServer;
 use std::future::Future;
-use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::net::TcpListener;
 use tokio::sync::watch;
 
 /// Serves `battery.v1` on `listener` until `stop` resolves, then drains and returns.
 ///
 /// Open streams are ended with UNAVAILABLE when `stop` fires, so that draining finishes.
 pub async fn serve(
-    listener: TcpListener,
+    listener: Listener,
     limits: Limits,
     stop: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
@@ -44,25 +43,19 @@ pub async fn serve(
     let addr = listener.local_addr()?;
     tracing::info!(%addr, "battery.v1 plant server listening");
     let drained = shutdown_rx.clone();
-    // Sockets from our own listener do not get the builder's TCP options: set them here.
-    // Without TCP_NODELAY a 25 KB response waits ~40 ms for the peer's delayed ACK.
-    let incoming = tonic::transport::server::TcpIncoming::from_listener(listener, true, None)
-        .map_err(|e| anyhow::anyhow!("cannot configure the listener: {e}"))?;
     let signal = async move {
         stop.await;
         tracing::info!("shutting down: ending streams and draining connections");
         let _ = shutdown_tx.send(true);
     };
-    let server = tonic::transport::Server::builder()
-        // A 1024-cell step response is about 130 KB: with HTTP/2's default 64 KB windows it
-        // would wait on window updates every step.
+    let router = tonic::transport::Server::builder()
         .initial_stream_window_size(Some(HTTP2_WINDOW_BYTES))
         .initial_connection_window_size(Some(HTTP2_WINDOW_BYTES))
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
-        .add_service(plant)
-        .serve_with_incoming_shutdown(incoming, signal);
+        .add_service(plant);
+    let server = listener.serve(router, signal);
     tokio::pin!(server);
     // Drain for at most DRAIN_TIMEOUT after the signal; a client that holds a connection
     // open forever must not keep the process alive.
@@ -78,11 +71,8 @@ pub async fn serve(
     };
     reaper.abort();
     tracing::info!(packs = registry.len(), "server stopped");
-    Ok(result?)
+    result
 }
-
-/// HTTP/2 flow-control window, bytes, for streams and connections.
-pub const HTTP2_WINDOW_BYTES: u32 = 16 << 20;
 
 /// How long shutdown waits for open connections to finish.
 pub const DRAIN_TIMEOUT: Duration = Duration::from_secs(5);
@@ -125,11 +115,4 @@ pub async fn termination_signal() {
         _ = ctrl_c => {}
         _ = term => {}
     }
-}
-
-/// Binds `addr` (port 0 picks a free one).
-pub async fn bind(addr: SocketAddr) -> anyhow::Result<TcpListener> {
-    TcpListener::bind(addr)
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot listen on {addr}: {e}"))
 }

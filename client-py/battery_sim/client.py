@@ -205,17 +205,20 @@ class LockStepStream:
 
 
 class PlantClient:
-    """A connection to `battery-sim serve`."""
+    """A connection to `battery-sim serve` at `address`: `HOST:PORT` (an `http://` prefix is
+    dropped) or `unix:PATH` for a server started with `--addr unix:PATH`."""
 
     def __init__(self, address: str = "127.0.0.1:50051", max_message_bytes: int = 256 << 20):
         address = address.removeprefix("http://")
-        self._channel = grpc.insecure_channel(
-            address,
-            options=[
-                ("grpc.max_receive_message_length", max_message_bytes),
-                ("grpc.max_send_message_length", max_message_bytes),
-            ],
-        )
+        options = [
+            ("grpc.max_receive_message_length", max_message_bytes),
+            ("grpc.max_send_message_length", max_message_bytes),
+        ]
+        if address.startswith("unix:"):
+            # grpcio would send the socket path, percent-encoded, as the HTTP/2 :authority,
+            # which the server's HTTP/2 stack refuses as malformed (RST_STREAM).
+            options.append(("grpc.default_authority", "localhost"))
+        self._channel = grpc.insecure_channel(address, options=options)
         self._stub = pb_grpc.PlantServiceStub(self._channel)
 
     def server_info(self) -> pb.ServerInfo:

@@ -1,6 +1,6 @@
 """Cell-steps per second of VectorChargingEnv from Python against a local server.
 
-    python client-py/bench/vector_env_bench.py [--address HOST:PORT] [--cells 256] [--seconds 5] [--dt 60]
+    python client-py/bench/vector_env_bench.py [--address HOST:PORT or unix:PATH] [--cells 256] [--seconds 5] [--dt 60]
 
 Without --address it starts target/release/battery-sim serve on a free loopback port.
 It first times the server-side work alone (the same pack stepped by `battery-sim bench`,
@@ -47,7 +47,7 @@ def main() -> None:
         env.close()
         python_rate = steps * a.cells / wall
         rust = subprocess.run(
-            [str(binary), "bench", "--endpoint", f"http://{address}", "--cells", str(a.cells), "--dt", str(a.dt),
+            [str(binary), "bench", "--endpoint", address, "--cells", str(a.cells), "--dt", str(a.dt),
              "--stream", "--seconds", str(min(a.seconds, 3.0)), "--no-baseline"],
             capture_output=True, text=True, check=True,
         )

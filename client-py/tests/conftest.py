@@ -1,8 +1,10 @@
-"""Starts the real `battery-sim serve` on an ephemeral loopback port for the tests."""
+"""Starts the real `battery-sim serve` for the tests: on an ephemeral loopback port, and on a
+Unix socket in a temporary directory."""
 
 import os
 import pathlib
 import subprocess
+import tempfile
 
 import pytest
 
@@ -36,3 +38,23 @@ def server(battery_sim_bin):
     yield line.removeprefix("listening on ")
     proc.terminate()
     proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def unix_server(battery_sim_bin):
+    """Address (unix:PATH) of a server on a Unix socket that lives for the whole session."""
+    with tempfile.TemporaryDirectory(prefix="battery-sim-py-") as d:
+        address = f"unix:{d}/plant.sock"
+        proc = subprocess.Popen(
+            [str(battery_sim_bin), "serve", "--addr", address],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env={**os.environ, "RUST_LOG": "warn"},
+        )
+        line = proc.stdout.readline().strip()
+        assert line == f"listening on {address}", line
+        yield address
+        proc.terminate()
+        proc.wait(timeout=10)
+        assert not pathlib.Path(d, "plant.sock").exists(), "the server removes its socket"

@@ -26,20 +26,28 @@ pub fn binary(name: &str) -> PathBuf {
     path
 }
 
-/// A running `battery-sim serve` on an ephemeral loopback port; killed when dropped.
+/// A running `battery-sim serve` (an ephemeral loopback port unless started with
+/// [`Server::start_at`]); killed when dropped.
 pub struct Server {
     child: Child,
-    /// `http://127.0.0.1:PORT`.
+    /// `http://127.0.0.1:PORT`, or `unix:PATH`.
     pub endpoint: String,
-    /// `127.0.0.1:PORT`.
+    /// `127.0.0.1:PORT`, or `unix:PATH`.
     pub addr: String,
 }
 
 impl Server {
-    /// Starts the server with extra flags and waits for its "listening on" line.
+    /// Starts the server on an ephemeral loopback port with extra flags and waits for its
+    /// "listening on" line.
     pub fn start(extra: &[&str]) -> Self {
+        Self::start_at("127.0.0.1:0", extra)
+    }
+
+    /// Starts the server listening on `addr` (`IP:PORT` or `unix:PATH`) with extra flags
+    /// and waits for its "listening on" line.
+    pub fn start_at(addr: &str, extra: &[&str]) -> Self {
         let mut child = Command::new(binary("battery-sim"))
-            .args(["serve", "--addr", "127.0.0.1:0"])
+            .args(["serve", "--addr", addr])
             .args(extra)
             .env(
                 "RUST_LOG",
@@ -58,14 +66,20 @@ impl Server {
             .strip_prefix("listening on ")
             .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
             .to_string();
+        let endpoint = if addr.starts_with("unix:") {
+            addr.clone()
+        } else {
+            format!("http://{addr}")
+        };
         Self {
             child,
-            endpoint: format!("http://{addr}"),
+            endpoint,
             addr,
         }
     }
 
-    /// A new client on its own connection.
+    /// A new client on its own TCP connection (over a Unix socket, connect with
+    /// `battery_sim::transport::connect`).
     pub async fn client(&self) -> PlantServiceClient<Channel> {
         let channel = Channel::from_shared(self.endpoint.clone())
             .expect("endpoint")

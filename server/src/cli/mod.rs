@@ -2,5 +2,6 @@
 
 pub mod bench;
 pub mod bench_in_process;
+pub mod pingpong;
 pub mod serve;
 pub mod simulate;

@@ -68,7 +68,22 @@ async fn step_matching(
     let expected = local.step(&currents).unwrap();
     let size = local.config().observation_size();
     let r = c.step(step(id, currents)).await.unwrap().into_inner();
-    assert_eq!(r, convert::step_response(id, size, expected));
+    assert_eq!(without_timing(r.clone()), convert::step_response(id, size, expected));
+    r
+}
+
+/// `r` without its timing, which is checked: finite, non-negative, physics within the
+/// server's time. What is left is deterministic and compares bit for bit.
+fn without_timing(mut r: pb::StepResponse) -> pb::StepResponse {
+    let t = r.timing.take().expect("every step reports its timing");
+    assert!(
+        t.physics_time_s.is_finite() && t.server_time_s.is_finite(),
+        "{t:?}"
+    );
+    assert!(
+        0.0 <= t.physics_time_s && t.physics_time_s <= t.server_time_s,
+        "{t:?}"
+    );
     r
 }
 
@@ -481,7 +496,7 @@ async fn sixteen_clients_step_concurrently_and_match_in_process_stepping() {
                 tx.send(step(&info.pack_id, currents.clone()))
                     .await
                     .unwrap();
-                let got = responses.message().await.unwrap().unwrap();
+                let got = without_timing(responses.message().await.unwrap().unwrap());
                 let want = convert::step_response(&info.pack_id, 2, local.step(&currents).unwrap());
                 assert_eq!(got, want, "client {k} step {s}");
             }

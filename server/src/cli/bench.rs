@@ -48,6 +48,10 @@ struct ClientReport {
     steps: u64,
     errors: u64,
     latencies_us: Vec<u32>,
+    /// The server's own time per step, as it reports it (`StepTiming`), us.
+    server_us: Vec<f64>,
+    /// Its physics part, us.
+    physics_us: Vec<f64>,
 }
 
 /// Runs the load and prints a table and a last line of JSON.
@@ -77,15 +81,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let (reports, wall_s) = runtime.block_on(load(&a))?;
     let steps: u64 = reports.iter().map(|r| r.steps).sum();
     let errors: u64 = reports.iter().map(|r| r.errors).sum();
+    let split = ServerSplit::of(&reports);
     let mut lat: Vec<u32> = reports.into_iter().flat_map(|r| r.latencies_us).collect();
     lat.sort_unstable();
-    let pct = |q: f64| {
-        if lat.is_empty() {
-            0
-        } else {
-            lat[((lat.len() - 1) as f64 * q).round() as usize]
-        }
-    };
+    let pct = |q: f64| percentile(&lat, q);
     let cell_steps_per_s = steps as f64 * a.cells as f64 / wall_s;
     println!(
         "{} clients x {} cells, dt {} s, {}: {} steps in {:.2} s",
@@ -103,20 +102,66 @@ pub fn run(a: BenchArgs) -> Result<()> {
         pct(0.99),
         errors
     );
+    println!(
+        "server time per step p50 {:.0} us = physics p50 {:.0} us + the rest p50 {:.0} us",
+        split.server_p50_us, split.physics_p50_us, split.rest_p50_us
+    );
     let ratio = baseline.map(|b| {
         println!("in-process baseline (same pack size and dt): {b:.0} cell-steps/s; gRPC / in-process = {:.2}", cell_steps_per_s / b);
         cell_steps_per_s / b
     });
     println!(
-        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}}}",
+        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}, \"server_p50_us\": {:.1}, \"physics_p50_us\": {:.1}, \"rest_p50_us\": {:.1}}}",
         cell_steps_per_s,
         pct(0.5),
         pct(0.99),
         errors,
         baseline.map_or("null".to_string(), |b| format!("{b:.1}")),
-        ratio.map_or("null".to_string(), |r| format!("{r:.3}"))
+        ratio.map_or("null".to_string(), |r| format!("{r:.3}")),
+        split.server_p50_us,
+        split.physics_p50_us,
+        split.rest_p50_us
     );
     Ok(())
+}
+
+/// The value at quantile `q` of `sorted` (the default when it is empty).
+fn percentile<T: Copy + Default>(sorted: &[T], q: f64) -> T {
+    if sorted.is_empty() {
+        T::default()
+    } else {
+        sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+    }
+}
+
+/// The server's time per step at p50, split into physics and the rest (each rest is one
+/// step's server time minus its own physics, so the three medians need not add up).
+#[derive(Debug)]
+struct ServerSplit {
+    server_p50_us: f64,
+    physics_p50_us: f64,
+    rest_p50_us: f64,
+}
+
+impl ServerSplit {
+    fn of(reports: &[ClientReport]) -> Self {
+        let median = |mut v: Vec<f64>| {
+            v.sort_unstable_by(f64::total_cmp);
+            percentile(&v, 0.5)
+        };
+        let all = |f: fn(&ClientReport) -> &Vec<f64>| -> Vec<f64> {
+            reports.iter().flat_map(|r| f(r).iter().copied()).collect()
+        };
+        let rest = reports
+            .iter()
+            .flat_map(|r| r.server_us.iter().zip(&r.physics_us).map(|(s, p)| s - p))
+            .collect();
+        Self {
+            server_p50_us: median(all(|r| &r.server_us)),
+            physics_p50_us: median(all(|r| &r.physics_us)),
+            rest_p50_us: median(rest),
+        }
+    }
 }
 
 /// Cell-steps per second of an in-process batch of `cells` at control step `dt_s`.
@@ -210,7 +255,7 @@ async fn drive(
                 break;
             }
             match responses.message().await {
-                Ok(Some(_)) => record(&mut report, t0),
+                Ok(Some(r)) => record(&mut report, t0, &r),
                 _ => {
                     report.errors += 1;
                     break;
@@ -222,7 +267,7 @@ async fn drive(
         while Instant::now() < deadline && report.steps < max_steps {
             let t0 = Instant::now();
             match client.step(request.clone()).await {
-                Ok(_) => record(&mut report, t0),
+                Ok(r) => record(&mut report, t0, r.get_ref()),
                 Err(_) => report.errors += 1,
             }
         }
@@ -235,9 +280,13 @@ async fn drive(
     report
 }
 
-fn record(report: &mut ClientReport, t0: Instant) {
+fn record(report: &mut ClientReport, t0: Instant, response: &pb::StepResponse) {
     report.steps += 1;
     report
         .latencies_us
         .push(t0.elapsed().as_micros().min(u32::MAX as u128) as u32);
+    if let Some(t) = &response.timing {
+        report.server_us.push(t.server_time_s * 1e6);
+        report.physics_us.push(t.physics_time_s * 1e6);
+    }
 }

@@ -8,6 +8,7 @@ use crate::model::{Ageing, Batch, CellConfig, Outputs};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use std::ops::Range;
+use std::time::{Duration, Instant};
 
 /// Currents this far outside the limits (relative to the larger bound) are clamped rather
 /// than rejected, so that a policy scaled exactly onto the range survives rounding.
@@ -85,6 +86,7 @@ pub struct Pack {
     finished: Vec<(bool, bool)>,
     was_faulted: Vec<bool>,
     physical: Vec<f64>,
+    physics_time: Duration,
 }
 
 impl Pack {
@@ -125,6 +127,7 @@ impl Pack {
             finished: vec![(false, false); units],
             was_faulted: vec![false; units],
             physical: vec![0.0; state_len],
+            physics_time: Duration::ZERO,
         })
     }
 
@@ -170,6 +173,12 @@ impl Pack {
     /// Steps taken so far.
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    /// Wall time of the last step's physics: the batched model and any thermal coupling,
+    /// not the rewards, observations and resets around them (zero before the first step).
+    pub fn last_physics_time(&self) -> Duration {
+        self.physics_time
     }
 
     /// Observations of `units`, row-major.
@@ -359,6 +368,7 @@ impl Pack {
         let (units, s) = (self.num_units(), self.config.cells_per_unit());
         let active: Vec<bool> = self.finished.iter().map(|&(a, b)| !(a || b)).collect();
         let dt = self.config.control_step_s;
+        let physics_start = Instant::now();
         if s == 1 {
             self.batch.step_where(&unit_currents, dt, Some(&active));
         } else {
@@ -378,6 +388,7 @@ impl Pack {
                 }
             }
         }
+        self.physics_time = physics_start.elapsed();
         self.steps += 1;
         let cfg = &self.config;
         let termination = cfg
@@ -593,6 +604,16 @@ mod tests {
             r.rewards[0]
         );
         assert_eq!(r.measurements.voltage_violation_v[0], v - 3.7);
+    }
+
+    #[test]
+    fn a_step_records_the_time_of_its_physics() {
+        let mut pack = Pack::new(config(2)).unwrap();
+        assert_eq!(pack.last_physics_time(), Duration::ZERO, "nothing stepped yet");
+        let started = Instant::now();
+        pack.step(&[50.0, 0.0]).unwrap();
+        let physics = pack.last_physics_time();
+        assert!(physics > Duration::ZERO && physics <= started.elapsed());
     }
 
     #[test]

@@ -336,5 +336,7 @@ pub fn step_response(
         measurements: Some(measurements(r.measurements)),
         reset_cells: r.reset_cells.into_iter().map(|c| c as u32).collect(),
         final_observations: r.final_observations,
+        // Filled in by the handler, which holds the clock.
+        timing: None,
     }
 }

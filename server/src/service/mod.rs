@@ -15,7 +15,8 @@ use registry::{Registry, Slot};
 use std::collections::HashSet;
 use std::pin::Pin;
 use std::sync::Arc;
-use tokio::sync::{mpsc, watch};
+use std::time::Instant;
+use tokio::sync::{mpsc, watch, OwnedMutexGuard};
 use tokio_stream::{wrappers::ReceiverStream, Stream};
 use tonic::{Request, Response, Status, Streaming};
 
@@ -45,27 +46,33 @@ impl PlantServer {
     }
 
     async fn step_pack(&self, req: pb::StepRequest) -> Result<pb::StepResponse, Status> {
+        let started = Instant::now();
         let slot = self.registry.get(&req.pack_id)?;
         let guard = slot.pack.clone().lock_owned().await;
         let cfg = guard.config();
         let substeps = registry::substeps_per_step(cfg.control_step_s);
         let obs_size = cfg.observation_size();
         let currents = req.charge_current_a;
-        let result = if slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS {
-            let mut guard = guard;
-            guard.step(&currents)
+        let step = move |mut pack: OwnedMutexGuard<Pack>| {
+            let result = pack.step(&currents);
+            (result, pack.last_physics_time())
+        };
+        let (result, physics_time) = if slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS {
+            step(guard)
         } else {
             // The batch steps in parallel on rayon; keep that off the async reactor.
-            tokio::task::spawn_blocking(move || {
-                let mut guard = guard;
-                guard.step(&currents)
-            })
-            .await
-            .map_err(|e| status::internal(format!("step task failed: {e}")))?
+            tokio::task::spawn_blocking(move || step(guard))
+                .await
+                .map_err(|e| status::internal(format!("step task failed: {e}")))?
         };
         let result = result.map_err(|e| status::invalid_argument(e.0))?;
         publish(&slot, &req.pack_id, &result);
-        Ok(convert::step_response(&req.pack_id, obs_size, result))
+        let mut response = convert::step_response(&req.pack_id, obs_size, result);
+        response.timing = Some(pb::StepTiming {
+            server_time_s: started.elapsed().as_secs_f64(),
+            physics_time_s: physics_time.as_secs_f64(),
+        });
+        Ok(response)
     }
 }
 

@@ -21,7 +21,7 @@ use tokio_stream::{wrappers::ReceiverStream, Stream};
 use tonic::{Request, Response, Status, Streaming};
 
 /// Packs whose step is at most this many cell sub-steps are stepped on the async worker:
-/// about 100 us of work, less than handing it to a blocking thread costs in latency.
+/// about 100 us of work, less than handing it to rayon and back costs in latency.
 const INLINE_CELL_SUBSTEPS: usize = 32;
 
 /// Telemetry messages queued per watcher connection.
@@ -60,10 +60,7 @@ impl PlantServer {
         let (result, physics_time) = if slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS {
             step(guard)
         } else {
-            // The batch steps in parallel on rayon; keep that off the async reactor.
-            tokio::task::spawn_blocking(move || step(guard))
-                .await
-                .map_err(|e| status::internal(format!("step task failed: {e}")))?
+            on_rayon(move || step(guard)).await?
         };
         let result = result.map_err(|e| status::invalid_argument(e.0))?;
         publish(&slot, &req.pack_id, &result);
@@ -74,6 +71,41 @@ impl PlantServer {
         });
         Ok(response)
     }
+}
+
+/// Runs `work` as a job of rayon's pool and resolves with its result.
+///
+/// The batch steps in parallel on rayon, and off the async reactor. Started from a rayon
+/// worker it splits its chunks there directly, so the step costs two hand-offs (to the
+/// worker and back) instead of the four of a blocking thread that injects into rayon and
+/// waits on it; and the physics clock inside the job runs on a thread already at work.
+async fn on_rayon<T: Send + 'static>(
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, Status> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    rayon::spawn(move || {
+        // rayon aborts the process on a panicking job: catch it and report it instead.
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work));
+        // The receiver is gone only when the request was cancelled: nobody to tell.
+        let _ = tx.send(result);
+    });
+    match rx.await {
+        Ok(Ok(value)) => Ok(value),
+        Ok(Err(panic)) => Err(status::internal(format!(
+            "step task panicked: {}",
+            panic_message(panic.as_ref())
+        ))),
+        Err(_) => Err(status::internal("step task vanished without a result")),
+    }
+}
+
+/// The message of a panic payload, when it carries one.
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
+    payload
+        .downcast_ref::<&str>()
+        .copied()
+        .or_else(|| payload.downcast_ref::<String>().map(String::as_str))
+        .unwrap_or("no message")
 }
 
 /// Resolves once `shutdown` holds true (or its sender is gone).
@@ -288,5 +320,20 @@ impl PlantService for PlantServer {
             }
         });
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_rayon_job_returns_its_value_and_a_panic_is_an_internal_error() {
+        assert_eq!(on_rayon(|| 6 * 7).await.unwrap(), 42);
+        let e = on_rayon(|| -> u32 { panic!("the stepper broke") })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Internal);
+        assert!(e.message().contains("the stepper broke"), "{e:?}");
     }
 }

@@ -68,7 +68,10 @@ async fn step_matching(
     let expected = local.step(&currents).unwrap();
     let size = local.config().observation_size();
     let r = c.step(step(id, currents)).await.unwrap().into_inner();
-    assert_eq!(without_timing(r.clone()), convert::step_response(id, size, expected));
+    assert_eq!(
+        without_timing(r.clone()),
+        convert::step_response(id, size, expected)
+    );
     r
 }
 

@@ -609,7 +609,11 @@ mod tests {
     #[test]
     fn a_step_records_the_time_of_its_physics() {
         let mut pack = Pack::new(config(2)).unwrap();
-        assert_eq!(pack.last_physics_time(), Duration::ZERO, "nothing stepped yet");
+        assert_eq!(
+            pack.last_physics_time(),
+            Duration::ZERO,
+            "nothing stepped yet"
+        );
         let started = Instant::now();
         pack.step(&[50.0, 0.0]).unwrap();
         let physics = pack.last_physics_time();

@@ -3,7 +3,10 @@
 //! K clients, each on its own connection with its own pack of N cells, step as fast as the
 //! server answers for a bounded time and count. It first measures the in-process batched
 //! model on the same pack size and control step (the baseline, same run) and reports the
-//! gRPC throughput as a ratio of it.
+//! gRPC throughput as a ratio of it. Each step's response carries the server's own clock
+//! (`StepTiming`), so it also reports where a step's time went at p50: physics, the rest
+//! of the server (lookup, lock, hand-offs between threads, conversion), and the latency
+//! beyond the server (encoding, HTTP/2, the network and the client).
 
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
@@ -48,10 +51,16 @@ struct ClientReport {
     steps: u64,
     errors: u64,
     latencies_us: Vec<u32>,
-    /// The server's own time per step, as it reports it (`StepTiming`), us.
-    server_us: Vec<f64>,
-    /// Its physics part, us.
-    physics_us: Vec<f64>,
+    /// Steps whose response reported the server's own time (`StepTiming`).
+    clocks: Vec<StepClock>,
+}
+
+/// One step as the client and the server timed it, us.
+#[derive(Debug, Clone, Copy)]
+struct StepClock {
+    latency_us: f64,
+    server_us: f64,
+    physics_us: f64,
 }
 
 /// Runs the load and prints a table and a last line of JSON.
@@ -103,15 +112,16 @@ pub fn run(a: BenchArgs) -> Result<()> {
         errors
     );
     println!(
-        "server time per step p50 {:.0} us = physics p50 {:.0} us + the rest p50 {:.0} us",
-        split.server_p50_us, split.physics_p50_us, split.rest_p50_us
+        "server time per step p50 {:.0} us = physics p50 {:.0} us + the rest p50 {:.0} us; \
+         latency beyond the server p50 {:.0} us (codecs, HTTP/2, network)",
+        split.server_p50_us, split.physics_p50_us, split.rest_p50_us, split.outside_p50_us
     );
     let ratio = baseline.map(|b| {
         println!("in-process baseline (same pack size and dt): {b:.0} cell-steps/s; gRPC / in-process = {:.2}", cell_steps_per_s / b);
         cell_steps_per_s / b
     });
     println!(
-        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}, \"server_p50_us\": {:.1}, \"physics_p50_us\": {:.1}, \"rest_p50_us\": {:.1}}}",
+        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}, \"server_p50_us\": {:.1}, \"physics_p50_us\": {:.1}, \"rest_p50_us\": {:.1}, \"outside_p50_us\": {:.1}}}",
         cell_steps_per_s,
         pct(0.5),
         pct(0.99),
@@ -120,7 +130,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
         ratio.map_or("null".to_string(), |r| format!("{r:.3}")),
         split.server_p50_us,
         split.physics_p50_us,
-        split.rest_p50_us
+        split.rest_p50_us,
+        split.outside_p50_us
     );
     Ok(())
 }
@@ -134,32 +145,29 @@ fn percentile<T: Copy + Default>(sorted: &[T], q: f64) -> T {
     }
 }
 
-/// The server's time per step at p50, split into physics and the rest (each rest is one
-/// step's server time minus its own physics, so the three medians need not add up).
+/// The server's time per step at p50, split into physics and the rest, and the latency
+/// beyond it. Each rest (and each beyond) is of one step, so the medians need not add up.
 #[derive(Debug)]
 struct ServerSplit {
     server_p50_us: f64,
     physics_p50_us: f64,
     rest_p50_us: f64,
+    outside_p50_us: f64,
 }
 
 impl ServerSplit {
     fn of(reports: &[ClientReport]) -> Self {
-        let median = |mut v: Vec<f64>| {
+        let clocks: Vec<StepClock> = reports.iter().flat_map(|r| r.clocks.clone()).collect();
+        let median = |f: fn(&StepClock) -> f64| {
+            let mut v: Vec<f64> = clocks.iter().map(f).collect();
             v.sort_unstable_by(f64::total_cmp);
             percentile(&v, 0.5)
         };
-        let all = |f: fn(&ClientReport) -> &Vec<f64>| -> Vec<f64> {
-            reports.iter().flat_map(|r| f(r).iter().copied()).collect()
-        };
-        let rest = reports
-            .iter()
-            .flat_map(|r| r.server_us.iter().zip(&r.physics_us).map(|(s, p)| s - p))
-            .collect();
         Self {
-            server_p50_us: median(all(|r| &r.server_us)),
-            physics_p50_us: median(all(|r| &r.physics_us)),
-            rest_p50_us: median(rest),
+            server_p50_us: median(|c| c.server_us),
+            physics_p50_us: median(|c| c.physics_us),
+            rest_p50_us: median(|c| c.server_us - c.physics_us),
+            outside_p50_us: median(|c| c.latency_us - c.server_us),
         }
     }
 }
@@ -281,12 +289,16 @@ async fn drive(
 }
 
 fn record(report: &mut ClientReport, t0: Instant, response: &pb::StepResponse) {
+    let latency = t0.elapsed();
     report.steps += 1;
     report
         .latencies_us
-        .push(t0.elapsed().as_micros().min(u32::MAX as u128) as u32);
+        .push(latency.as_micros().min(u32::MAX as u128) as u32);
     if let Some(t) = &response.timing {
-        report.server_us.push(t.server_time_s * 1e6);
-        report.physics_us.push(t.physics_time_s * 1e6);
+        report.clocks.push(StepClock {
+            latency_us: latency.as_secs_f64() * 1e6,
+            server_us: t.server_time_s * 1e6,
+            physics_us: t.physics_time_s * 1e6,
+        });
     }
 }

@@ -44,6 +44,27 @@ pub struct Measurements {
     pub string_voltage_v: Vec<f64>,
 }
 
+impl Measurements {
+    /// Empty, with room for `cells` cells and `strings` string voltages.
+    fn with_capacity(cells: usize, strings: usize) -> Self {
+        let column = || Vec::with_capacity(cells);
+        Self {
+            voltage_v: column(),
+            temp_k: column(),
+            soc: column(),
+            current_a: column(),
+            plating_overpotential_v: column(),
+            plating_violation_v: column(),
+            ambient_temp_k: column(),
+            voltage_violation_v: column(),
+            temp_violation_k: column(),
+            episode_time_s: column(),
+            episode_steps: Vec::with_capacity(cells),
+            string_voltage_v: Vec::with_capacity(strings),
+        }
+    }
+}
+
 /// What one step of a pack returns.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct StepResult {
@@ -246,7 +267,13 @@ impl Pack {
     /// Measurements of the cells of `units` (and, in a series pack, each string's terminal
     /// voltage).
     pub fn measurements(&self, units: &[usize]) -> Measurements {
-        let mut m = Measurements::default();
+        let cells = units.len() * self.config.cells_per_unit();
+        let strings = if self.config.strings.is_some() {
+            units.len()
+        } else {
+            0
+        };
+        let mut m = Measurements::with_capacity(cells, strings);
         let dt = self.config.control_step_s;
         let limit = self.config.min_plating_overpotential_v;
         for &u in units {
@@ -397,6 +424,10 @@ impl Pack {
         let w = cfg.reward;
         let mut r = StepResult {
             step: self.steps,
+            rewards: Vec::with_capacity(units),
+            terminated: Vec::with_capacity(units),
+            truncated: Vec::with_capacity(units),
+            faulted: Vec::with_capacity(units),
             ..StepResult::default()
         };
         for (u, &is_active) in active.iter().enumerate() {

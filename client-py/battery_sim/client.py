@@ -13,8 +13,13 @@ from typing import Iterable, Optional, Sequence
 import grpc
 import numpy as np
 
+from battery_sim import _wire
 from battery_sim._proto.battery.v1 import plant_pb2 as pb
 from battery_sim._proto.battery.v1 import plant_pb2_grpc as pb_grpc
+
+_SERVICE = pb.DESCRIPTOR.services_by_name["PlantService"].full_name
+_PACK_ID_FIELD = pb.StepRequest.DESCRIPTOR.fields_by_name["pack_id"].number
+_CURRENTS_FIELD = pb.StepRequest.DESCRIPTOR.fields_by_name["charge_current_a"].number
 
 OBSERVATION_MODES = {
     "full": pb.OBSERVATION_MODE_FULL,
@@ -59,38 +64,34 @@ class StepResult:
     measurements: dict  # name -> array, of the step just taken
     reset_cells: np.ndarray
     final_observations: np.ndarray  # (len(reset_cells), observation_size)
+    # The server's own time for the step, s, and its physics part (None from a server
+    # that does not report them); see StepTiming in the proto.
+    server_time_s: Optional[float] = None
+    physics_time_s: Optional[float] = None
 
 
 def _measurements(m: pb.Measurements) -> dict:
-    return {
-        "voltage_v": np.asarray(m.voltage_v, dtype=np.float64),
-        "temp_k": np.asarray(m.temp_k, dtype=np.float64),
-        "soc": np.asarray(m.soc, dtype=np.float64),
-        "current_a": np.asarray(m.current_a, dtype=np.float64),
-        "plating_overpotential_v": np.asarray(m.plating_overpotential_v, dtype=np.float64),
-        "voltage_violation_v": np.asarray(m.voltage_violation_v, dtype=np.float64),
-        "temp_violation_k": np.asarray(m.temp_violation_k, dtype=np.float64),
-        "episode_time_s": np.asarray(m.episode_time_s, dtype=np.float64),
-        "episode_steps": np.asarray(m.episode_steps, dtype=np.int64),
-        "plating_violation_v": np.asarray(m.plating_violation_v, dtype=np.float64),
-        "ambient_temp_k": np.asarray(m.ambient_temp_k, dtype=np.float64),
-        "string_voltage_v": np.asarray(m.string_voltage_v, dtype=np.float64),
-    }
+    return _wire.read(m.SerializeToString(), pb.Measurements.DESCRIPTOR)
 
 
-def _step_result(r: pb.StepResponse) -> StepResult:
-    size = r.observation_size
+def _step_result(data: bytes) -> StepResult:
+    """A StepResponse's bytes as a StepResult."""
+    r = _wire.read(data, pb.StepResponse.DESCRIPTOR)
+    size = r["observation_size"]
+    timing = r["timing"] or {}
     return StepResult(
-        step=r.step,
-        observations=np.asarray(r.observations, dtype=np.float64).reshape(-1, size),
-        rewards=np.asarray(r.rewards, dtype=np.float64),
-        terminated=np.asarray(r.terminated, dtype=bool),
-        truncated=np.asarray(r.truncated, dtype=bool),
-        faulted=np.asarray(r.status, dtype=np.int64) == pb.CELL_STATUS_FAULTED,
-        faults={f.cell: f.reason for f in r.faults},
-        measurements=_measurements(r.measurements),
-        reset_cells=np.asarray(r.reset_cells, dtype=np.int64),
-        final_observations=np.asarray(r.final_observations, dtype=np.float64).reshape(-1, size),
+        step=r["step"],
+        observations=r["observations"].reshape(-1, size),
+        rewards=r["rewards"],
+        terminated=r["terminated"],
+        truncated=r["truncated"],
+        faulted=r["status"] == pb.CELL_STATUS_FAULTED,
+        faults={f["cell"]: f["reason"] for f in r["faults"]},
+        measurements=r["measurements"] or _wire.read(b"", pb.Measurements.DESCRIPTOR),
+        reset_cells=r["reset_cells"],
+        final_observations=r["final_observations"].reshape(-1, size),
+        server_time_s=timing.get("server_time_s"),
+        physics_time_s=timing.get("physics_time_s"),
     )
 
 
@@ -136,15 +137,17 @@ class Pack:
             self.num_units, self.observation_size
         )
         self.initial_measurements = _measurements(response.measurements)
+        self._request_prefix = _wire.string(_PACK_ID_FIELD, self.id)
 
-    def _request(self, currents) -> pb.StepRequest:
+    def _request(self, currents) -> bytes:
+        """A StepRequest's bytes: the pack id's field, then the currents packed."""
         arr = np.asarray(currents, dtype=np.float64).reshape(-1)
-        return pb.StepRequest(pack_id=self.id, charge_current_a=arr.tolist())
+        return self._request_prefix + _wire.packed_doubles(_CURRENTS_FIELD, arr)
 
     def step(self, charge_current_a) -> StepResult:
         """One control step with one current per unit: cell, or string (A, charging > 0)."""
         try:
-            return _step_result(self._client._stub.Step(self._request(charge_current_a)))
+            return _step_result(self._client._step(self._request(charge_current_a)))
         except grpc.RpcError as e:
             raise _raise(e) from None
 
@@ -183,7 +186,7 @@ class LockStepStream:
     def __init__(self, pack: Pack):
         self._pack = pack
         self._requests: queue.Queue = queue.Queue()
-        self._responses = pack._client._stub.StepStream(iter(self._requests.get, _CLOSE))
+        self._responses = pack._client._step_stream(iter(self._requests.get, _CLOSE))
 
     def send(self, charge_current_a) -> StepResult:
         """One lock-step step."""
@@ -217,6 +220,9 @@ class PlantClient:
             ],
         )
         self._stub = pb_grpc.PlantServiceStub(self._channel)
+        # Step and StepStream carry bytes both ways, read and written by `_wire`.
+        self._step = self._channel.unary_unary(f"/{_SERVICE}/Step")
+        self._step_stream = self._channel.stream_stream(f"/{_SERVICE}/StepStream")
 
     def server_info(self) -> pb.ServerInfo:
         """Version, parameter sets, limits and observation modes of the server."""

@@ -1,0 +1,182 @@
+"""battery.v1 messages read from and written to their wire bytes with NumPy.
+
+A 256-cell StepResponse is fifteen packed arrays. Turning protobuf's Python objects into
+NumPy arrays costs about 100 us a step, as much again as the gRPC call; here each packed
+array is one `np.frombuffer` over the received bytes. The reader follows the message
+descriptors, so it knows every field the stubs know and skips the ones they do not.
+It reads the canonical encoding (each repeated scalar packed, every field once), which is
+what protobuf writes; anything else is put in that form by protobuf first.
+"""
+
+from __future__ import annotations
+
+import functools
+import struct
+
+import numpy as np
+from google.protobuf import message_factory
+from google.protobuf.descriptor import Descriptor, FieldDescriptor
+
+# Wire types (https://protobuf.dev/programming-guides/encoding/).
+_VARINT, _I64, _LEN, _I32 = 0, 1, 2, 5
+
+# The field types of battery.v1 that travel as varints (read as bool, or as int64).
+_VARINT_TYPES = {
+    FieldDescriptor.TYPE_BOOL,
+    FieldDescriptor.TYPE_ENUM,
+    FieldDescriptor.TYPE_UINT32,
+    FieldDescriptor.TYPE_UINT64,
+}
+
+
+class _NotCanonical(Exception):
+    """The bytes are valid protobuf, but not in the one form the fast reader takes."""
+
+
+def _varint(buf: bytes, pos: int) -> tuple:
+    """The varint at `pos` and the position after it."""
+    value, shift = 0, 0
+    while True:
+        b = buf[pos]
+        pos += 1
+        value |= (b & 0x7F) << shift
+        if b < 0x80:
+            return value, pos
+        shift += 7
+
+
+def _encode_varint(value: int) -> bytes:
+    out = bytearray()
+    while value >= 0x80:
+        out.append((value & 0x7F) | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+_LE_F64, _U8 = np.dtype("<f8"), np.dtype(np.uint8)
+
+# How a field is read: a kind, what it is stored as, and its message type if it has one.
+_DOUBLES, _VARINTS, _MESSAGE, _MESSAGES, _DOUBLE, _SCALAR_VARINT, _STRING = range(7)
+
+
+@functools.lru_cache(maxsize=None)
+def _plan(desc: Descriptor) -> tuple:
+    """Per field number of `desc`: (name, kind, dtype, message type); and the defaults."""
+    fields, defaults = {}, {}
+    for f in desc.fields:
+        dtype = None
+        if f.type == FieldDescriptor.TYPE_MESSAGE:
+            kind = _MESSAGES if f.is_repeated else _MESSAGE
+            default = [] if f.is_repeated else None
+        elif f.type == FieldDescriptor.TYPE_DOUBLE:
+            kind, dtype = (_DOUBLES, np.dtype(np.float64)) if f.is_repeated else (_DOUBLE, float)
+            default = np.zeros(0) if f.is_repeated else 0.0
+        elif f.type in _VARINT_TYPES:
+            if f.is_repeated:
+                dtype = np.dtype(bool if f.type == FieldDescriptor.TYPE_BOOL else np.int64)
+            else:
+                dtype = bool if f.type == FieldDescriptor.TYPE_BOOL else int
+            kind = _VARINTS if f.is_repeated else _SCALAR_VARINT
+            default = np.zeros(0, dtype=dtype) if f.is_repeated else dtype()
+        elif f.type == FieldDescriptor.TYPE_STRING and not f.is_repeated:
+            kind, default = _STRING, ""
+        else:
+            raise TypeError(f"{f.full_name}: field type {f.type} is not read here")
+        fields[f.number] = (f.name, kind, dtype, f.message_type)
+        defaults[f.name] = default
+    return fields, defaults
+
+
+@functools.lru_cache(maxsize=None)
+def _message_class(desc: Descriptor) -> type:
+    return message_factory.GetMessageClass(desc)
+
+
+def _read(buf: bytes, pos: int, end: int, desc: Descriptor) -> dict:
+    fields, defaults = _plan(desc)
+    out = dict(defaults)
+    while pos < end:
+        field_at = pos
+        key = buf[pos]
+        if key < 0x80:
+            pos += 1
+        else:
+            key, pos = _varint(buf, pos)
+        wire = key & 7
+        at = pos  # where the value starts (for _LEN: its bytes, after the length)
+        if wire == _LEN:
+            size = buf[pos]
+            if size < 0x80:
+                at = pos + 1
+            else:
+                size, at = _varint(buf, pos)
+            pos = at + size
+        elif wire == _VARINT:
+            value, pos = _varint(buf, pos)
+        elif wire == _I64:
+            pos += 8
+        elif wire == _I32:
+            pos += 4
+        else:  # groups: never in battery.v1
+            raise _NotCanonical(f"wire type {wire}")
+        field = fields.get(key >> 3)
+        if field is None:
+            continue  # a field newer than these stubs
+        name, kind, dtype, message = field
+        if kind == _DOUBLES or kind == _VARINTS:
+            if wire != _LEN or out[name] is not defaults[name]:
+                raise _NotCanonical(name)  # unpacked, or packed in pieces
+            if kind == _DOUBLES:
+                # A copy: aligned, native and writable.
+                out[name] = np.frombuffer(buf, dtype=_LE_F64, count=(pos - at) // 8, offset=at).astype(dtype)
+            elif buf[at:pos].isascii():  # every value below 128: one byte each
+                out[name] = np.frombuffer(buf, dtype=_U8, count=pos - at, offset=at).astype(dtype)
+            else:  # protobuf's C parser beats NumPy at longer varints
+                parsed = _message_class(desc).FromString(buf[field_at:pos])
+                out[name] = np.asarray(getattr(parsed, name), dtype=dtype)
+        elif kind == _MESSAGE and wire == _LEN:
+            if out[name] is not None:
+                raise _NotCanonical(name)  # protobuf merges the pieces
+            out[name] = _read(buf, at, pos, message)
+        elif kind == _MESSAGES and wire == _LEN:
+            if out[name] is defaults[name]:
+                out[name] = []
+            out[name].append(_read(buf, at, pos, message))
+        elif kind == _DOUBLE and wire == _I64:
+            out[name] = struct.unpack_from("<d", buf, at)[0]
+        elif kind == _SCALAR_VARINT and wire == _VARINT:
+            out[name] = dtype(value)
+        elif kind == _STRING and wire == _LEN:
+            out[name] = bytes(buf[at:pos]).decode()
+        else:
+            raise _NotCanonical(f"{name} on wire type {wire}")
+    return out
+
+
+def read(data: bytes, desc: Descriptor) -> dict:
+    """The message of type `desc` in `data` as a dict: repeated scalars as NumPy arrays
+    (double as float64, bool as bool, the rest int64), nested messages as dicts (None when
+    absent), repeated messages as lists of dicts, other scalars as Python values."""
+    try:
+        return _read(data, 0, len(data), desc)
+    except _NotCanonical:
+        # Valid, but not as protobuf writes it (an unpacked array, a field in pieces).
+        data = _message_class(desc).FromString(data).SerializeToString()
+        return _read(data, 0, len(data), desc)
+
+
+def packed_doubles(number: int, values: np.ndarray) -> bytes:
+    """Field `number` holding `values` as a packed repeated double (nothing when empty)."""
+    data = np.ascontiguousarray(values, dtype="<f8").tobytes()
+    if not data:
+        return b""
+    return _encode_varint(number << 3 | _LEN) + _encode_varint(len(data)) + data
+
+
+def string(number: int, value: str) -> bytes:
+    """Field `number` holding the string `value` (nothing when empty)."""
+    data = value.encode()
+    if not data:
+        return b""
+    return _encode_varint(number << 3 | _LEN) + _encode_varint(len(data)) + data

@@ -93,6 +93,16 @@ def test_stream_and_unary_steps_agree(server):
                 np.testing.assert_array_equal(ra.rewards, rb.rewards)
 
 
+def test_steps_report_the_servers_time_with_the_physics_inside_it(server):
+    with PlantClient(server) as c:
+        for cells in (1, 64):  # stepped inline, and on rayon
+            pack = c.create_pack(cells)
+            with pack.stream() as s:
+                for r in (pack.step(np.full(cells, 30.0)), s.send(np.full(cells, 30.0))):
+                    assert np.isfinite([r.server_time_s, r.physics_time_s]).all()
+                    assert 0.0 < r.physics_time_s <= r.server_time_s
+
+
 def test_results_equal_the_rust_model(server, battery_sim_bin, tmp_path):
     # The same requests through the Rust CLI: a 1C charge from SOC 0.3 with 60 s steps.
     profile = tmp_path / "profile.csv"

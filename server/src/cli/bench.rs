@@ -7,6 +7,11 @@
 //! transport (TCP or Unix socket), the floor under the round trip, and prints both. With
 //! `--in-process` it runs no load and compares the vector and the scalar stepper instead
 //! (see [`super::bench_in_process`]).
+//!
+//! Each step's response carries the server's own clock (`StepTiming`), so it also reports
+//! where a step's time went at p50: physics, the rest of the server (lookup, lock,
+//! hand-offs between threads, conversion), and the latency beyond the server (encoding,
+//! HTTP/2, the network and the client).
 
 use super::pingpong;
 use anyhow::{Context, Result};
@@ -61,6 +66,16 @@ struct ClientReport {
     steps: u64,
     errors: u64,
     latencies_us: Vec<u32>,
+    /// Steps whose response reported the server's own time (`StepTiming`).
+    clocks: Vec<StepClock>,
+}
+
+/// One step as the client and the server timed it, us.
+#[derive(Debug, Clone, Copy)]
+struct StepClock {
+    latency_us: f64,
+    server_us: f64,
+    physics_us: f64,
 }
 
 /// Runs the load and prints a table and a last line of JSON.
@@ -109,6 +124,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let raw_p50_us = percentile(&raw_us, 0.5);
     let steps: u64 = reports.iter().map(|r| r.steps).sum();
     let errors: u64 = reports.iter().map(|r| r.errors).sum();
+    let split = ServerSplit::of(&reports);
     let mut lat: Vec<u32> = reports.into_iter().flat_map(|r| r.latencies_us).collect();
     lat.sort_unstable();
     let pct = |q: f64| percentile(&lat, q);
@@ -137,12 +153,17 @@ pub fn run(a: BenchArgs) -> Result<()> {
         raw_us.len(),
         i64::from(pct(0.5)) - i64::from(raw_p50_us)
     );
+    println!(
+        "server time per step p50 {:.0} us = physics p50 {:.0} us + the rest p50 {:.0} us; \
+         latency beyond the server p50 {:.0} us (codecs, HTTP/2, network)",
+        split.server_p50_us, split.physics_p50_us, split.rest_p50_us, split.outside_p50_us
+    );
     let ratio = baseline.map(|b| {
         println!("in-process baseline (same pack size and dt): {b:.0} cell-steps/s, {:.1} us a step; gRPC / in-process = {:.2}", a.cells as f64 / b * 1e6, cell_steps_per_s / b);
         cell_steps_per_s / b
     });
     println!(
-        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}, \"in_process_step_us\": {}, \"raw_p50_us\": {}, \"transport\": \"{}\"}}",
+        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}, \"in_process_step_us\": {}, \"raw_p50_us\": {}, \"transport\": \"{}\", \"server_p50_us\": {:.1}, \"physics_p50_us\": {:.1}, \"rest_p50_us\": {:.1}, \"outside_p50_us\": {:.1}}}",
         cell_steps_per_s,
         pct(0.5),
         pct(0.99),
@@ -151,17 +172,48 @@ pub fn run(a: BenchArgs) -> Result<()> {
         ratio.map_or("null".to_string(), |r| format!("{r:.3}")),
         baseline.map_or("null".to_string(), |b| format!("{:.1}", a.cells as f64 / b * 1e6)),
         raw_p50_us,
-        raw_transport.name()
+        raw_transport.name(),
+        split.server_p50_us,
+        split.physics_p50_us,
+        split.rest_p50_us,
+        split.outside_p50_us
     );
     Ok(())
 }
 
-/// The `q` quantile of sorted `values` (0 when empty).
-fn percentile(values: &[u32], q: f64) -> u32 {
-    if values.is_empty() {
-        0
+/// The value at quantile `q` of `sorted` (the default when it is empty).
+fn percentile<T: Copy + Default>(sorted: &[T], q: f64) -> T {
+    if sorted.is_empty() {
+        T::default()
     } else {
-        values[((values.len() - 1) as f64 * q).round() as usize]
+        sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+    }
+}
+
+/// The server's time per step at p50, split into physics and the rest, and the latency
+/// beyond it. Each rest (and each beyond) is of one step, so the medians need not add up.
+#[derive(Debug)]
+struct ServerSplit {
+    server_p50_us: f64,
+    physics_p50_us: f64,
+    rest_p50_us: f64,
+    outside_p50_us: f64,
+}
+
+impl ServerSplit {
+    fn of(reports: &[ClientReport]) -> Self {
+        let clocks: Vec<StepClock> = reports.iter().flat_map(|r| r.clocks.clone()).collect();
+        let median = |f: fn(&StepClock) -> f64| {
+            let mut v: Vec<f64> = clocks.iter().map(f).collect();
+            v.sort_unstable_by(f64::total_cmp);
+            percentile(&v, 0.5)
+        };
+        Self {
+            server_p50_us: median(|c| c.server_us),
+            physics_p50_us: median(|c| c.physics_us),
+            rest_p50_us: median(|c| c.server_us - c.physics_us),
+            outside_p50_us: median(|c| c.latency_us - c.server_us),
+        }
     }
 }
 
@@ -232,7 +284,7 @@ async fn drive(
                 break;
             }
             match responses.message().await {
-                Ok(Some(_)) => record(&mut report, t0),
+                Ok(Some(r)) => record(&mut report, t0, &r),
                 _ => {
                     report.errors += 1;
                     break;
@@ -244,7 +296,7 @@ async fn drive(
         while Instant::now() < deadline && report.steps < max_steps {
             let t0 = Instant::now();
             match client.step(request.clone()).await {
-                Ok(_) => record(&mut report, t0),
+                Ok(r) => record(&mut report, t0, r.get_ref()),
                 Err(_) => report.errors += 1,
             }
         }
@@ -257,9 +309,17 @@ async fn drive(
     report
 }
 
-fn record(report: &mut ClientReport, t0: Instant) {
+fn record(report: &mut ClientReport, t0: Instant, response: &pb::StepResponse) {
+    let latency = t0.elapsed();
     report.steps += 1;
     report
         .latencies_us
-        .push(t0.elapsed().as_micros().min(u32::MAX as u128) as u32);
+        .push(latency.as_micros().min(u32::MAX as u128) as u32);
+    if let Some(t) = &response.timing {
+        report.clocks.push(StepClock {
+            latency_us: latency.as_secs_f64() * 1e6,
+            server_us: t.server_time_s * 1e6,
+            physics_us: t.physics_time_s * 1e6,
+        });
+    }
 }

@@ -8,6 +8,7 @@ use crate::model::{Ageing, Batch, CellConfig, Outputs};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use std::ops::Range;
+use std::time::{Duration, Instant};
 
 /// Currents this far outside the limits (relative to the larger bound) are clamped rather
 /// than rejected, so that a policy scaled exactly onto the range survives rounding.
@@ -41,6 +42,27 @@ pub struct Measurements {
     pub episode_steps: Vec<u32>,
     /// Terminal voltage of each string listed, V (series packs only; empty otherwise).
     pub string_voltage_v: Vec<f64>,
+}
+
+impl Measurements {
+    /// Empty, with room for `cells` cells and `strings` string voltages.
+    fn with_capacity(cells: usize, strings: usize) -> Self {
+        let column = || Vec::with_capacity(cells);
+        Self {
+            voltage_v: column(),
+            temp_k: column(),
+            soc: column(),
+            current_a: column(),
+            plating_overpotential_v: column(),
+            plating_violation_v: column(),
+            ambient_temp_k: column(),
+            voltage_violation_v: column(),
+            temp_violation_k: column(),
+            episode_time_s: column(),
+            episode_steps: Vec::with_capacity(cells),
+            string_voltage_v: Vec::with_capacity(strings),
+        }
+    }
 }
 
 /// What one step of a pack returns.
@@ -85,6 +107,7 @@ pub struct Pack {
     finished: Vec<(bool, bool)>,
     was_faulted: Vec<bool>,
     physical: Vec<f64>,
+    physics_time: Duration,
 }
 
 impl Pack {
@@ -125,6 +148,7 @@ impl Pack {
             finished: vec![(false, false); units],
             was_faulted: vec![false; units],
             physical: vec![0.0; state_len],
+            physics_time: Duration::ZERO,
         })
     }
 
@@ -170,6 +194,12 @@ impl Pack {
     /// Steps taken so far.
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    /// Wall time of the last step's physics: the batched model and any thermal coupling,
+    /// not the rewards, observations and resets around them (zero before the first step).
+    pub fn last_physics_time(&self) -> Duration {
+        self.physics_time
     }
 
     /// Observations of `units`, row-major.
@@ -237,7 +267,13 @@ impl Pack {
     /// Measurements of the cells of `units` (and, in a series pack, each string's terminal
     /// voltage).
     pub fn measurements(&self, units: &[usize]) -> Measurements {
-        let mut m = Measurements::default();
+        let cells = units.len() * self.config.cells_per_unit();
+        let strings = if self.config.strings.is_some() {
+            units.len()
+        } else {
+            0
+        };
+        let mut m = Measurements::with_capacity(cells, strings);
         let dt = self.config.control_step_s;
         let limit = self.config.min_plating_overpotential_v;
         for &u in units {
@@ -359,6 +395,7 @@ impl Pack {
         let (units, s) = (self.num_units(), self.config.cells_per_unit());
         let active: Vec<bool> = self.finished.iter().map(|&(a, b)| !(a || b)).collect();
         let dt = self.config.control_step_s;
+        let physics_start = Instant::now();
         if s == 1 {
             self.batch.step_where(&unit_currents, dt, Some(&active));
         } else {
@@ -378,6 +415,7 @@ impl Pack {
                 }
             }
         }
+        self.physics_time = physics_start.elapsed();
         self.steps += 1;
         let cfg = &self.config;
         let termination = cfg
@@ -386,6 +424,10 @@ impl Pack {
         let w = cfg.reward;
         let mut r = StepResult {
             step: self.steps,
+            rewards: Vec::with_capacity(units),
+            terminated: Vec::with_capacity(units),
+            truncated: Vec::with_capacity(units),
+            faulted: Vec::with_capacity(units),
             ..StepResult::default()
         };
         for (u, &is_active) in active.iter().enumerate() {
@@ -593,6 +635,20 @@ mod tests {
             r.rewards[0]
         );
         assert_eq!(r.measurements.voltage_violation_v[0], v - 3.7);
+    }
+
+    #[test]
+    fn a_step_records_the_time_of_its_physics() {
+        let mut pack = Pack::new(config(2)).unwrap();
+        assert_eq!(
+            pack.last_physics_time(),
+            Duration::ZERO,
+            "nothing stepped yet"
+        );
+        let started = Instant::now();
+        pack.step(&[50.0, 0.0]).unwrap();
+        let physics = pack.last_physics_time();
+        assert!(physics > Duration::ZERO && physics <= started.elapsed());
     }
 
     #[test]

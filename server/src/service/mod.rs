@@ -15,12 +15,13 @@ use registry::{Registry, Slot};
 use std::collections::HashSet;
 use std::pin::Pin;
 use std::sync::Arc;
-use tokio::sync::{mpsc, watch};
+use std::time::Instant;
+use tokio::sync::{mpsc, watch, OwnedMutexGuard};
 use tokio_stream::{wrappers::ReceiverStream, Stream};
 use tonic::{Request, Response, Status, Streaming};
 
 /// Packs whose step is at most this many cell sub-steps are stepped on the async worker:
-/// about 100 us of work, less than handing it to a blocking thread costs in latency.
+/// about 100 us of work, less than handing it to rayon and back costs in latency.
 const INLINE_CELL_SUBSTEPS: usize = 32;
 
 /// Telemetry messages queued per watcher connection.
@@ -45,28 +46,66 @@ impl PlantServer {
     }
 
     async fn step_pack(&self, req: pb::StepRequest) -> Result<pb::StepResponse, Status> {
+        let started = Instant::now();
         let slot = self.registry.get(&req.pack_id)?;
         let guard = slot.pack.clone().lock_owned().await;
         let cfg = guard.config();
         let substeps = registry::substeps_per_step(cfg.control_step_s);
         let obs_size = cfg.observation_size();
         let currents = req.charge_current_a;
-        let result = if slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS {
-            let mut guard = guard;
-            guard.step(&currents)
+        let step = move |mut pack: OwnedMutexGuard<Pack>| {
+            let result = pack.step(&currents);
+            (result, pack.last_physics_time())
+        };
+        let (result, physics_time) = if slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS {
+            step(guard)
         } else {
-            // The batch steps in parallel on rayon; keep that off the async reactor.
-            tokio::task::spawn_blocking(move || {
-                let mut guard = guard;
-                guard.step(&currents)
-            })
-            .await
-            .map_err(|e| status::internal(format!("step task failed: {e}")))?
+            on_rayon(move || step(guard)).await?
         };
         let result = result.map_err(|e| status::invalid_argument(e.0))?;
         publish(&slot, &req.pack_id, &result);
-        Ok(convert::step_response(&req.pack_id, obs_size, result))
+        let mut response = convert::step_response(&req.pack_id, obs_size, result);
+        response.timing = Some(pb::StepTiming {
+            server_time_s: started.elapsed().as_secs_f64(),
+            physics_time_s: physics_time.as_secs_f64(),
+        });
+        Ok(response)
     }
+}
+
+/// Runs `work` as a job of rayon's pool and resolves with its result.
+///
+/// The batch steps in parallel on rayon, and off the async reactor. Started from a rayon
+/// worker it splits its chunks there directly, so the step costs two hand-offs (to the
+/// worker and back) instead of the four of a blocking thread that injects into rayon and
+/// waits on it; and the physics clock inside the job runs on a thread already at work.
+async fn on_rayon<T: Send + 'static>(
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, Status> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    rayon::spawn(move || {
+        // rayon aborts the process on a panicking job: catch it and report it instead.
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work));
+        // The receiver is gone only when the request was cancelled: nobody to tell.
+        let _ = tx.send(result);
+    });
+    match rx.await {
+        Ok(Ok(value)) => Ok(value),
+        Ok(Err(panic)) => Err(status::internal(format!(
+            "step task panicked: {}",
+            panic_message(panic.as_ref())
+        ))),
+        Err(_) => Err(status::internal("step task vanished without a result")),
+    }
+}
+
+/// The message of a panic payload, when it carries one.
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
+    payload
+        .downcast_ref::<&str>()
+        .copied()
+        .or_else(|| payload.downcast_ref::<String>().map(String::as_str))
+        .unwrap_or("no message")
 }
 
 /// Resolves once `shutdown` holds true (or its sender is gone).
@@ -281,5 +320,20 @@ impl PlantService for PlantServer {
             }
         });
         Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_rayon_job_returns_its_value_and_a_panic_is_an_internal_error() {
+        assert_eq!(on_rayon(|| 6 * 7).await.unwrap(), 42);
+        let e = on_rayon(|| -> u32 { panic!("the stepper broke") })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Internal);
+        assert!(e.message().contains("the stepper broke"), "{e:?}");
     }
 }

@@ -1,12 +1,13 @@
 //! DDPG (Lillicrap et al. 2015): target networks, critic regression, policy gradient.
 
 use super::networks::{Actor, Critic};
+use super::optim::{Adam, FlatParams};
 use super::replay::Batch;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use tch::nn::{self, Module, OptimizerConfig};
-use tch::{Device, Kind, Tensor};
+use tch::nn::{self, Module};
+use tch::{Device, Kind, Reduction, Tensor};
 
 /// Learning hyperparameters; the defaults are the paper's (and its authors' code).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -66,8 +67,13 @@ pub struct Learner {
     target_critic: Critic,
     /// The second critic and its target, with clipped double Q.
     twin: Option<(Critic, Critic)>,
-    actor_opt: nn::Optimizer,
-    critic_opt: nn::Optimizer,
+    /// Each var store's variables in one buffer: actor, critic(s), then their targets.
+    actor_params: FlatParams,
+    critic_params: FlatParams,
+    target_actor_params: FlatParams,
+    target_critic_params: FlatParams,
+    actor_opt: Adam,
+    critic_opt: Adam,
 }
 
 /// Losses of one update.
@@ -129,8 +135,12 @@ impl Learner {
         });
         target_actor_vs.copy(&actor_vs)?;
         target_critic_vs.copy(&critic_vs)?;
-        let actor_opt = nn::Adam::default().build(&actor_vs, config.actor_lr)?;
-        let critic_opt = nn::Adam::default().build(&critic_vs, config.critic_lr)?;
+        let actor_params = FlatParams::new(&actor_vs);
+        let critic_params = FlatParams::new(&critic_vs);
+        let target_actor_params = FlatParams::new(&target_actor_vs);
+        let target_critic_params = FlatParams::new(&target_critic_vs);
+        let actor_opt = Adam::new(&actor_params, config.actor_lr);
+        let critic_opt = Adam::new(&critic_params, config.critic_lr);
         Ok(Self {
             config,
             obs_dim,
@@ -143,6 +153,10 @@ impl Learner {
             target_actor,
             target_critic,
             twin,
+            actor_params,
+            critic_params,
+            target_actor_params,
+            target_critic_params,
             actor_opt,
             critic_opt,
         })
@@ -170,20 +184,23 @@ impl Learner {
         let rewards = Tensor::of_slice(&b.rewards).view([n, 1]);
         let not_done = Tensor::of_slice(&b.not_done).view([n, 1]);
         let target = self.td_targets(&rewards, &next_obs, &not_done);
-        let mut critic_loss = (self.critic.q(&obs, &actions) - &target)
-            .square()
-            .mean(Kind::Float);
+        let mut critic_loss = self
+            .critic
+            .q(&obs, &actions)
+            .mse_loss(&target, Reduction::Mean);
         if let Some((c2, _)) = &self.twin {
-            critic_loss += (c2.q(&obs, &actions) - &target).square().mean(Kind::Float);
+            critic_loss += c2.q(&obs, &actions).mse_loss(&target, Reduction::Mean);
         }
-        self.critic_opt.backward_step(&critic_loss);
+        self.critic_opt.step(&mut self.critic_params, &critic_loss);
         let pre = self.actor.pre_tanh(&obs);
         let mut actor_loss = -self.critic.q(&obs, &pre.tanh()).mean(Kind::Float);
         let bound = self.config.pre_tanh_bound;
         if bound.is_finite() {
-            actor_loss += (pre.abs() - bound).relu().square().mean(Kind::Float);
+            // The mean squared distance of the output from [-bound, bound].
+            let inside = pre.clamp(-bound, bound).detach();
+            actor_loss += pre.mse_loss(&inside, Reduction::Mean);
         }
-        self.actor_opt.backward_step(&actor_loss);
+        self.actor_opt.step(&mut self.actor_params, &actor_loss);
         self.soft_update();
         Losses {
             critic: critic_loss.double_value(&[]),
@@ -225,20 +242,13 @@ impl Learner {
         }
     }
 
+    /// theta' <- tau theta + (1 - tau) theta', on each network's buffer at once.
     fn soft_update(&mut self) {
         let tau = self.config.tau;
-        tch::no_grad(|| {
-            for (src, dst) in [
-                (&self.actor_vs, &self.target_actor_vs),
-                (&self.critic_vs, &self.target_critic_vs),
-            ] {
-                let src_vars = src.variables();
-                for (name, mut t) in dst.variables() {
-                    let s = &src_vars[&name];
-                    t.copy_(&(s * tau + &t * (1.0 - tau)));
-                }
-            }
-        });
+        self.target_actor_params
+            .lerp_towards(&self.actor_params, tau);
+        self.target_critic_params
+            .lerp_towards(&self.critic_params, tau);
     }
 
     /// Writes `actor.ot`, `critic.ot` and their targets into `dir`, each atomically.

@@ -1,6 +1,8 @@
-//! DDPG as small separate pieces: networks, replay memory, exploration noise, learner.
+//! DDPG as small separate pieces: networks, replay memory, exploration noise, optimiser,
+//! learner.
 
 pub mod learner;
 pub mod networks;
 pub mod noise;
+pub mod optim;
 pub mod replay;

@@ -23,6 +23,12 @@ fn final_layer(path: nn::Path, inputs: i64, outputs: i64) -> nn::Linear {
     )
 }
 
+/// `x W^T + b` in one libtorch op (addmm); `nn::Linear`'s forward takes a matmul and an add,
+/// each with its own autograd node.
+fn affine(x: &Tensor, layer: &nn::Linear) -> Tensor {
+    x.linear(&layer.ws, layer.bs.as_ref())
+}
+
 /// Deterministic policy mu(s) in [-1, 1].
 #[derive(Debug)]
 pub struct Actor {
@@ -45,11 +51,8 @@ impl Actor {
 impl Actor {
     /// The output layer before tanh: where it saturates, the policy gradient vanishes.
     pub fn pre_tanh(&self, obs: &Tensor) -> Tensor {
-        obs.apply(&self.l1)
-            .relu()
-            .apply(&self.l2)
-            .relu()
-            .apply(&self.out)
+        let h = affine(obs, &self.l1).relu();
+        affine(&affine(&h, &self.l2).relu(), &self.out)
     }
 }
 
@@ -79,10 +82,8 @@ impl Critic {
 
     /// Q for a batch of observations `[n, obs_dim]` and actions `[n, 1]`.
     pub fn q(&self, obs: &Tensor, action: &Tensor) -> Tensor {
-        let h = obs.apply(&self.l1).relu();
-        Tensor::cat(&[h, action.shallow_clone()], 1)
-            .apply(&self.l2)
-            .relu()
-            .apply(&self.out)
+        let h = affine(obs, &self.l1).relu();
+        let joined = Tensor::cat(&[h, action.shallow_clone()], 1);
+        affine(&affine(&joined, &self.l2).relu(), &self.out)
     }
 }

@@ -4,6 +4,7 @@
 use crate::config::{aged_cell, CellPreset, TrainConfig};
 use crate::ddpg::learner::{Learner, Probe};
 use crate::ddpg::noise::Noise;
+use crate::ddpg::optim::FlushSubnormals;
 use crate::ddpg::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{self, Observer, PackEnv};
 use anyhow::{Context, Result};
@@ -131,6 +132,8 @@ pub struct Summary {
     pub update_ms: f64,
     /// Mean cost of one environment (pack) step over gRPC, ms.
     pub env_step_ms: f64,
+    /// Time in the evaluations, network probes and checkpoints, s.
+    pub evaluation_s: f64,
 }
 
 /// The pack request of a run: `cells` units (cells, or strings of `cfg.series` cells) of
@@ -331,6 +334,7 @@ pub fn worst_cells(m: &pb::Measurements, cells_per_unit: usize) -> pb::Measureme
 pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Evaluation)> {
     std::fs::create_dir_all(&paths.out)
         .with_context(|| format!("cannot create {}", paths.out.display()))?;
+    let _subnormals = FlushSubnormals::on_this_thread();
     let mut start_episode = 0usize;
     let observer = Observer::for_run(cfg);
     let mut learner = {
@@ -411,6 +415,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
 
     let started = Instant::now();
     let (mut update_s, mut updates, mut env_s, mut env_steps) = (0.0, 0u64, 0.0, 0u64);
+    let mut evaluation_s = 0.0;
     let mut episode_return = vec![0.0; n];
     let mut episodes = start_episode;
     // Nothing is drawn for the evaluation columns before the first evaluation has run.
@@ -463,6 +468,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     f64::NAN
                 };
                 if episodes % cfg.eval_every == 0 || episodes == cfg.episodes {
+                    let t0 = Instant::now();
                     last_eval = evaluate(&learner, &mut eval_pack, &observer).await?;
                     buffer.sample(PROBE_BATCH, &mut probe_rng, &mut probe_batch);
                     last_probe = learner.probe(&probe_batch.obs);
@@ -475,6 +481,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                         paths.out.join("train_state.json"),
                         serde_json::json!({ "episodes": episodes }).to_string(),
                     )?;
+                    evaluation_s += t0.elapsed().as_secs_f64();
                 }
                 let row = EpisodeRow {
                     episode: episodes,
@@ -546,6 +553,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         } else {
             f64::NAN
         },
+        evaluation_s,
     };
     write_json(&paths.out.join("summary.json"), &summary)?;
     Ok((summary, final_eval))

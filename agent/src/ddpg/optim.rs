@@ -1,7 +1,7 @@
 //! A network's parameters in one flat buffer, and Adam on that buffer. libtorch's own
 //! `torch::optim::Adam` spends about ten operations per variable and step (and looks each
-//! variable's state up by a formatted pointer string); here a step is one pass in Rust over
-//! the buffer, and the soft target update three libtorch operations.
+//! variable's state up by a formatted pointer string); on a flat buffer a step is ten
+//! operations in all, in libtorch's order, and the soft target update three.
 
 use tch::{nn, Tensor};
 
@@ -58,24 +58,18 @@ fn flattened(tensors: &[Tensor]) -> Vec<Tensor> {
 /// whose gradient is zero decay through the subnormal range, where arithmetic is slow.
 pub struct Adam {
     lr: f64,
-    exp_avg: Vec<f32>,
-    exp_avg_sq: Vec<f32>,
-    /// Scratch: the gradient, then the parameters, as read from libtorch.
-    grad: Vec<f32>,
-    values: Vec<f32>,
+    exp_avg: Tensor,
+    exp_avg_sq: Tensor,
     steps: i32,
 }
 
 impl Adam {
     /// Adam with learning rate `lr` and zero moments for `params`.
     pub fn new(params: &FlatParams, lr: f64) -> Self {
-        let n = params.flat.numel();
         Self {
             lr,
-            exp_avg: vec![0.0; n],
-            exp_avg_sq: vec![0.0; n],
-            grad: vec![0.0; n],
-            values: vec![0.0; n],
+            exp_avg: params.flat.zeros_like(),
+            exp_avg_sq: params.flat.zeros_like(),
             steps: 0,
         }
     }
@@ -85,37 +79,30 @@ impl Adam {
     /// there is nothing to zero and no other network's weight gradients are computed.
     pub fn step(&mut self, params: &mut FlatParams, loss: &Tensor) {
         let grads = Tensor::run_backward(&[loss], &params.vars, false, false);
-        let n = self.grad.len();
-        Tensor::cat(&flattened(&grads), 0).copy_data(&mut self.grad, n);
-        params.flat.copy_data(&mut self.values, n);
+        let grad = Tensor::cat(&flattened(&grads), 0);
         self.steps += 1;
         let bias_correction1 = 1.0 - BETA1.powi(self.steps);
         let bias_correction2 = 1.0 - BETA2.powi(self.steps);
-        // One pass in Rust: libtorch takes ten operations over the buffer, each a dispatch
-        // and most an allocation.
-        let (beta1, beta2, eps) = (BETA1 as f32, BETA2 as f32, EPS as f32);
-        let sqrt_bc2 = bias_correction2.sqrt() as f32;
-        let step_size = (self.lr / bias_correction1) as f32;
-        for (((p, g), m), v) in self
-            .values
-            .iter_mut()
-            .zip(&self.grad)
-            .zip(&mut self.exp_avg)
-            .zip(&mut self.exp_avg_sq)
-        {
-            *m = *m * beta1 + g * (1.0 - beta1);
-            *v = *v * beta2 + g * g * (1.0 - beta2);
-            *p -= step_size * *m / (v.sqrt() / sqrt_bc2 + eps);
-        }
-        tch::no_grad(|| params.flat.copy_(&Tensor::of_slice(&self.values)));
+        tch::no_grad(|| {
+            // (libtorch 1.13's `lerp_` is a scalar loop: multiply and add vectorise.)
+            self.exp_avg *= BETA1;
+            self.exp_avg += &grad * (1.0 - BETA1);
+            self.exp_avg_sq *= BETA2;
+            let _ = self.exp_avg_sq.addcmul_(&grad, &(&grad * (1.0 - BETA2)));
+            let mut denom = self.exp_avg_sq.sqrt() / bias_correction2.sqrt();
+            denom += EPS;
+            let step = &self.exp_avg * (-self.lr / bias_correction1);
+            let _ = params.flat.addcdiv_(&step, &denom);
+        });
     }
 }
 
 /// Flushes subnormal floats to zero on this thread (x86 FTZ and DAZ) until dropped. Values
-/// below 1.2e-38 become 0, a change far below round-off for every quantity here; x86 does
-/// arithmetic on subnormals some 100 times slower, and a critic's dead units leave Adam moments
-/// that decay by 0.9 a step: its pass over the critic took 128 us instead of 16 without this.
-/// Not `Send`: the bits belong to the thread that set them.
+/// below 1.2e-38 become 0, a change far below round-off for every quantity here. x86 does
+/// arithmetic on subnormals some 100 times slower, and a critic's dead units leave Adam
+/// moments that decay by 0.9 a step: Adam's arithmetic over the critics, written as one Rust
+/// loop, took 128 us a step instead of 16 without this. Not `Send`: the bits belong to the
+/// thread that set them.
 pub struct FlushSubnormals {
     #[cfg(target_arch = "x86_64")]
     saved_mxcsr: u32,

@@ -31,24 +31,24 @@ fn in_process_bench_reports_both_steppers_and_their_ratio() {
     assert_eq!(number("cells"), 9.0);
 }
 
-#[test]
-fn bench_needs_an_endpoint_unless_in_process() {
+/// Runs `battery-sim` with `args`, expects it to fail, and returns its standard error.
+fn failure_of(args: &[&str]) -> String {
     let out = Command::new(binary("battery-sim"))
-        .args(["bench", "--cells", "1"])
+        .args(args)
         .output()
         .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn bench_needs_an_endpoint_unless_in_process() {
+    let err = failure_of(&["bench", "--cells", "1"]);
     assert!(err.contains("--endpoint"), "{err}");
 }
 
 #[test]
 fn in_process_bench_rejects_a_bad_control_step() {
-    let out = Command::new(binary("battery-sim"))
-        .args(["bench", "--in-process", "--dt=-1"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failure_of(&["bench", "--in-process", "--dt=-1"]);
     assert!(err.contains("--dt"), "{err}");
 }

@@ -24,7 +24,8 @@ pub const CHUNK: usize = 16;
 pub enum Stepper {
     /// One cell at a time, with libm's functions.
     Scalar,
-    /// [`LANE_COUNT`] cells at a time in the lanes of a SIMD vector.
+    /// [`LANE_COUNT`] cells at a time in the lanes of a SIMD vector (a batch of one cell
+    /// steps it with the scalar stepper, which is then cheaper).
     #[default]
     Vector,
 }
@@ -118,7 +119,13 @@ impl Batch {
             assert_eq!(a.len(), self.len(), "one flag per cell");
         }
         let model = &*self.model;
-        let stepper = self.stepper;
+        // One cell would fill one lane of four: the scalar stepper is cheaper (and a batch's
+        // results still depend only on its own size and configuration, never on its state).
+        let stepper = if self.len() == 1 {
+            Stepper::Scalar
+        } else {
+            self.stepper
+        };
         let n = model.state_len();
         if self.len() <= CHUNK {
             // One chunk: handing it to a pool thread and waiting for it costs two cross-thread

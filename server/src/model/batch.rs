@@ -8,7 +8,7 @@
 
 use super::ageing::CellConfig;
 use super::coupling::exchange_heat;
-use super::lanes::{Lanes, LANE_COUNT};
+use super::lanes::{Lanes, Real, LANE_COUNT};
 use super::outputs::{Fault, Outputs};
 use super::spmet::{Model, Scratch};
 use rayon::prelude::*;
@@ -39,12 +39,15 @@ pub struct Batch {
     configs: Vec<CellConfig>,
     outputs: Vec<Outputs>,
     faults: Vec<Option<Fault>>,
+    /// Working memory for the steps that run on the calling thread (at most one chunk).
+    scratch: WorkerScratch,
 }
 
 impl Batch {
     /// An empty batch of `model`.
     pub fn new(model: Arc<Model>) -> Self {
         Self {
+            scratch: WorkerScratch::new(&model),
             model,
             stepper: Stepper::default(),
             states: Vec::new(),
@@ -138,7 +141,7 @@ impl Batch {
                 currents: charge_current_a,
                 active: active.unwrap_or(&[true; CHUNK][..self.configs.len()]),
             };
-            chunk.step(stepper, model, &mut WorkerScratch::new(model), dt_s);
+            chunk.step(stepper, model, &mut self.scratch, dt_s);
             return;
         }
         self.states
@@ -213,6 +216,7 @@ impl Batch {
 }
 
 /// One worker's memory for either stepper.
+#[derive(Debug, Clone)]
 struct WorkerScratch {
     scalar: Scratch,
     lanes: Scratch<Lanes>,
@@ -248,12 +252,22 @@ impl Chunk<'_> {
         }
     }
 
+    /// The cells that move this step (healthy and active), and how many there are.
+    fn moving(&self) -> ([usize; CHUNK], usize) {
+        let mut moving = [0usize; CHUNK];
+        let mut count = 0;
+        for i in (0..self.cfgs.len()).filter(|&i| self.faults[i].is_none() && self.active[i]) {
+            moving[count] = i;
+            count += 1;
+        }
+        (moving, count)
+    }
+
     fn step_scalar(self, model: &Model, scratch: &mut Scratch, dt_s: f64) {
         let n = model.state_len();
-        for (i, state) in self.states.chunks_exact_mut(n).enumerate() {
-            if self.faults[i].is_some() || !self.active[i] {
-                continue;
-            }
+        let (moving, count) = self.moving();
+        for &i in &moving[..count] {
+            let state = &mut self.states[i * n..(i + 1) * n];
             match model.step(state, &self.cfgs[i], self.currents[i], dt_s, scratch) {
                 Ok(o) => self.outs[i] = o,
                 Err(f) => self.faults[i] = Some(f),
@@ -263,12 +277,7 @@ impl Chunk<'_> {
 
     fn step_vector(self, model: &Model, scratch: &mut WorkerScratch, dt_s: f64) {
         let n = model.state_len();
-        let mut moving = [0usize; CHUNK];
-        let mut count = 0;
-        for i in (0..self.cfgs.len()).filter(|&i| self.faults[i].is_none() && self.active[i]) {
-            moving[count] = i;
-            count += 1;
-        }
+        let (moving, count) = self.moving();
         for group in moving[..count].chunks(LANE_COUNT) {
             // A short last group repeats its last cell in the spare lanes; they are discarded.
             let cell = |lane: usize| group[lane.min(group.len() - 1)];
@@ -290,7 +299,7 @@ impl Chunk<'_> {
                         self.outs[i] = out.lane(l);
                         let row = &mut self.states[i * n..(i + 1) * n];
                         for (x, v) in row.iter_mut().zip(&scratch.soa) {
-                            *x = v.as_array_ref()[l];
+                            *x = v.lane(l);
                         }
                     }
                     Some(f) => self.faults[i] = Some(f),

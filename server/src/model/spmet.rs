@@ -542,7 +542,7 @@ impl Model {
     ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
         let k = CellConstants::gather(&cfgs.map(|c| self.constants(c)));
         let i_a = -Lanes::from(charge_current_a);
-        let mut faults = [None, None, None, None];
+        let mut faults = std::array::from_fn(|_| None);
         let out = self.advance(states, &k, i_a, dt_s, scratch, &mut faults);
         (out, faults)
     }

@@ -7,6 +7,7 @@ mod env;
 mod experiment;
 mod plots;
 mod scenarios;
+mod selection;
 mod study;
 mod train;
 
@@ -167,7 +168,8 @@ enum Command {
     Eval {
         #[command(flatten)]
         flags: TrainFlags,
-        /// Actor checkpoint (runs/NAME/actor.ot).
+        /// Actor checkpoint: runs/NAME/policy/actor.ot (the selected policy) or runs/NAME/actor.ot
+        /// (the latest networks).
         #[arg(long)]
         checkpoint: PathBuf,
         /// Initial open-circuit voltage, V (default 3.6, or SOC 0.3 with --ambient-k).

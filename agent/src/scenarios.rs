@@ -6,6 +6,7 @@ use crate::config::TrainConfig;
 use crate::env::ObsMode;
 use crate::experiment::{baseline, eval_checkpoint, train_and_report, BaselineKind, EvalStart};
 use crate::plots;
+use crate::selection::policy_dir;
 use crate::study::{num, trajectory, Run, NO_TEMP_VIOLATION_K, NO_VOLTAGE_VIOLATION_V};
 use crate::train::{write_json, RunPaths};
 use anyhow::{Context, Result};
@@ -117,8 +118,13 @@ pub async fn trial(
     let mut evals = Vec::new();
     for &ambient_k in scenario.ambients_k() {
         let start = EvalStart::at_ambient(ambient_k);
-        let ev =
-            eval_checkpoint(&cfg, &paths.endpoint, &paths.out.join("actor.ot"), &start).await?;
+        let ev = eval_checkpoint(
+            &cfg,
+            &paths.endpoint,
+            &policy_dir(&paths.out).join("actor.ot"),
+            &start,
+        )
+        .await?;
         let governor = baseline(&cfg, &paths.endpoint, BaselineKind::Governor, &start).await?;
         evals.push(AmbientEval {
             ambient_k,

@@ -8,6 +8,7 @@ use crate::env::ObsMode;
 use crate::experiment::{eval_checkpoint, train_and_report, EvalStart};
 use crate::plots::{self, mean_ci};
 use crate::scenarios::{self, Scenario};
+use crate::selection::policy_dir;
 use crate::train::{write_json, EpisodeRow, RunPaths};
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
@@ -91,7 +92,7 @@ async fn paper_trial(
     let before = eval_checkpoint(
         &aged_cfg,
         endpoint,
-        &dir.join("actor.ot"),
+        &policy_dir(&dir).join("actor.ot"),
         &EvalStart::validation(&cfg),
     )
     .await?;
@@ -490,7 +491,7 @@ pub fn write_report(out: &Path) -> Result<()> {
         md,
         "{n} seeds per variant ({}); {} episodes on the fresh cell, {} on the aged cell \
          (`aged` preset: film resistance 0.02 Ohm m^2 per electrode, heat generation x2.5), \
-         starting from each fresh checkpoint. Means with 95 % Student-t intervals over seeds.\n",
+         starting from each fresh run's policy. Means with 95 % Student-t intervals over seeds.",
         seeds
             .iter()
             .map(u64::to_string)
@@ -498,6 +499,14 @@ pub fn write_report(out: &Path) -> Result<()> {
             .join(", "),
         base.episodes,
         aged[0][0].rows.last().map_or(0, |r| r.episode),
+    )?;
+    writeln!(
+        md,
+        "Each run reports the policy of the evaluation that did best on the {} held-out \
+         evaluation starts (within the limits first, then the higher mean return; the \
+         validation start takes no part in the choice); the learning curves show every \
+         evaluation.\n",
+        base.eval_random_cells
     )?;
     writeln!(
         md,
@@ -655,8 +664,8 @@ pub fn write_report(out: &Path) -> Result<()> {
     );
 
     writeln!(md, "\nPer seed, adapted policy against the aged cell's governor (target: no violation at validation, charge within 1.25x):\n")?;
-    writeln!(md, "| variant | seed | adapted charge, min | governor, min | ratio | V excess, mV | T excess, K | meets target |")?;
-    writeln!(md, "|---|---|---|---|---|---|---|---|")?;
+    writeln!(md, "| variant | seed | policy of episode | adapted charge, min | governor, min | ratio | V excess, mV | T excess, K | meets target |")?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|")?;
     let mut met = [0usize; 2];
     for k in 0..2 {
         for (s, run) in aged[k].iter().enumerate() {
@@ -673,9 +682,10 @@ pub fn write_report(out: &Path) -> Result<()> {
             met[k] += ok as usize;
             writeln!(
                 md,
-                "| {} | {} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {} |",
+                "| {} | {} | {} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {} |",
                 label(VARIANTS[k]),
                 seeds[s],
+                num(&run.summary, "policy_episode"),
                 t / 60.0,
                 g / 60.0,
                 t / g,

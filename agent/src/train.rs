@@ -7,6 +7,7 @@ use crate::ddpg::noise::Noise;
 use crate::ddpg::optim::FlushSubnormals;
 use crate::ddpg::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{self, Observer, PackEnv};
+use crate::selection::{policy_dir, Selection};
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
 use rand::{rngs::StdRng, SeedableRng};
@@ -88,6 +89,11 @@ pub struct Evaluation {
     pub charge_time_s: f64,
     /// Validation trajectory: t_s, current_a, voltage_v, temp_k, soc per step (t = 0 first).
     pub trajectory: Vec<[f64; 5]>,
+    /// Mean return over the held-out starts: every start but the validation one (the
+    /// validation start itself when there is no other). Policies are selected on it.
+    pub held_out_return: f64,
+    /// Whether any held-out start exceeded a limit (voltage, temperature or plating).
+    pub held_out_violated: bool,
 }
 
 /// Observations per probe of the networks at each evaluation.
@@ -102,6 +108,7 @@ impl Evaluation {
             max_temp_violation_k: f64::NAN,
             max_plating_violation_v: f64::NAN,
             charge_time_s: f64::NAN,
+            held_out_return: f64::NAN,
             ..Default::default()
         }
     }
@@ -114,6 +121,11 @@ pub struct Summary {
     pub charge_time_s: f64,
     /// Validation return of the final policy.
     pub test_return: f64,
+    /// Training episodes completed when the final policy (the one selected on the held-out
+    /// starts, see `selection.rs`) was evaluated.
+    pub policy_episode: usize,
+    /// Validation charge time of the last networks, s (NaN if not reached).
+    pub last_charge_time_s: f64,
     /// Mean return over the evaluation set.
     pub mean_test_return: f64,
     /// Largest voltage excess over the evaluation set, V.
@@ -224,6 +236,7 @@ pub async fn evaluate(
     );
     let mut raw = reset.observations;
     let mut done = vec![false; n];
+    let mut violated = vec![false; n];
     let mut ev = Evaluation {
         returns: vec![0.0; n],
         charge_time_s: f64::NAN,
@@ -262,9 +275,10 @@ pub async fn evaluate(
             ev.returns[i] += r.rewards[i];
             ev.max_voltage_violation_v = ev.max_voltage_violation_v.max(m.voltage_violation_v[i]);
             ev.max_temp_violation_k = ev.max_temp_violation_k.max(m.temp_violation_k[i]);
-            if let Some(&p) = m.plating_violation_v.get(i) {
-                ev.max_plating_violation_v = ev.max_plating_violation_v.max(p);
-            }
+            let plating_v = m.plating_violation_v.get(i).copied().unwrap_or(0.0);
+            ev.max_plating_violation_v = ev.max_plating_violation_v.max(plating_v);
+            violated[i] |=
+                m.voltage_violation_v[i] > 0.0 || m.temp_violation_k[i] > 0.0 || plating_v > 0.0;
             if i == 0 {
                 ev.trajectory.push([
                     m.episode_time_s[0],
@@ -285,6 +299,9 @@ pub async fn evaluate(
         debug_assert_eq!(raw.len(), n * obs_size);
     }
     ev.mean_return = ev.returns.iter().sum::<f64>() / n as f64;
+    let held_out = if n > 1 { 1..n } else { 0..1 };
+    ev.held_out_return = ev.returns[held_out.clone()].iter().sum::<f64>() / held_out.len() as f64;
+    ev.held_out_violated = violated[held_out].iter().any(|&v| v);
     Ok(ev)
 }
 
@@ -348,8 +365,9 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         )?)?;
         start_episode = state["episodes"].as_u64().unwrap_or(0) as usize;
     } else if let Some(dir) = &paths.init_from {
-        learner.load(dir)?;
+        learner.load(&policy_dir(dir))?;
     }
+    let mut selection = Selection::open(&paths.out, paths.resume)?;
     std::fs::write(paths.out.join("config.toml"), toml::to_string_pretty(cfg)?)?;
 
     let client = env::connect(&paths.endpoint).await?;
@@ -472,6 +490,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     last_eval = evaluate(&learner, &mut eval_pack, &observer).await?;
                     buffer.sample(PROBE_BATCH, &mut probe_rng, &mut probe_batch);
                     last_probe = learner.probe(&probe_batch.obs);
+                    selection.offer(&learner, &last_eval, episodes)?;
                     if critic_losses > 0 {
                         last_critic_loss = critic_loss_sum / critic_losses as f64;
                     }
@@ -524,18 +543,31 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     }
     progress.finish();
     metrics.flush()?;
-    let final_eval = evaluate(&learner, &mut eval_pack, &observer).await?;
+    let last_eval = evaluate(&learner, &mut eval_pack, &observer).await?;
+    selection.offer(&learner, &last_eval, episodes)?;
     learner.save(&paths.out)?;
     std::fs::write(
         paths.out.join("train_state.json"),
         serde_json::json!({ "episodes": episodes }).to_string(),
     )?;
+    let policy = selection.best().context("no evaluation gave a return")?;
+    // Evaluation is deterministic: the selected networks, run again, give the evaluation
+    // they were selected on.
+    let final_eval = if policy.episode == episodes {
+        last_eval.clone()
+    } else {
+        let mut selected = Learner::new(cfg.learner, observer.dim())?;
+        selected.load_actor(&selection.actor_path())?;
+        evaluate(&selected, &mut eval_pack, &observer).await?
+    };
     write_json(&paths.out.join("validation.json"), &final_eval)?;
     pack.close().await?;
     eval_pack.close().await?;
     let summary = Summary {
         charge_time_s: final_eval.charge_time_s,
         test_return: final_eval.returns.first().copied().unwrap_or(f64::NAN),
+        policy_episode: policy.episode,
+        last_charge_time_s: last_eval.charge_time_s,
         mean_test_return: final_eval.mean_return,
         max_voltage_violation_v: final_eval.max_voltage_violation_v,
         max_temp_violation_k: final_eval.max_temp_violation_k,

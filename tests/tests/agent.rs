@@ -67,6 +67,8 @@ fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
     for file in [
         "actor.ot",
         "critic.ot",
+        "policy/actor.ot",
+        "policy/selected.json",
         "metrics.csv",
         "summary.json",
         "config.toml",
@@ -100,12 +102,24 @@ fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
         .count();
     assert_eq!(rows, 41, "a header and one row per episode");
 
-    let checkpoint = dir.join("actor.ot");
+    let selected: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("policy/selected.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["policy_episode"], selected["episode"], "{selected}");
+
+    // The selected policy, evaluated alone from the validation start, is the one the
+    // summary reports: same plant, same start, no noise, so the same return to round-off.
+    let checkpoint = dir.join("policy/actor.ot");
     let eval = || eval(&server.endpoint, &checkpoint, &[]);
     let (first, second) = (eval(), eval());
     assert_eq!(first, second, "a noise-free evaluation is deterministic");
     let e: serde_json::Value = serde_json::from_str(first.trim()).unwrap();
     assert!(e["test_return"].as_f64().unwrap() < 0.0, "{e}");
+    let reported = summary["test_return"].as_f64().unwrap();
+    assert!(
+        (e["test_return"].as_f64().unwrap() - reported).abs() < 1e-9,
+        "eval {e} vs summary {summary}"
+    );
     let governor = e["governor_charge_time_s"].as_f64().unwrap();
     assert!(governor > 600.0 && governor < 3600.0, "{e}");
     for key in [

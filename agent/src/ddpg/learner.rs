@@ -36,6 +36,10 @@ pub struct LearnerConfig {
     /// -12 to -17 on the aged cell, and no later gradient can bring it back; at 3,
     /// tanh' = 0.01 and the action still spans 99.5 % of its range. `inf`: no bound.
     pub pre_tanh_bound: f64,
+    /// The critic's regression loss: Huber with this threshold on the TD error (quadratic
+    /// within +-delta, linear beyond), so that a few huge penalties cannot dominate a
+    /// minibatch's gradient; `inf`: mean squared error (the paper's).
+    pub critic_huber_delta: f64,
 }
 
 impl Default for LearnerConfig {
@@ -49,6 +53,7 @@ impl Default for LearnerConfig {
             tau: 1e-3,
             twin_critics: true,
             pre_tanh_bound: 3.0,
+            critic_huber_delta: f64::INFINITY,
         }
     }
 }
@@ -184,12 +189,9 @@ impl Learner {
         let rewards = Tensor::of_slice(&b.rewards).view([n, 1]);
         let not_done = Tensor::of_slice(&b.not_done).view([n, 1]);
         let target = self.td_targets(&rewards, &next_obs, &not_done);
-        let mut critic_loss = self
-            .critic
-            .q(&obs, &actions)
-            .mse_loss(&target, Reduction::Mean);
+        let mut critic_loss = self.regression_loss(&self.critic.q(&obs, &actions), &target);
         if let Some((c2, _)) = &self.twin {
-            critic_loss += c2.q(&obs, &actions).mse_loss(&target, Reduction::Mean);
+            critic_loss += self.regression_loss(&c2.q(&obs, &actions), &target);
         }
         self.critic_opt.step(&mut self.critic_params, &critic_loss);
         let pre = self.actor.pre_tanh(&obs);
@@ -205,6 +207,16 @@ impl Learner {
         Losses {
             critic: critic_loss.double_value(&[]),
             actor: actor_loss.double_value(&[]),
+        }
+    }
+
+    /// The critic's loss of `q` against the TD targets (see `critic_huber_delta`).
+    fn regression_loss(&self, q: &Tensor, target: &Tensor) -> Tensor {
+        let delta = self.config.critic_huber_delta;
+        if delta.is_finite() {
+            q.huber_loss(target, Reduction::Mean, delta)
+        } else {
+            q.mse_loss(target, Reduction::Mean)
         }
     }
 

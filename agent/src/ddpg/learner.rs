@@ -40,6 +40,15 @@ pub struct LearnerConfig {
     /// within +-delta, linear beyond), so that a few huge penalties cannot dominate a
     /// minibatch's gradient; `inf`: mean squared error (the paper's).
     pub critic_huber_delta: f64,
+    /// Critic updates per actor update; the targets move with the actor (TD3's delayed
+    /// policy updates, Fujimoto et al. 2018: 2). 1: DDPG, every update moves both.
+    pub policy_delay: u32,
+    /// Standard deviation of the clipped Gaussian noise added to the target actor's action
+    /// in the TD targets (TD3's target policy smoothing: 0.2), so that the critic cannot be
+    /// exploited at a narrow peak. 0: none (DDPG).
+    pub target_noise_std: f64,
+    /// That noise is clipped to +-this (TD3: 0.5).
+    pub target_noise_clip: f64,
 }
 
 impl Default for LearnerConfig {
@@ -54,6 +63,9 @@ impl Default for LearnerConfig {
             twin_critics: true,
             pre_tanh_bound: 3.0,
             critic_huber_delta: f64::INFINITY,
+            policy_delay: 1,
+            target_noise_std: 0.0,
+            target_noise_clip: 0.5,
         }
     }
 }
@@ -79,6 +91,8 @@ pub struct Learner {
     target_critic_params: FlatParams,
     actor_opt: Adam,
     critic_opt: Adam,
+    /// Updates made (they decide which ones move the actor, see `policy_delay`).
+    updates: u64,
 }
 
 /// Losses of one update.
@@ -86,7 +100,7 @@ pub struct Learner {
 pub struct Losses {
     /// Mean squared TD error.
     pub critic: f64,
-    /// Minus the mean Q of the policy's actions.
+    /// Minus the mean Q of the policy's actions (NaN when this update left the actor alone).
     pub actor: f64,
 }
 
@@ -164,6 +178,7 @@ impl Learner {
             target_critic_params,
             actor_opt,
             critic_opt,
+            updates: 0,
         })
     }
 
@@ -194,6 +209,13 @@ impl Learner {
             critic_loss += self.regression_loss(&c2.q(&obs, &actions), &target);
         }
         self.critic_opt.step(&mut self.critic_params, &critic_loss);
+        self.updates += 1;
+        if self.updates % u64::from(self.config.policy_delay.max(1)) != 0 {
+            return Losses {
+                critic: critic_loss.double_value(&[]),
+                actor: f64::NAN,
+            };
+        }
         let pre = self.actor.pre_tanh(&obs);
         let mut actor_loss = -self.critic.q(&obs, &pre.tanh()).mean(Kind::Float);
         let bound = self.config.pre_tanh_bound;
@@ -224,7 +246,12 @@ impl Learner {
     /// critics with twin critics: a truncated step still bootstraps.
     fn td_targets(&self, rewards: &Tensor, next_obs: &Tensor, not_done: &Tensor) -> Tensor {
         tch::no_grad(|| {
-            let next_a = self.target_actor.forward(next_obs);
+            let mut next_a = self.target_actor.forward(next_obs);
+            let (std, clip) = (self.config.target_noise_std, self.config.target_noise_clip);
+            if std > 0.0 {
+                let noise = (next_a.randn_like() * std).clamp(-clip, clip);
+                next_a = (next_a + noise).clamp(-1.0, 1.0);
+            }
             let mut next_q = self.target_critic.q(next_obs, &next_a);
             if let Some((_, target_twin)) = &self.twin {
                 next_q = next_q.minimum(&target_twin.q(next_obs, &next_a));
@@ -362,6 +389,61 @@ mod tests {
         let q_bootstrap = fit(false);
         assert!((q_terminal - 1.0).abs() < 0.05, "terminal Q {q_terminal}");
         assert!(q_bootstrap > 1.5, "bootstrapped Q {q_bootstrap}");
+    }
+
+    #[test]
+    fn with_a_policy_delay_of_two_the_actor_and_targets_move_on_every_second_update() {
+        tch::manual_seed(3);
+        let config = LearnerConfig {
+            policy_delay: 2,
+            ..LearnerConfig::default()
+        };
+        let mut l = Learner::new(config, 2).unwrap();
+        let weights = |vs: &nn::VarStore| Vec::<f32>::from(&vs.variables()["out.weight"].view([-1]));
+        let b = batch(64, false);
+        let (actor0, target0) = (weights(&l.actor_vs), weights(&l.target_actor_vs));
+        let critic0 = weights(&l.critic_vs);
+        let first = l.update(&b);
+        assert!(first.actor.is_nan(), "the first update reports no actor loss");
+        assert_eq!(weights(&l.actor_vs), actor0, "the actor waits");
+        assert_eq!(weights(&l.target_actor_vs), target0, "the targets wait");
+        assert_ne!(weights(&l.critic_vs), critic0, "the critic moves every update");
+        let second = l.update(&b);
+        assert!(second.actor.is_finite());
+        assert_ne!(weights(&l.actor_vs), actor0, "the second update moves the actor");
+        assert_ne!(weights(&l.target_actor_vs), target0, "and the targets");
+    }
+
+    #[test]
+    fn target_smoothing_noise_is_clipped_and_keeps_actions_in_range() {
+        // With noise of std 10 clipped at 0.5, almost every draw is clipped: each target
+        // action is the target actor's shifted by exactly -0.5 or +0.5 (then clamped to
+        // [-1, 1]), so each TD target equals one of the two shifted actions' targets.
+        tch::manual_seed(5);
+        let config = LearnerConfig {
+            target_noise_std: 10.0,
+            target_noise_clip: 0.5,
+            twin_critics: false,
+            ..LearnerConfig::default()
+        };
+        let l = Learner::new(config, 2).unwrap();
+        let b = batch(256, false);
+        let t = |x: &[f32]| Tensor::of_slice(x).view([256, -1]);
+        let (obs, r, nd) = (t(&b.next_obs), t(&b.rewards), t(&b.not_done));
+        let a = tch::no_grad(|| l.target_actor.forward(&obs));
+        let shifted = |d: f64| {
+            tch::no_grad(|| &r + l.target_critic.q(&obs, &(&a + d).clamp(-1.0, 1.0)) * 0.99)
+        };
+        let (lo, hi) = (shifted(-0.5), shifted(0.5));
+        let got = l.td_targets(&r, &obs, &nd);
+        let dist = (&got - &lo).abs().minimum(&(&got - &hi).abs());
+        let far = dist.max().double_value(&[]);
+        // About 4 % of N(0, 10) draws fall inside +-0.5: allow them, no more.
+        let inside = dist.gt(1e-6).sum(Kind::Int64).int64_value(&[]);
+        assert!(inside <= 30, "{inside} of 256 targets not at a clipped shift (max {far})");
+        let at_hi = (&got - &hi).abs().lt(1e-6).sum(Kind::Int64).int64_value(&[]);
+        let at_lo = (&got - &lo).abs().lt(1e-6).sum(Kind::Int64).int64_value(&[]);
+        assert!(at_hi > 50 && at_lo > 50, "shifts: {at_lo} down, {at_hi} up");
     }
 
     #[test]

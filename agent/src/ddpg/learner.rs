@@ -87,7 +87,7 @@ pub struct Losses {
 
 /// Where the policy sits on a set of observations and how the critic slopes under it:
 /// the signs of a policy that has saturated against a bound of its action range.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Probe {
     /// Mean actor output before tanh.
     pub pre_tanh_mean: f64,
@@ -286,6 +286,21 @@ impl Learner {
             }
         }
         Ok(())
+    }
+
+    /// Writes both optimisers' state (moments, step counts) to `path`.
+    pub fn save_optimisers(&self, path: &Path) -> Result<()> {
+        let mut named = self.actor_opt.state("actor");
+        named.extend(self.critic_opt.state("critic"));
+        Tensor::save_multi(&named, path).with_context(|| format!("cannot write {}", path.display()))
+    }
+
+    /// Restores the optimisers written by [`Learner::save_optimisers`].
+    pub fn load_optimisers(&mut self, path: &Path) -> Result<()> {
+        let named =
+            Tensor::load_multi(path).with_context(|| format!("cannot load {}", path.display()))?;
+        self.actor_opt.restore("actor", &named)?;
+        self.critic_opt.restore("critic", &named)
     }
 
     /// Loads only an actor file (for evaluation).

@@ -36,7 +36,7 @@ impl Default for NoiseConfig {
 }
 
 /// Noise state for a vector of independent cells.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Noise {
     config: NoiseConfig,
     state: Vec<f64>,

@@ -3,6 +3,7 @@
 //! variable's state up by a formatted pointer string); on a flat buffer a step is ten
 //! operations in all, in libtorch's order, and the soft target update three.
 
+use anyhow::{ensure, Context, Result};
 use tch::{nn, Tensor};
 
 /// Adam's first-moment decay (libtorch's default).
@@ -94,6 +95,54 @@ impl Adam {
             let step = &self.exp_avg * (-self.lr / bias_correction1);
             let _ = params.flat.addcdiv_(&step, &denom);
         });
+    }
+}
+
+impl Adam {
+    /// Its state under `prefix`: both moments, and the step count that sets the bias
+    /// correction.
+    pub fn state(&self, prefix: &str) -> Vec<(String, Tensor)> {
+        vec![
+            (format!("{prefix}.exp_avg"), self.exp_avg.shallow_clone()),
+            (
+                format!("{prefix}.exp_avg_sq"),
+                self.exp_avg_sq.shallow_clone(),
+            ),
+            (
+                format!("{prefix}.steps"),
+                Tensor::of_slice(&[i64::from(self.steps)]),
+            ),
+        ]
+    }
+
+    /// Takes back the state [`Adam::state`] gave under `prefix`, from `named`.
+    pub fn restore(&mut self, prefix: &str, named: &[(String, Tensor)]) -> Result<()> {
+        let get = |field: &str| {
+            let name = format!("{prefix}.{field}");
+            named
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, t)| t)
+                .with_context(|| format!("optimiser state lacks {name}"))
+        };
+        for (field, moment) in [
+            ("exp_avg", &mut self.exp_avg),
+            ("exp_avg_sq", &mut self.exp_avg_sq),
+        ] {
+            let saved = get(field)?;
+            ensure!(
+                saved.size() == moment.size() && saved.kind() == moment.kind(),
+                "{prefix}.{field}: saved {:?} {:?}, the network has {:?} {:?}",
+                saved.size(),
+                saved.kind(),
+                moment.size(),
+                moment.kind()
+            );
+            *moment = saved.copy();
+        }
+        self.steps = i32::try_from(get("steps")?.int64_value(&[0]))
+            .with_context(|| format!("{prefix}.steps out of range"))?;
+        Ok(())
     }
 }
 
@@ -204,5 +253,28 @@ mod tests {
         for (a, b) in values(&vs).iter().zip(values(&reference_vs)) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
+    }
+
+    #[test]
+    fn restored_adam_steps_as_the_original() {
+        let x = Tensor::of_slice(&[0.5f32, -1.0, 2.0]).view([1, 3]);
+        let loss = |l: &nn::Linear| x.apply(l).square().sum(Kind::Float);
+        let (vs, layer) = store(5);
+        let mut params = FlatParams::new(&vs);
+        let mut adam = Adam::new(&params, 1e-2);
+        for _ in 0..5 {
+            adam.step(&mut params, &loss(&layer));
+        }
+        let (mut twin_vs, twin_layer) = store(6);
+        twin_vs.copy(&vs).unwrap();
+        let mut twin_params = FlatParams::new(&twin_vs);
+        let mut twin = Adam::new(&twin_params, 1e-2);
+        twin.restore("a", &adam.state("a")).unwrap();
+        for _ in 0..5 {
+            adam.step(&mut params, &loss(&layer));
+            twin.step(&mut twin_params, &loss(&twin_layer));
+        }
+        assert_eq!(values(&vs), values(&twin_vs), "bit for bit");
+        assert!(twin.restore("b", &adam.state("a")).is_err());
     }
 }

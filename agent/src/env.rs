@@ -184,6 +184,46 @@ pub struct PackEnv {
     pub info: pb::PackInfo,
 }
 
+/// A call the plant server did not answer because it, or the connection to it, went away
+/// (or it no longer knows the pack): the pack is lost, and can be created again once the
+/// server is back.
+#[derive(Debug)]
+pub struct PlantLost(pub String);
+
+impl std::fmt::Display for PlantLost {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for PlantLost {}
+
+/// Whether `error` is a lost plant (see [`PlantLost`]) rather than a refusal.
+pub fn is_plant_lost(error: &anyhow::Error) -> bool {
+    error.downcast_ref::<PlantLost>().is_some()
+}
+
+/// The error of a failed `call`: [`PlantLost`] when the server or the connection went away
+/// (or, with `pack_known`, the pack is unknown to the server), else the status's message.
+fn call_error(call: &str, status: tonic::Status, pack_known: bool) -> anyhow::Error {
+    use tonic::Code;
+    let lost = match status.code() {
+        Code::Unavailable | Code::Unknown | Code::Cancelled => true,
+        Code::NotFound => pack_known,
+        _ => false,
+    };
+    if lost {
+        PlantLost(format!(
+            "{call}: {} ({:?})",
+            status.message(),
+            status.code()
+        ))
+        .into()
+    } else {
+        anyhow::anyhow!("{call}: {} ({:?})", status.message(), status.code())
+    }
+}
+
 /// Connects to the plant server at `endpoint` (`http://HOST:PORT` or `unix:PATH`).
 pub async fn connect(endpoint: &str) -> Result<PlantServiceClient<Channel>> {
     let channel = battery_sim::transport::connect(endpoint)
@@ -201,7 +241,7 @@ impl PackEnv {
         let created = client
             .create_pack(req)
             .await
-            .map_err(|s| anyhow::anyhow!("CreatePack: {}", s.message()))?
+            .map_err(|s| call_error("CreatePack", s, false))?
             .into_inner();
         let info = created.info.context("CreatePack returned no info")?;
         let expected = Observer::new(ObsMode::Full, info.observe_ambient).dim();
@@ -217,7 +257,7 @@ impl PackEnv {
         let responses = client
             .step_stream(ReceiverStream::new(rx))
             .await
-            .map_err(|s| anyhow::anyhow!("StepStream: {}", s.message()))?
+            .map_err(|s| call_error("StepStream", s, true))?
             .into_inner();
         Ok((
             Self {
@@ -257,11 +297,11 @@ impl PackEnv {
                 charge_current_a,
             })
             .await
-            .context("the step stream closed")?;
+            .map_err(|_| PlantLost("the step stream closed".into()))?;
         match self.responses.message().await {
             Ok(Some(r)) => Ok(r),
-            Ok(None) => bail!("the server ended the step stream"),
-            Err(s) => bail!("Step: {} ({:?})", s.message(), s.code()),
+            Ok(None) => Err(PlantLost("the server ended the step stream".into()).into()),
+            Err(s) => Err(call_error("Step", s, true)),
         }
     }
 
@@ -275,7 +315,7 @@ impl PackEnv {
                 initial: None,
             })
             .await
-            .map_err(|s| anyhow::anyhow!("ResetCells: {}", s.message()))?;
+            .map_err(|s| call_error("ResetCells", s, true))?;
         Ok(r.into_inner())
     }
 

@@ -59,6 +59,9 @@ pub struct TrainConfig {
     pub eval_every: usize,
     /// Random initial conditions in the fixed evaluation set, besides the validation one.
     pub eval_random_cells: usize,
+    /// Write a resume checkpoint (everything `--resume` needs to go on exactly, replay
+    /// buffer included) after every this many training episodes; see docs/resilience.md.
+    pub checkpoint_every: usize,
     /// Validation start: open-circuit voltage, V.
     pub validation_ocv_v: f64,
     /// Validation start: temperature, K (27 °C).
@@ -86,8 +89,11 @@ impl TrainConfig {
     /// Checks the settings the plant would refuse, so that a run fails before it starts.
     pub fn validate(&self) -> anyhow::Result<()> {
         anyhow::ensure!(
-            self.episodes >= 1 && self.cells >= 1 && self.eval_every >= 1,
-            "episodes, cells and eval_every must be >= 1"
+            self.episodes >= 1
+                && self.cells >= 1
+                && self.eval_every >= 1
+                && self.checkpoint_every >= 1,
+            "episodes, cells, eval_every and checkpoint_every must be >= 1"
         );
         if let Some(v) = self.plating_limit_v {
             anyhow::ensure!(
@@ -154,6 +160,7 @@ impl Default for TrainConfig {
             updates_per_transition: 1,
             eval_every: 10,
             eval_random_cells: 4,
+            checkpoint_every: 100,
             validation_ocv_v: 3.6,
             validation_temp_k: 300.15,
             plating_limit_v: None,

@@ -1,11 +1,13 @@
 //! `ddpg-agent`: learns a fast-charging policy from a `battery-sim serve` plant over gRPC.
 
 mod baselines;
+mod checkpoint;
 mod config;
 mod ddpg;
 mod env;
 mod experiment;
 mod plots;
+mod reconnect;
 mod scenarios;
 mod study;
 mod train;
@@ -153,9 +155,20 @@ enum Command {
         /// Start the networks from this run directory's checkpoint.
         #[arg(long)]
         init_from: Option<PathBuf>,
-        /// Resume the run in --out from its last checkpoint.
+        /// Resume the run in --out exactly from its last resume checkpoint (written every
+        /// `checkpoint_every` episodes; see docs/resilience.md).
         #[arg(long)]
         resume: bool,
+        /// When the plant server goes away: wait this long before the first reconnection
+        /// attempt, s; each further wait doubles.
+        #[arg(long, default_value_t = 0.25)]
+        reconnect_first_delay_s: f64,
+        /// Longest wait between reconnection attempts, s.
+        #[arg(long, default_value_t = 8.0)]
+        reconnect_max_delay_s: f64,
+        /// Give up reconnecting (and fail) this long after the server went away, s.
+        #[arg(long, default_value_t = 60.0)]
+        reconnect_budget_s: f64,
         /// Run directory.
         #[arg(long)]
         out: PathBuf,
@@ -261,14 +274,24 @@ async fn run(command: Command) -> Result<()> {
             flags,
             init_from,
             resume,
+            reconnect_first_delay_s,
+            reconnect_max_delay_s,
+            reconnect_budget_s,
             out,
         } => {
             let cfg = flags.config()?;
+            let retry = reconnect::RetryPolicy {
+                first_delay_s: reconnect_first_delay_s,
+                max_delay_s: reconnect_max_delay_s,
+                budget_s: reconnect_budget_s,
+            };
+            retry.validate()?;
             let paths = train::RunPaths {
                 endpoint: flags.endpoint.clone(),
                 out,
                 init_from,
                 resume,
+                retry,
                 progress_bar: true,
             };
             let summary = experiment::train_and_report(&cfg, &paths).await?;

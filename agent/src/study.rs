@@ -111,6 +111,7 @@ fn run_paths(
         out,
         init_from,
         resume: false,
+        retry: crate::reconnect::RetryPolicy::default(),
         progress_bar: plan.jobs == 1,
     }
 }

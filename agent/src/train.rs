@@ -1,12 +1,13 @@
 //! The training loop, in the order the paper writes it: act with noise, step the pack,
 //! store transitions, update from random minibatches; evaluate without noise on a schedule.
 
+use crate::checkpoint::{self, LoopState, Saved};
 use crate::config::{aged_cell, CellPreset, TrainConfig};
-use crate::ddpg::learner::{Learner, Probe};
-use crate::ddpg::noise::Noise;
+use crate::ddpg::learner::Learner;
 use crate::ddpg::optim::FlushSubnormals;
 use crate::ddpg::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{self, Observer, PackEnv};
+use crate::reconnect::{PackHistory, Plant, RetryPolicy, Stepped};
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
 use rand::{rngs::StdRng, SeedableRng};
@@ -23,8 +24,10 @@ pub struct RunPaths {
     pub out: PathBuf,
     /// Checkpoint directory to start the networks from.
     pub init_from: Option<PathBuf>,
-    /// Resume the run in `out` from its last checkpoint.
+    /// Resume the run in `out` exactly from its last resume checkpoint.
     pub resume: bool,
+    /// How long to wait for a plant server that went away.
+    pub retry: RetryPolicy,
     /// Draw a progress bar on stderr (off when several runs share the terminal).
     pub progress_bar: bool,
 }
@@ -65,6 +68,10 @@ pub struct EpisodeRow {
     pub dq_da_mean: f64,
     /// Wall-clock time since the start, s.
     pub wall_s: f64,
+    /// Episodes cut short so far by a lost plant server (not counted in `episode`, their
+    /// transitions taken out of the replay buffer).
+    #[serde(default)]
+    pub cut_episodes: u64,
 }
 
 fn nan() -> f64 {
@@ -72,7 +79,7 @@ fn nan() -> f64 {
 }
 
 /// The outcome of one noise-free evaluation.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct Evaluation {
     /// Return of each evaluation cell (cell 0 is the validation condition).
     pub returns: Vec<f64>,
@@ -95,7 +102,7 @@ const PROBE_BATCH: usize = 256;
 
 impl Evaluation {
     /// The placeholder before the first evaluation: every statistic NaN.
-    fn not_yet() -> Self {
+    pub fn not_yet() -> Self {
         Self {
             mean_return: f64::NAN,
             max_voltage_violation_v: f64::NAN,
@@ -335,24 +342,26 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     std::fs::create_dir_all(&paths.out)
         .with_context(|| format!("cannot create {}", paths.out.display()))?;
     let _subnormals = FlushSubnormals::on_this_thread();
-    let mut start_episode = 0usize;
     let observer = Observer::for_run(cfg);
     let mut learner = {
         tch::manual_seed(cfg.seed as i64);
         Learner::new(cfg.learner, observer.dim())?
     };
-    if paths.resume {
-        learner.load(&paths.out)?;
-        let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
-            paths.out.join("train_state.json"),
-        )?)?;
-        start_episode = state["episodes"].as_u64().unwrap_or(0) as usize;
-    } else if let Some(dir) = &paths.init_from {
-        learner.load(dir)?;
-    }
+    let resumed = if paths.resume {
+        Some(checkpoint::restore(
+            &paths.out,
+            cfg,
+            &mut learner,
+            observer.dim(),
+        )?)
+    } else {
+        if let Some(dir) = &paths.init_from {
+            learner.load(dir)?;
+        }
+        None
+    };
     std::fs::write(paths.out.join("config.toml"), toml::to_string_pretty(cfg)?)?;
 
-    let client = env::connect(&paths.endpoint).await?;
     // Over an ambient range each cell starts at its ambient; otherwise at the authors' T0.
     let (initial, ambient) = match cfg.ambient_k_range {
         Some(range) => (env::random_ocv_initial(None), Ambient::Random(range)),
@@ -361,15 +370,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             Ambient::Default,
         ),
     };
-    let train_req = pack_request(
-        cfg,
-        cfg.cells,
-        initial,
-        true,
-        cfg.seed.wrapping_add(start_episode as u64),
-        ambient,
-    );
-    let (mut pack, mut raw) = PackEnv::create(client.clone(), train_req).await?;
+    let train_req = pack_request(cfg, cfg.cells, initial, true, cfg.seed, ambient);
     let eval_req = pack_request(
         cfg,
         evaluation_starts(cfg).len() as u32,
@@ -378,7 +379,28 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         cfg.seed,
         Ambient::Default,
     );
-    let (mut eval_pack, _) = PackEnv::create(client, eval_req).await?;
+    let (history, restarts) = resumed.as_ref().map_or_else(
+        || {
+            (
+                PackHistory {
+                    seed: cfg.seed,
+                    currents_a: vec![],
+                },
+                0,
+            )
+        },
+        |(saved, _)| (saved.history.clone(), saved.restarts),
+    );
+    let (mut plant, mut raw) = Plant::open(
+        &paths.endpoint,
+        paths.retry,
+        train_req,
+        eval_req,
+        history,
+        restarts,
+    )
+    .await?;
+    let pack = plant.train_pack();
 
     let (n, cells_per_unit) = (pack.num_units(), pack.cells_per_unit());
     let obs_size = raw.len() / n;
@@ -388,17 +410,37 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         "the server sends {obs_size} values per observation, {} expected",
         observer.raw_dim()
     );
-    let mut rng = StdRng::seed_from_u64(
-        cfg.seed
-            .wrapping_mul(0x9e37_79b9)
-            .wrapping_add(start_episode as u64),
-    );
-    let mut noise = Noise::new(cfg.noise, n);
-    let mut buffer = ReplayBuffer::new(cfg.replay_capacity, obs_dim);
+    let (saved, mut buffer) = match resumed {
+        Some((saved, buffer)) => {
+            anyhow::ensure!(
+                saved.raw == raw,
+                "the plant server did not recreate the training pack as checkpointed (another \
+                 build of battery-sim?): resume needs the same server"
+            );
+            checkpoint::truncate_metrics(&paths.out.join("metrics.csv"), saved.metrics_bytes)?;
+            (Some(saved), buffer)
+        }
+        None => (None, ReplayBuffer::new(cfg.replay_capacity, obs_dim)),
+    };
+    let appending = saved.as_ref().is_some_and(|s| s.metrics_bytes > 0);
+    let LoopState {
+        mut episodes,
+        mut updates,
+        mut rng,
+        mut probe_rng,
+        mut noise,
+        mut episode_return,
+        mut open_episodes,
+        mut last_eval,
+        mut last_probe,
+        mut critic_loss_sum,
+        mut critic_losses,
+        mut last_critic_loss,
+        mut cut_episodes,
+    } = saved.map_or_else(|| LoopState::fresh(cfg, n), |s| s.state);
     let mut batch = Batch::default();
 
     let metrics_path = paths.out.join("metrics.csv");
-    let appending = paths.resume && metrics_path.exists() && metrics_path.metadata()?.len() > 0;
     let mut metrics = csv::WriterBuilder::new()
         .has_headers(!appending)
         .from_writer(
@@ -409,20 +451,12 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 .truncate(!appending)
                 .open(&metrics_path)?,
         );
-    // Probing draws its own minibatches, so that it leaves the training's random stream alone.
-    let mut probe_rng = StdRng::seed_from_u64(cfg.seed ^ 0x9b0be);
     let mut probe_batch = Batch::default();
 
     let started = Instant::now();
-    let (mut update_s, mut updates, mut env_s, mut env_steps) = (0.0, 0u64, 0.0, 0u64);
+    let (mut update_s, mut env_s, mut env_steps) = (0.0, 0.0, 0u64);
     let mut evaluation_s = 0.0;
-    let mut episode_return = vec![0.0; n];
-    let mut episodes = start_episode;
-    // Nothing is drawn for the evaluation columns before the first evaluation has run.
-    let mut last_eval = Evaluation::not_yet();
-    let mut last_probe = Probe::not_yet();
-    let (mut critic_loss_sum, mut critic_losses) = (0.0, 0u64);
-    let mut last_critic_loss = f64::NAN;
+    let mut checkpoint_due = false;
     let (mut norm, mut next_norm) = (Vec::new(), Vec::new());
     let progress = Progress::new(cfg.episodes, paths.progress_bar);
     while episodes < cfg.episodes {
@@ -432,9 +466,20 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         let actions: Vec<f64> = (0..n)
             .map(|i| (policy[i] as f64 + noise.sample(i, &mut rng)).clamp(-1.0, 1.0))
             .collect();
+        let pack = plant.train_pack();
         let currents: Vec<f64> = actions.iter().map(|&a| pack.current_for(a)).collect();
         let t0 = Instant::now();
-        let r = pack.step(currents).await?;
+        let r = match plant.step(currents).await? {
+            Stepped::Step(r) => r,
+            Stepped::Restarted(first) => {
+                // A new pack: every open episode was cut short and leaves the buffer.
+                cut_episodes += open_episodes.cut_all(&mut buffer) as u64;
+                episode_return.fill(0.0);
+                (0..n).for_each(|i| noise.reset(i));
+                raw = first;
+                continue;
+            }
+        };
         env_s += t0.elapsed().as_secs_f64();
         env_steps += 1;
         // s' of a finished cell is its final observation, not the reset one.
@@ -451,16 +496,19 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             .as_ref()
             .context("step without measurements")?;
         for i in 0..n {
-            buffer.push(Transition {
+            let serial = buffer.push(Transition {
                 obs: &norm[i * obs_dim..(i + 1) * obs_dim],
                 action: actions[i] as f32,
                 reward: r.rewards[i] as f32,
                 next_obs: &next_norm[i * obs_dim..(i + 1) * obs_dim],
                 terminated: r.terminated[i],
             });
+            open_episodes.record(i, serial);
             episode_return[i] += r.rewards[i];
             if r.terminated[i] || r.truncated[i] {
+                open_episodes.close(i);
                 episodes += 1;
+                checkpoint_due |= episodes % cfg.checkpoint_every == 0;
                 let reached = r.terminated[i] && r.status[i] == pb::CellStatus::Ok as i32;
                 let charge_time = if reached {
                     m.episode_time_s[i * cells_per_unit]
@@ -469,7 +517,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 };
                 if episodes % cfg.eval_every == 0 || episodes == cfg.episodes {
                     let t0 = Instant::now();
-                    last_eval = evaluate(&learner, &mut eval_pack, &observer).await?;
+                    last_eval = plant.evaluate(&learner, &observer).await?;
                     buffer.sample(PROBE_BATCH, &mut probe_rng, &mut probe_batch);
                     last_probe = learner.probe(&probe_batch.obs);
                     if critic_losses > 0 {
@@ -477,10 +525,6 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     }
                     (critic_loss_sum, critic_losses) = (0.0, 0);
                     learner.save(&paths.out)?;
-                    std::fs::write(
-                        paths.out.join("train_state.json"),
-                        serde_json::json!({ "episodes": episodes }).to_string(),
-                    )?;
                     evaluation_s += t0.elapsed().as_secs_f64();
                 }
                 let row = EpisodeRow {
@@ -499,6 +543,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     q_mean: last_probe.q_mean,
                     dq_da_mean: last_probe.dq_da_mean,
                     wall_s: started.elapsed().as_secs_f64(),
+                    cut_episodes,
                 };
                 metrics.serialize(&row)?;
                 progress.show(&row);
@@ -521,18 +566,45 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             }
         }
         raw = r.observations;
+        // At a step's end, between two steps, the state is whole; a pack created again in
+        // an evaluation has not yet been handed over, so that checkpoint waits a step.
+        if checkpoint_due && !plant.restart_pending() {
+            let t0 = Instant::now();
+            metrics.flush()?;
+            let saved = Saved {
+                format: checkpoint::FORMAT,
+                config: cfg.clone(),
+                state: LoopState {
+                    episodes,
+                    updates,
+                    rng: rng.clone(),
+                    probe_rng: probe_rng.clone(),
+                    noise: noise.clone(),
+                    episode_return: episode_return.clone(),
+                    open_episodes: open_episodes.clone(),
+                    last_eval: last_eval.clone(),
+                    last_probe,
+                    critic_loss_sum,
+                    critic_losses,
+                    last_critic_loss,
+                    cut_episodes,
+                },
+                raw: raw.clone(),
+                history: plant.history().clone(),
+                restarts: plant.restarts(),
+                metrics_bytes: metrics_path.metadata()?.len(),
+            };
+            checkpoint::write(&paths.out, &learner, &buffer, &saved)?;
+            checkpoint_due = false;
+            evaluation_s += t0.elapsed().as_secs_f64();
+        }
     }
     progress.finish();
     metrics.flush()?;
-    let final_eval = evaluate(&learner, &mut eval_pack, &observer).await?;
+    let final_eval = plant.evaluate(&learner, &observer).await?;
     learner.save(&paths.out)?;
-    std::fs::write(
-        paths.out.join("train_state.json"),
-        serde_json::json!({ "episodes": episodes }).to_string(),
-    )?;
     write_json(&paths.out.join("validation.json"), &final_eval)?;
-    pack.close().await?;
-    eval_pack.close().await?;
+    plant.close().await?;
     let summary = Summary {
         charge_time_s: final_eval.charge_time_s,
         test_return: final_eval.returns.first().copied().unwrap_or(f64::NAN),

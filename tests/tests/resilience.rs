@@ -1,0 +1,234 @@
+//! `ddpg-agent train` across interruptions: killed and resumed from its checkpoint, it
+//! writes the uninterrupted run's metrics bit for bit; with its server killed and started
+//! again mid-run, it reconnects, drops the cut episodes and completes.
+
+use battery_e2e::{binary, Server};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos();
+    let dir =
+        std::env::temp_dir().join(format!("battery-e2e-{name}-{}-{nanos}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// `ddpg-agent train` with `args`, writing into `out`, running in the background.
+fn spawn_train(args: &[&str], out: &Path) -> Child {
+    Command::new(binary("ddpg-agent"))
+        .arg("train")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .env("OPENBLAS_NUM_THREADS", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start ddpg-agent")
+}
+
+/// Waits for `child` up to `timeout` (killing it past that); its output.
+fn finish(mut child: Child, timeout: Duration) -> Output {
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "ddpg-agent still running after {timeout:?}:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn succeeded(out: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "ddpg-agent failed:\n{stderr}");
+    stderr
+}
+
+/// Polls every 5 ms, up to `timeout`, until `ready` holds; false on timeout.
+fn wait_until(timeout: Duration, mut ready: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if ready() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    false
+}
+
+/// metrics.csv as its header and rows of fields.
+fn metrics(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let mut reader = csv::Reader::from_path(dir.join("metrics.csv")).unwrap();
+    let header = reader.headers().unwrap().iter().map(String::from).collect();
+    let rows = reader
+        .records()
+        .map(|r| r.unwrap().iter().map(String::from).collect())
+        .collect();
+    (header, rows)
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn a_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() {
+    let server = Server::start(&[]);
+    let dir = scratch_dir("resume");
+    let config = dir.join("run.toml");
+    std::fs::write(&config, "checkpoint_every = 10\n").unwrap();
+    let args = [
+        "--endpoint",
+        &server.endpoint,
+        "--config",
+        config.to_str().unwrap(),
+        "--episodes",
+        "60",
+        "--cells",
+        "4",
+        "--dt",
+        "120",
+        "--seed",
+        "1",
+    ];
+    let whole = dir.join("whole");
+    succeeded(&finish(spawn_train(&args, &whole), Duration::from_secs(60)));
+
+    // SIGKILL the same run once it has checkpointed at 30 episodes or more: it may have
+    // written rows and checkpoints past that, which resume must not repeat or trust.
+    let split = dir.join("split");
+    let mut child = spawn_train(&args, &split);
+    let checkpointed = || {
+        std::fs::read_to_string(split.join("resume.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|p| p["episodes"].as_u64())
+            .is_some_and(|e| e >= 30)
+    };
+    assert!(
+        wait_until(Duration::from_secs(60), checkpointed),
+        "no checkpoint at 30 episodes"
+    );
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run ended before it could be killed"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let at_kill = json(&split.join("resume.json"))["episodes"]
+        .as_u64()
+        .unwrap();
+    assert!(at_kill < 60, "killed after its last episode ({at_kill})");
+    let mut resume = args.to_vec();
+    resume.push("--resume");
+    succeeded(&finish(
+        spawn_train(&resume, &split),
+        Duration::from_secs(60),
+    ));
+
+    let (header, expected) = metrics(&whole);
+    let (split_header, got) = metrics(&split);
+    assert_eq!(header, split_header);
+    assert_eq!(got.len(), 60, "one row per episode, none repeated");
+    let wall = header.iter().position(|h| h == "wall_s").unwrap();
+    for (k, (e, g)) in expected.iter().zip(&got).enumerate() {
+        for (c, name) in header.iter().enumerate() {
+            if c != wall {
+                assert_eq!(e[c], g[c], "row {k} column {name} (resumed at {at_kill})");
+            }
+        }
+    }
+    let (a, b) = (
+        json(&whole.join("summary.json")),
+        json(&split.join("summary.json")),
+    );
+    for key in [
+        "charge_time_s",
+        "test_return",
+        "mean_test_return",
+        "episodes",
+        "updates",
+    ] {
+        assert_eq!(a[key], b[key], "summary {key}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_run_survives_its_server_killed_and_started_again() {
+    let first = Server::start(&[]);
+    let addr = first.addr.clone();
+    let dir = scratch_dir("restart");
+    let out = dir.join("run");
+    let child = spawn_train(
+        &[
+            "--endpoint",
+            &first.endpoint,
+            "--episodes",
+            "100",
+            "--cells",
+            "4",
+            "--seed",
+            "5",
+            "--reconnect-budget-s",
+            "30",
+        ],
+        &out,
+    );
+    let rows = || std::fs::read_to_string(out.join("metrics.csv")).map_or(0, |t| t.lines().count());
+    assert!(
+        wait_until(Duration::from_secs(60), || rows() > 30),
+        "30 episodes never written"
+    );
+    drop(first); // SIGKILL: open streams break, packs vanish with the process
+    std::thread::sleep(Duration::from_millis(500));
+    let _second = Server::start_at(&addr, &[]);
+    let stderr = succeeded(&finish(child, Duration::from_secs(90)));
+    assert!(
+        stderr.contains("lost the plant server") && stderr.contains("reconnected after"),
+        "reconnection not logged:\n{stderr}"
+    );
+
+    let (header, rows) = metrics(&out);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    assert_eq!(rows.len(), 100, "cut episodes are not rows");
+    for (k, row) in rows.iter().enumerate() {
+        assert_eq!(row[col("episode")], (k + 1).to_string());
+    }
+    // Every unit was mid-episode (a unit reset on the step before has none open yet).
+    let cut: u64 = rows[99][col("cut_episodes")].parse().unwrap();
+    assert!((1..=4).contains(&cut), "{cut} episodes cut");
+    // The policy after 100 episodes of this seed, uninterrupted, charges in 26 min without
+    // exceeding a limit; the governor takes 20. A run whose replay buffer or learner were
+    // damaged by the restart collapses to no current (the step cap, 240 min) or breaks
+    // the voltage limit; 2x the governor and 10 mV leave room for the perturbed history.
+    let summary = json(&out.join("summary.json"));
+    let governor_s = json(&out.join("baselines.json"))[1]["charge_time_s"]
+        .as_f64()
+        .unwrap();
+    let charge_s = summary["charge_time_s"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(
+        charge_s <= 2.0 * governor_s,
+        "validation charge {charge_s} s against the governor's {governor_s} s: {summary}"
+    );
+    assert!(
+        summary["max_voltage_violation_v"].as_f64().unwrap() <= 0.01,
+        "{summary}"
+    );
+    assert!(
+        summary["max_temp_violation_k"].as_f64().unwrap() <= 1.0,
+        "{summary}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -65,7 +65,7 @@ pub struct PackHistory {
 #[derive(Debug)]
 pub enum Stepped {
     /// The pack stepped.
-    Step(pb::StepResponse),
+    Step(Box<pb::StepResponse>),
     /// The server was lost and the training pack created again: every open episode was cut
     /// short; these are the new pack's first observations.
     Restarted(Vec<f64>),
@@ -157,7 +157,7 @@ impl Plant {
         }
         self.history.currents_a.extend_from_slice(&charge_current_a);
         match self.train.step(charge_current_a).await {
-            Ok(r) => Ok(Stepped::Step(r)),
+            Ok(r) => Ok(Stepped::Step(Box::new(r))),
             Err(e) if is_plant_lost(&e) => Ok(Stepped::Restarted(self.recover(&e).await?)),
             Err(e) => Err(e),
         }

@@ -470,7 +470,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         let currents: Vec<f64> = actions.iter().map(|&a| pack.current_for(a)).collect();
         let t0 = Instant::now();
         let r = match plant.step(currents).await? {
-            Stepped::Step(r) => r,
+            Stepped::Step(r) => *r,
             Stepped::Restarted(first) => {
                 // A new pack: every open episode was cut short and leaves the buffer.
                 cut_episodes += open_episodes.cut_all(&mut buffer) as u64;

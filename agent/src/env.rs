@@ -370,6 +370,34 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_gone_server_is_lost_and_a_refusal_is_not() {
+        use tonic::{Code, Status};
+        for code in [Code::Unavailable, Code::Unknown, Code::Cancelled] {
+            assert!(is_plant_lost(&call_error(
+                "Step",
+                Status::new(code, "x"),
+                false
+            )));
+        }
+        let unknown_pack = || Status::not_found("unknown pack");
+        assert!(is_plant_lost(&call_error("Step", unknown_pack(), true)));
+        assert!(!is_plant_lost(&call_error(
+            "CreatePack",
+            unknown_pack(),
+            false
+        )));
+        let refused = call_error("Step", Status::invalid_argument("current is NaN"), true);
+        assert!(!is_plant_lost(&refused));
+        assert_eq!(
+            refused.to_string(),
+            "Step: current is NaN (InvalidArgument)"
+        );
+        // Context on top keeps the kind.
+        let lost: anyhow::Error = PlantLost("the step stream closed".into()).into();
+        assert!(is_plant_lost(&lost.context("evaluating")));
+    }
+
+    #[test]
     fn normalisation_matches_the_authors_scaling() {
         let mut out = Vec::new();
         Observer::new(ObsMode::Outputs, false).normalise(&[0.8, 4.1, 330.0], &mut out);

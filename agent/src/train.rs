@@ -347,6 +347,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         tch::manual_seed(cfg.seed as i64);
         Learner::new(cfg.learner, observer.dim())?
     };
+    let resuming = Instant::now();
     let resumed = if paths.resume {
         Some(checkpoint::restore(
             &paths.out,
@@ -416,6 +417,13 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 saved.raw == raw,
                 "the plant server did not recreate the training pack as checkpointed (another \
                  build of battery-sim?): resume needs the same server"
+            );
+            eprintln!(
+                "ddpg-agent: resumed at episode {}: {} steps of the training pack replayed, \
+                 {:.1} s in all",
+                saved.state.episodes,
+                saved.history.currents_a.len() / n,
+                resuming.elapsed().as_secs_f64()
             );
             checkpoint::truncate_metrics(&paths.out.join("metrics.csv"), saved.metrics_bytes)?;
             (Some(saved), buffer)

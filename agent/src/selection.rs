@@ -1,7 +1,7 @@
 //! Which of a run's policies it keeps: DDPG's policy keeps moving after it has converged
 //! (a late update can undo a good one), so a run keeps the networks of the evaluation that
 //! did best on the held-out evaluation starts, the validation start excluded, and reports
-//! that policy. The latest networks stay in the run directory for `--resume`.
+//! that policy. The latest networks stay in the run directory too; `--resume` reads `resume/`.
 
 use crate::ddpg::learner::Learner;
 use crate::train::{write_json, Evaluation};

@@ -37,6 +37,10 @@ pub struct ServeArgs {
     /// pack over it is refused at creation with RESOURCE_EXHAUSTED.
     #[arg(long, default_value_t = Limits::default().max_cell_substeps_per_step)]
     pub max_cell_substeps_per_step: usize,
+    /// Serve Prometheus metrics over HTTP at IP:PORT/metrics (port 0 picks a free port,
+    /// printed at start as `metrics on IP:PORT`).
+    #[arg(long)]
+    pub metrics_addr: Option<std::net::SocketAddr>,
 }
 
 /// Runs the server until SIGINT or SIGTERM.
@@ -66,10 +70,22 @@ pub fn run(a: ServeArgs) -> Result<()> {
         .build()?;
     let result = runtime.block_on(async {
         let listener = Listener::bind(&a.addr).await?;
-        // One machine-readable line on stdout, for scripts and tests started with port 0.
-        println!("listening on {}", listener.local_addr()?);
-        std::io::stdout().flush()?;
-        serve::serve(listener, limits, serve::termination_signal()).await
+        let metrics = match a.metrics_addr {
+            Some(addr) => Some(tokio::net::TcpListener::bind(addr).await?),
+            None => None,
+        };
+        // One machine-readable line on stdout, for scripts and tests started with port 0,
+        // and the metrics' address on the next, in one write: a reader that stops after
+        // the first line must not make a later write fail.
+        let mut banner = format!("listening on {}\n", listener.local_addr()?);
+        if let Some(m) = &metrics {
+            banner += &format!("metrics on {}\n", m.local_addr()?);
+        }
+        let mut stdout = std::io::stdout().lock();
+        stdout.write_all(banner.as_bytes())?;
+        stdout.flush()?;
+        drop(stdout);
+        serve::serve(listener, metrics, limits, serve::termination_signal()).await
     });
     // A step still running on a blocking thread would hold a plain drop of the runtime
     // for as long as it takes (31 s for one 65,536-cell step of an hour): give it 1 s.

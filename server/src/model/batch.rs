@@ -7,6 +7,7 @@
 //! a sub-step's work) and steps them in the lanes of one SIMD vector.
 
 use super::ageing::CellConfig;
+use super::cancel::Cancel;
 use super::coupling::exchange_heat;
 use super::lanes::{Lanes, Real, LANE_COUNT};
 use super::outputs::{Fault, Outputs};
@@ -112,11 +113,22 @@ impl Batch {
     ///
     /// A faulted cell keeps its last state and outputs until it is reset; the others go on.
     pub fn step(&mut self, charge_current_a: &[f64], dt_s: f64) {
-        self.step_where(charge_current_a, dt_s, None);
+        self.step_where(charge_current_a, dt_s, None, &super::cancel::NEVER);
     }
 
-    /// Like [`Batch::step`], but only cells with `active[i]` move (all when `None`).
-    pub fn step_where(&mut self, charge_current_a: &[f64], dt_s: f64, active: Option<&[bool]>) {
+    /// Like [`Batch::step`], but only cells with `active[i]` move (all when `None`), and
+    /// the step stops early once `cancel` is set: then each cell has either made its whole
+    /// step or not moved, and the caller must treat the batch as at two times.
+    ///
+    /// The token is read before each group of [`LANE_COUNT`] cells (one cell on the scalar
+    /// stepper): a group's whole control step, every sub-step of it, is at most a few ms.
+    pub fn step_where(
+        &mut self,
+        charge_current_a: &[f64],
+        dt_s: f64,
+        active: Option<&[bool]>,
+        cancel: &Cancel,
+    ) {
         assert_eq!(charge_current_a.len(), self.len(), "one current per cell");
         if let Some(a) = active {
             assert_eq!(a.len(), self.len(), "one flag per cell");
@@ -141,7 +153,7 @@ impl Batch {
                 currents: charge_current_a,
                 active: active.unwrap_or(&[true; CHUNK][..self.configs.len()]),
             };
-            chunk.step(stepper, model, &mut self.scratch, dt_s);
+            chunk.step(stepper, model, &mut self.scratch, dt_s, cancel);
             return;
         }
         self.states
@@ -166,7 +178,7 @@ impl Batch {
                         currents,
                         active,
                     };
-                    chunk.step(stepper, model, scratch, dt_s);
+                    chunk.step(stepper, model, scratch, dt_s, cancel);
                 },
             );
     }
@@ -245,10 +257,17 @@ struct Chunk<'a> {
 }
 
 impl Chunk<'_> {
-    fn step(self, stepper: Stepper, model: &Model, scratch: &mut WorkerScratch, dt_s: f64) {
+    fn step(
+        self,
+        stepper: Stepper,
+        model: &Model,
+        scratch: &mut WorkerScratch,
+        dt_s: f64,
+        cancel: &Cancel,
+    ) {
         match stepper {
-            Stepper::Scalar => self.step_scalar(model, &mut scratch.scalar, dt_s),
-            Stepper::Vector => self.step_vector(model, scratch, dt_s),
+            Stepper::Scalar => self.step_scalar(model, &mut scratch.scalar, dt_s, cancel),
+            Stepper::Vector => self.step_vector(model, scratch, dt_s, cancel),
         }
     }
 
@@ -263,10 +282,13 @@ impl Chunk<'_> {
         (moving, count)
     }
 
-    fn step_scalar(self, model: &Model, scratch: &mut Scratch, dt_s: f64) {
+    fn step_scalar(self, model: &Model, scratch: &mut Scratch, dt_s: f64, cancel: &Cancel) {
         let n = model.state_len();
         let (moving, count) = self.moving();
         for &i in &moving[..count] {
+            if cancel.is_cancelled() {
+                return;
+            }
             let state = &mut self.states[i * n..(i + 1) * n];
             match model.step(state, &self.cfgs[i], self.currents[i], dt_s, scratch) {
                 Ok(o) => self.outs[i] = o,
@@ -275,10 +297,13 @@ impl Chunk<'_> {
         }
     }
 
-    fn step_vector(self, model: &Model, scratch: &mut WorkerScratch, dt_s: f64) {
+    fn step_vector(self, model: &Model, scratch: &mut WorkerScratch, dt_s: f64, cancel: &Cancel) {
         let n = model.state_len();
         let (moving, count) = self.moving();
         for group in moving[..count].chunks(LANE_COUNT) {
+            if cancel.is_cancelled() {
+                return;
+            }
             // A short last group repeats its last cell in the spare lanes; they are discarded.
             let cell = |lane: usize| group[lane.min(group.len() - 1)];
             for (s, v) in scratch.soa.iter_mut().enumerate() {

@@ -6,6 +6,7 @@
 
 pub mod ageing;
 pub mod batch;
+pub mod cancel;
 pub mod correlations;
 pub mod coupling;
 pub mod electrolyte;
@@ -17,6 +18,7 @@ pub mod spmet;
 
 pub use ageing::{Ageing, CellConfig};
 pub use batch::{Batch, Stepper};
+pub use cancel::{Cancel, CancelOnDrop};
 pub use lanes::{Lanes, Real, LANE_COUNT};
 pub use outputs::{Fault, Outputs};
 pub use params::{ParameterSet, ReferenceCodeDefects};

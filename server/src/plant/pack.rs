@@ -4,7 +4,7 @@ use super::config::{
     plating_violation_v, CellStart, InitialSpec, ObservationMode, PackConfig, Start,
 };
 use super::string::{StringObservation, StringView};
-use crate::model::{Ageing, Batch, CellConfig, Outputs};
+use crate::model::{cancel::NEVER, Ageing, Batch, Cancel, CellConfig, Outputs};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use std::ops::Range;
@@ -108,6 +108,8 @@ pub struct Pack {
     was_faulted: Vec<bool>,
     physical: Vec<f64>,
     physics_time: Duration,
+    /// The step that was cancelled part-way, until every unit is reset.
+    interrupted_step: Option<u64>,
 }
 
 impl Pack {
@@ -149,6 +151,7 @@ impl Pack {
             was_faulted: vec![false; units],
             physical: vec![0.0; state_len],
             physics_time: Duration::ZERO,
+            interrupted_step: None,
         })
     }
 
@@ -319,10 +322,27 @@ impl Pack {
         }
         let spec = spec.cloned().unwrap_or_else(|| self.config.initial.clone());
         super::config::validate_initial(&spec, self.len(), n).map_err(InvalidRequest)?;
+        let mut covered = vec![false; n];
         for &u in units {
             self.reset_unit(u, &spec)?;
+            covered[u] = true;
+        }
+        if covered.iter().all(|&c| c) {
+            self.interrupted_step = None;
         }
         Ok(())
+    }
+
+    /// Why the pack refuses to step, when a step was cancelled part-way: some cells made
+    /// that step and others did not, until every unit is reset.
+    pub fn interrupted(&self) -> Option<String> {
+        self.interrupted_step.map(|step| {
+            format!(
+                "step {step} of this pack was cancelled part-way (its caller went away or its \
+                 deadline passed), so its cells are at two times: reset every cell (ResetCells \
+                 with no cells listed) or delete the pack"
+            )
+        })
     }
 
     /// What a unit is called in messages.
@@ -391,17 +411,37 @@ impl Pack {
     /// Units that finished an episode (without auto-reset) are not stepped until they are
     /// reset; they report reward 0 and keep their flags.
     pub fn step(&mut self, charge_current_a: &[f64]) -> Result<StepResult, InvalidRequest> {
+        Ok(self
+            .step_or_cancel(charge_current_a, &NEVER)?
+            .expect("a step nobody can cancel runs to its end"))
+    }
+
+    /// Like [`Pack::step`], but stops early once `cancel` is set: then it returns `None` and
+    /// the pack refuses to step until every unit is reset (see [`Pack::interrupted`]).
+    pub fn step_or_cancel(
+        &mut self,
+        charge_current_a: &[f64],
+        cancel: &Cancel,
+    ) -> Result<Option<StepResult>, InvalidRequest> {
+        if let Some(why) = self.interrupted() {
+            return Err(InvalidRequest(why));
+        }
         let unit_currents = self.checked_currents(charge_current_a)?;
         let (units, s) = (self.num_units(), self.config.cells_per_unit());
         let active: Vec<bool> = self.finished.iter().map(|&(a, b)| !(a || b)).collect();
         let dt = self.config.control_step_s;
         let physics_start = Instant::now();
         if s == 1 {
-            self.batch.step_where(&unit_currents, dt, Some(&active));
+            self.batch
+                .step_where(&unit_currents, dt, Some(&active), cancel);
         } else {
             let currents = per_cell(&unit_currents, s);
             self.batch
-                .step_where(&currents, dt, Some(&per_cell(&active, s)));
+                .step_where(&currents, dt, Some(&per_cell(&active, s)), cancel);
+        }
+        if cancel.is_cancelled() {
+            self.interrupted_step = Some(self.steps + 1);
+            return Ok(None);
         }
         let coupling = self.config.strings.map_or(0.0, |st| st.coupling_w_per_k);
         if coupling > 0.0 {
@@ -492,7 +532,7 @@ impl Pack {
             r.reset_cells = done;
         }
         r.observations = self.observations(&all);
-        Ok(r)
+        Ok(Some(r))
     }
 }
 
@@ -635,6 +675,36 @@ mod tests {
             r.rewards[0]
         );
         assert_eq!(r.measurements.voltage_violation_v[0], v - 3.7);
+    }
+
+    #[test]
+    fn a_cancelled_step_moves_nothing_and_the_pack_refuses_until_wholly_reset() {
+        let mut pack = Pack::new(config(40)).unwrap();
+        let before: Vec<Vec<f64>> = (0..40).map(|i| pack.batch.state(i).to_vec()).collect();
+        let cancel = Cancel::default();
+        cancel.cancel();
+        assert_eq!(pack.step_or_cancel(&[50.0; 40], &cancel), Ok(None));
+        for (i, b) in before.iter().enumerate() {
+            assert_eq!(pack.batch.state(i), b.as_slice(), "cell {i} moved");
+        }
+        assert_eq!(pack.steps(), 0);
+        let why = pack
+            .interrupted()
+            .expect("the pack knows it was interrupted");
+        assert!(
+            why.contains("step 1") && why.contains("reset every cell"),
+            "{why}"
+        );
+        assert_eq!(pack.step(&[50.0; 40]), Err(InvalidRequest(why)));
+        pack.reset(&[0, 1], None).unwrap();
+        assert!(
+            pack.interrupted().is_some(),
+            "a partial reset does not heal it"
+        );
+        let all: Vec<usize> = (0..40).collect();
+        pack.reset(&all, None).unwrap();
+        assert_eq!(pack.interrupted(), None);
+        assert_eq!(pack.step(&[50.0; 40]).unwrap().step, 1);
     }
 
     #[test]

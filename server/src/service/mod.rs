@@ -4,12 +4,15 @@
 #![allow(clippy::result_large_err)]
 
 pub mod convert;
+pub mod metrics;
 pub mod registry;
 pub mod serve;
 pub mod status;
 
+use crate::model::{Cancel, CancelOnDrop};
 use crate::plant::Pack;
 use battery_proto::v1 as pb;
+use metrics::{owner_of, Metrics};
 use pb::plant_service_server::PlantService;
 use registry::{Registry, Slot};
 use std::collections::HashSet;
@@ -32,12 +35,22 @@ const TELEMETRY_QUEUE: usize = 16;
 pub struct PlantServer {
     registry: Arc<Registry>,
     shutdown: watch::Receiver<bool>,
+    metrics: Arc<Metrics>,
 }
 
 impl PlantServer {
     /// A service over `registry` that ends its streams when `shutdown` turns true.
     pub fn new(registry: Arc<Registry>, shutdown: watch::Receiver<bool>) -> Self {
-        Self { registry, shutdown }
+        Self {
+            registry,
+            shutdown,
+            metrics: Arc::default(),
+        }
+    }
+
+    /// What the service has done, for the metrics endpoint.
+    pub fn metrics(&self) -> &Arc<Metrics> {
+        &self.metrics
     }
 
     /// The registry of packs.
@@ -45,30 +58,60 @@ impl PlantServer {
         &self.registry
     }
 
-    async fn step_pack(&self, req: pb::StepRequest) -> Result<pb::StepResponse, Status> {
+    /// Steps a pack for `owner`; the step stops part-way when this future is dropped (the
+    /// caller reset the call, or its deadline passed) or the server shuts down, and the
+    /// pack then refuses to step until it is reset (see [`Pack::interrupted`]).
+    async fn step_pack(
+        &self,
+        owner: &str,
+        req: pb::StepRequest,
+    ) -> Result<pb::StepResponse, Status> {
         let started = Instant::now();
         let slot = self.registry.get(&req.pack_id)?;
         let guard = slot.pack.clone().lock_owned().await;
+        if let Some(why) = guard.interrupted() {
+            return Err(status::failed_precondition(why));
+        }
         let cfg = guard.config();
         let substeps = registry::substeps_per_step(cfg.control_step_s);
         let obs_size = cfg.observation_size();
         let currents = req.charge_current_a;
+        let cancel = Arc::new(Cancel::default());
+        let _cancel_when_dropped = CancelOnDrop(cancel.clone());
+        let metrics = self.metrics.clone();
         let step = move |mut pack: OwnedMutexGuard<Pack>| {
-            let result = pack.step(&currents);
+            let result = pack.step_or_cancel(&currents, &cancel);
+            if let Ok(None) = result {
+                metrics.step_cancelled();
+            }
             (result, pack.last_physics_time())
         };
-        let (result, physics_time) = if slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS {
-            step(guard)
-        } else {
-            on_rayon(move || step(guard)).await?
+        let inline = slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS;
+        let stepped = async move {
+            if inline {
+                Ok(step(guard))
+            } else {
+                on_rayon(move || step(guard)).await
+            }
         };
-        let result = result.map_err(|e| status::invalid_argument(e.0))?;
+        let (result, physics_time) = tokio::select! {
+            stepped = stepped => stepped?,
+            _ = until_shutdown(self.shutdown.clone()) => {
+                return Err(status::unavailable("server is shutting down: the step was stopped"));
+            }
+        };
+        let result = result
+            .map_err(|e| status::invalid_argument(e.0))?
+            .ok_or_else(|| status::cancelled("the step was cancelled part-way"))?;
         publish(&slot, &req.pack_id, &result);
         let mut response = convert::step_response(&req.pack_id, obs_size, result);
+        let server_time = started.elapsed();
         response.timing = Some(pb::StepTiming {
-            server_time_s: started.elapsed().as_secs_f64(),
+            server_time_s: server_time.as_secs_f64(),
             physics_time_s: physics_time.as_secs_f64(),
         });
+        self.metrics
+            .step_answered(owner, slot.num_cells, server_time);
         Ok(response)
     }
 }
@@ -233,7 +276,10 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::StepRequest>,
     ) -> Result<Response<pb::StepResponse>, Status> {
-        self.step_pack(req.into_inner()).await.map(Response::new)
+        let owner = owner_of(&req);
+        self.step_pack(&owner, req.into_inner())
+            .await
+            .map(Response::new)
     }
 
     type StepStreamStream = BoxStream<pb::StepResponse>;
@@ -242,6 +288,7 @@ impl PlantService for PlantServer {
         &self,
         req: Request<Streaming<pb::StepRequest>>,
     ) -> Result<Response<Self::StepStreamStream>, Status> {
+        let owner = owner_of(&req);
         let mut inbound = req.into_inner();
         let (tx, rx) = mpsc::channel(2);
         let svc = self.clone();
@@ -253,13 +300,23 @@ impl PlantService for PlantServer {
             loop {
                 tokio::select! {
                     _ = &mut stop => {
-                        let _ = tx.send(Err(status::unavailable("server is shutting down"))).await;
+                        let status = status::unavailable("server is shutting down");
+                        svc.metrics.refused(&status);
+                        let _ = tx.send(Err(status)).await;
                         break;
                     }
                     msg = inbound.message() => match msg {
                         Ok(Some(req)) => {
                             stepped.insert(req.pack_id.clone());
-                            let result = svc.step_pack(req).await;
+                            // A client that resets the stream mid-step drops its receiver:
+                            // then the step is dropped, and so stopped, with it.
+                            let result = tokio::select! {
+                                result = svc.step_pack(&owner, req) => svc.metrics.counted(result),
+                                _ = tx.closed() => {
+                                    abandoned = true;
+                                    break;
+                                }
+                            };
                             let failed = result.is_err();
                             if tx.send(result).await.is_err() {
                                 abandoned = true;

@@ -211,6 +211,11 @@ impl Registry {
         self.table().packs.len()
     }
 
+    /// Cells over all packs held.
+    pub fn total_cells(&self) -> usize {
+        self.table().total_cells
+    }
+
     /// True when no pack is held.
     pub fn is_empty(&self) -> bool {
         self.len() == 0

@@ -13,14 +13,25 @@ use tokio::sync::watch;
 /// Serves `battery.v1` on `listener` until `stop` resolves, then drains and returns.
 ///
 /// Open streams are ended with UNAVAILABLE when `stop` fires, so that draining finishes.
+/// With `metrics`, serves the metrics endpoint there too (see [`super::metrics`]).
 pub async fn serve(
     listener: Listener,
+    metrics: Option<tokio::net::TcpListener>,
     limits: Limits,
     stop: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let registry = Arc::new(Registry::new(limits));
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
     let service = PlantServer::new(registry.clone(), shutdown_rx.clone());
+    let counters = service.metrics().clone();
+    let scrapes = metrics.map(|l| {
+        tokio::spawn(super::metrics::serve_metrics(
+            l,
+            counters.clone(),
+            registry.clone(),
+            super::until_shutdown(shutdown_rx.clone()),
+        ))
+    });
 
     let (mut health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter
@@ -54,7 +65,7 @@ pub async fn serve(
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
-        .add_service(plant);
+        .add_service(super::metrics::CountRefusals::new(plant, counters));
     let server = listener.serve(router, signal);
     tokio::pin!(server);
     // Drain for at most DRAIN_TIMEOUT after the signal; a client that holds a connection
@@ -70,6 +81,7 @@ pub async fn serve(
         }
     };
     reaper.abort();
+    scrapes.inspect(|s| s.abort());
     tracing::info!(packs = registry.len(), "server stopped");
     result
 }

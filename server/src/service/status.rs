@@ -38,6 +38,16 @@ pub fn resource_exhausted(message: impl Into<String>) -> Status {
     bounded(Code::ResourceExhausted, message)
 }
 
+/// FAILED_PRECONDITION.
+pub fn failed_precondition(message: impl Into<String>) -> Status {
+    bounded(Code::FailedPrecondition, message)
+}
+
+/// CANCELLED.
+pub fn cancelled(message: impl Into<String>) -> Status {
+    bounded(Code::Cancelled, message)
+}
+
 /// INTERNAL.
 pub fn internal(message: impl Into<String>) -> Status {
     bounded(Code::Internal, message)

@@ -34,6 +34,8 @@ pub struct Server {
     pub endpoint: String,
     /// `127.0.0.1:PORT`, or `unix:PATH`.
     pub addr: String,
+    /// `IP:PORT` of the metrics endpoint, when started with `--metrics-addr`.
+    pub metrics_addr: Option<String>,
 }
 
 impl Server {
@@ -58,9 +60,17 @@ impl Server {
             .spawn()
             .expect("start battery-sim serve");
         let mut line = String::new();
-        BufReader::new(child.stdout.take().expect("stdout"))
-            .read_line(&mut line)
-            .expect("read first line");
+        let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+        stdout.read_line(&mut line).expect("read first line");
+        let metrics_addr = extra.contains(&"--metrics-addr").then(|| {
+            let mut second = String::new();
+            stdout.read_line(&mut second).expect("read second line");
+            second
+                .trim()
+                .strip_prefix("metrics on ")
+                .unwrap_or_else(|| panic!("unexpected second line {second:?}"))
+                .to_string()
+        });
         let addr = line
             .trim()
             .strip_prefix("listening on ")
@@ -75,6 +85,7 @@ impl Server {
             child,
             endpoint,
             addr,
+            metrics_addr,
         }
     }
 
@@ -92,6 +103,50 @@ impl Server {
     /// The server's process id.
     pub fn pid(&self) -> u32 {
         self.child.id()
+    }
+
+    /// The metrics endpoint's text (`GET /metrics` over HTTP/1.0).
+    pub fn scrape(&self) -> String {
+        use std::io::{Read, Write};
+        let addr = self
+            .metrics_addr
+            .as_ref()
+            .expect("started with --metrics-addr");
+        let mut conn = std::net::TcpStream::connect(addr).expect("connect to the metrics");
+        conn.set_read_timeout(Some(Duration::from_secs(10)))
+            .expect("read timeout");
+        conn.write_all(b"GET /metrics HTTP/1.0\r\n\r\n")
+            .expect("send the scrape");
+        let mut answer = String::new();
+        conn.read_to_string(&mut answer).expect("read the scrape");
+        let (head, body) = answer.split_once("\r\n\r\n").expect("an HTTP answer");
+        assert!(head.starts_with("HTTP/1.0 200"), "{head}");
+        body.to_string()
+    }
+
+    /// The server's CPU time so far, user and system (from /proc/PID/stat, in clock ticks
+    /// of 10 ms: Linux's USER_HZ is 100).
+    pub fn cpu_time(&self) -> Duration {
+        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid())).expect("stat");
+        // Fields after the command name, which is in parentheses and may hold spaces.
+        let fields: Vec<&str> = stat[stat.rfind(')').expect("comm") + 2..]
+            .split(' ')
+            .collect();
+        let ticks: u64 =
+            fields[11].parse::<u64>().expect("utime") + fields[12].parse::<u64>().expect("stime");
+        Duration::from_millis(ticks * 10)
+    }
+
+    /// The server's resident memory, bytes (VmRSS of /proc/PID/status).
+    pub fn rss_bytes(&self) -> u64 {
+        let status =
+            std::fs::read_to_string(format!("/proc/{}/status", self.pid())).expect("status");
+        let kib: u64 = status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .expect("VmRSS");
+        kib * 1024
     }
 
     /// Sends SIGTERM and waits up to `timeout` for the process to exit.

@@ -81,14 +81,31 @@ impl Batch {
 
     /// Adds a relaxed cell at `soc` and `temp_k`; returns its index.
     pub fn push(&mut self, soc: f64, temp_k: f64, cfg: CellConfig) -> Result<usize, String> {
-        let state = self.model.initial_state(soc, temp_k, &cfg)?;
+        let (state, outputs) = self.relaxed(soc, temp_k, &cfg)?;
         self.states.extend_from_slice(&state);
         self.configs.push(cfg);
-        let mut scratch = self.model.scratch();
-        self.outputs
-            .push(self.model.evaluate(&state, &cfg, 0.0, &mut scratch));
+        self.outputs.push(outputs);
         self.faults.push(None);
         Ok(self.configs.len() - 1)
+    }
+
+    /// A relaxed state at `soc` and `temp_k` and its outputs; refused when it is outside the
+    /// model's domain (parameters that give no finite voltage, for one).
+    fn relaxed(
+        &self,
+        soc: f64,
+        temp_k: f64,
+        cfg: &CellConfig,
+    ) -> Result<(Vec<f64>, Outputs), String> {
+        let state = self.model.initial_state(soc, temp_k, cfg)?;
+        let mut scratch = self.model.scratch();
+        let outputs = self.model.evaluate(&state, cfg, 0.0, &mut scratch);
+        match self.model.fault(&state, &outputs) {
+            None => Ok((state, outputs)),
+            Some(f) => Err(format!(
+                "the initial state is outside the model's domain ({f}): check the parameters"
+            )),
+        }
     }
 
     /// Puts cell `index` back to a relaxed state at `soc` and `temp_k`, clearing any fault.
@@ -99,12 +116,11 @@ impl Batch {
         temp_k: f64,
         cfg: CellConfig,
     ) -> Result<(), String> {
-        let state = self.model.initial_state(soc, temp_k, &cfg)?;
+        let (state, outputs) = self.relaxed(soc, temp_k, &cfg)?;
         let n = self.model.state_len();
         self.states[index * n..(index + 1) * n].copy_from_slice(&state);
         self.configs[index] = cfg;
-        let mut scratch = self.model.scratch();
-        self.outputs[index] = self.model.evaluate(&state, &cfg, 0.0, &mut scratch);
+        self.outputs[index] = outputs;
         self.faults[index] = None;
         Ok(())
     }

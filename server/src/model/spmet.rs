@@ -632,6 +632,14 @@ impl Model {
         out
     }
 
+    /// Why one cell's `state`, whose outputs are `o`, is outside the model's domain, if it is.
+    pub fn fault(&self, state: &[f64], o: &Outputs) -> Option<Fault> {
+        let mut fault = [None];
+        self.check(state, o, &mut fault);
+        let [fault] = fault;
+        fault
+    }
+
     /// Records the first fault of each lane that has none yet; true when every lane has one.
     fn check<R: Real>(&self, state: &[R], o: &Outputs<R>, faults: &mut [Option<Fault>]) -> bool {
         let (_, _, ce, temp_k) = self.split(state);

@@ -10,6 +10,10 @@ pub const MAX_MESSAGE_BYTES: usize = 1024;
 const CUT_NOTE: &str = "... (message cut at 1 KiB)";
 
 /// A status with `message` cut to [`MAX_MESSAGE_BYTES`] at a character boundary.
+///
+/// A `%` is sent escaped: tonic percent-encodes a message but leaves `%` as it is, so a
+/// client would decode quoted input such as `%ab` into a byte that is not UTF-8 and fail
+/// the whole status as UNKNOWN.
 pub fn bounded(code: Code, message: impl Into<String>) -> Status {
     let mut message = message.into();
     if message.len() > MAX_MESSAGE_BYTES {
@@ -20,7 +24,7 @@ pub fn bounded(code: Code, message: impl Into<String>) -> Status {
         message.truncate(cut);
         message.push_str(CUT_NOTE);
     }
-    Status::new(code, message)
+    Status::new(code, message.replace('%', "%25"))
 }
 
 /// INVALID_ARGUMENT.
@@ -74,5 +78,10 @@ mod tests {
         assert_eq!(s.code(), Code::InvalidArgument);
         let short = not_found("no pack `x`");
         assert_eq!(short.message(), "no pack `x`");
+        assert_eq!(
+            not_found("`%ab`").message(),
+            "`%25ab`",
+            "escaped for the wire"
+        );
     }
 }

@@ -7,6 +7,7 @@
 //! a sub-step's work) and steps them in the lanes of one SIMD vector.
 
 use super::ageing::CellConfig;
+use super::cancel::Cancel;
 use super::coupling::exchange_heat;
 use super::lanes::{Lanes, Real, LANE_COUNT};
 use super::outputs::{Fault, Outputs};
@@ -80,14 +81,31 @@ impl Batch {
 
     /// Adds a relaxed cell at `soc` and `temp_k`; returns its index.
     pub fn push(&mut self, soc: f64, temp_k: f64, cfg: CellConfig) -> Result<usize, String> {
-        let state = self.model.initial_state(soc, temp_k, &cfg)?;
+        let (state, outputs) = self.relaxed(soc, temp_k, &cfg)?;
         self.states.extend_from_slice(&state);
         self.configs.push(cfg);
-        let mut scratch = self.model.scratch();
-        self.outputs
-            .push(self.model.evaluate(&state, &cfg, 0.0, &mut scratch));
+        self.outputs.push(outputs);
         self.faults.push(None);
         Ok(self.configs.len() - 1)
+    }
+
+    /// A relaxed state at `soc` and `temp_k` and its outputs; refused when it is outside the
+    /// model's domain (parameters that give no finite voltage, for one).
+    fn relaxed(
+        &self,
+        soc: f64,
+        temp_k: f64,
+        cfg: &CellConfig,
+    ) -> Result<(Vec<f64>, Outputs), String> {
+        let state = self.model.initial_state(soc, temp_k, cfg)?;
+        let mut scratch = self.model.scratch();
+        let outputs = self.model.evaluate(&state, cfg, 0.0, &mut scratch);
+        match self.model.fault(&state, &outputs) {
+            None => Ok((state, outputs)),
+            Some(f) => Err(format!(
+                "the initial state is outside the model's domain ({f}): check the parameters"
+            )),
+        }
     }
 
     /// Puts cell `index` back to a relaxed state at `soc` and `temp_k`, clearing any fault.
@@ -98,12 +116,11 @@ impl Batch {
         temp_k: f64,
         cfg: CellConfig,
     ) -> Result<(), String> {
-        let state = self.model.initial_state(soc, temp_k, &cfg)?;
+        let (state, outputs) = self.relaxed(soc, temp_k, &cfg)?;
         let n = self.model.state_len();
         self.states[index * n..(index + 1) * n].copy_from_slice(&state);
         self.configs[index] = cfg;
-        let mut scratch = self.model.scratch();
-        self.outputs[index] = self.model.evaluate(&state, &cfg, 0.0, &mut scratch);
+        self.outputs[index] = outputs;
         self.faults[index] = None;
         Ok(())
     }
@@ -112,11 +129,22 @@ impl Batch {
     ///
     /// A faulted cell keeps its last state and outputs until it is reset; the others go on.
     pub fn step(&mut self, charge_current_a: &[f64], dt_s: f64) {
-        self.step_where(charge_current_a, dt_s, None);
+        self.step_where(charge_current_a, dt_s, None, &super::cancel::NEVER);
     }
 
-    /// Like [`Batch::step`], but only cells with `active[i]` move (all when `None`).
-    pub fn step_where(&mut self, charge_current_a: &[f64], dt_s: f64, active: Option<&[bool]>) {
+    /// Like [`Batch::step`], but only cells with `active[i]` move (all when `None`), and
+    /// the step stops early once `cancel` is set: then each cell has either made its whole
+    /// step or not moved, and the caller must treat the batch as at two times.
+    ///
+    /// The token is read before each group of [`LANE_COUNT`] cells (one cell on the scalar
+    /// stepper): a group's whole control step, every sub-step of it, is at most a few ms.
+    pub fn step_where(
+        &mut self,
+        charge_current_a: &[f64],
+        dt_s: f64,
+        active: Option<&[bool]>,
+        cancel: &Cancel,
+    ) {
         assert_eq!(charge_current_a.len(), self.len(), "one current per cell");
         if let Some(a) = active {
             assert_eq!(a.len(), self.len(), "one flag per cell");
@@ -141,7 +169,7 @@ impl Batch {
                 currents: charge_current_a,
                 active: active.unwrap_or(&[true; CHUNK][..self.configs.len()]),
             };
-            chunk.step(stepper, model, &mut self.scratch, dt_s);
+            chunk.step(stepper, model, &mut self.scratch, dt_s, cancel);
             return;
         }
         self.states
@@ -166,7 +194,7 @@ impl Batch {
                         currents,
                         active,
                     };
-                    chunk.step(stepper, model, scratch, dt_s);
+                    chunk.step(stepper, model, scratch, dt_s, cancel);
                 },
             );
     }
@@ -245,10 +273,17 @@ struct Chunk<'a> {
 }
 
 impl Chunk<'_> {
-    fn step(self, stepper: Stepper, model: &Model, scratch: &mut WorkerScratch, dt_s: f64) {
+    fn step(
+        self,
+        stepper: Stepper,
+        model: &Model,
+        scratch: &mut WorkerScratch,
+        dt_s: f64,
+        cancel: &Cancel,
+    ) {
         match stepper {
-            Stepper::Scalar => self.step_scalar(model, &mut scratch.scalar, dt_s),
-            Stepper::Vector => self.step_vector(model, scratch, dt_s),
+            Stepper::Scalar => self.step_scalar(model, &mut scratch.scalar, dt_s, cancel),
+            Stepper::Vector => self.step_vector(model, scratch, dt_s, cancel),
         }
     }
 
@@ -263,10 +298,13 @@ impl Chunk<'_> {
         (moving, count)
     }
 
-    fn step_scalar(self, model: &Model, scratch: &mut Scratch, dt_s: f64) {
+    fn step_scalar(self, model: &Model, scratch: &mut Scratch, dt_s: f64, cancel: &Cancel) {
         let n = model.state_len();
         let (moving, count) = self.moving();
         for &i in &moving[..count] {
+            if cancel.is_cancelled() {
+                return;
+            }
             let state = &mut self.states[i * n..(i + 1) * n];
             match model.step(state, &self.cfgs[i], self.currents[i], dt_s, scratch) {
                 Ok(o) => self.outs[i] = o,
@@ -275,10 +313,13 @@ impl Chunk<'_> {
         }
     }
 
-    fn step_vector(self, model: &Model, scratch: &mut WorkerScratch, dt_s: f64) {
+    fn step_vector(self, model: &Model, scratch: &mut WorkerScratch, dt_s: f64, cancel: &Cancel) {
         let n = model.state_len();
         let (moving, count) = self.moving();
         for group in moving[..count].chunks(LANE_COUNT) {
+            if cancel.is_cancelled() {
+                return;
+            }
             // A short last group repeats its last cell in the spare lanes; they are discarded.
             let cell = |lane: usize| group[lane.min(group.len() - 1)];
             for (s, v) in scratch.soa.iter_mut().enumerate() {

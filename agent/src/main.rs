@@ -226,6 +226,22 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// One trial of the study into a study directory (a fresh run of --obs and --seed, its
+    /// policy on the aged cell and its adaptation; or one --scenario run), as the nodes of
+    /// a cluster run their share; ends with one JSON line naming its run directories.
+    Trial {
+        #[command(flatten)]
+        flags: TrainFlags,
+        /// Episodes of the adaptation run on the aged cell (default: half the fresh episodes).
+        #[arg(long)]
+        aged_episodes: Option<usize>,
+        /// Run this scenario (reduced state, fresh cell) instead of the paper's trial.
+        #[arg(long, value_enum)]
+        scenario: Option<scenarios::Scenario>,
+        /// Study directory; the trial's run directories go inside it.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Redraw a study's report.md and figures from its run directories.
     Report {
         /// Study directory (written by `experiment`).
@@ -413,6 +429,28 @@ async fn run(command: Command) -> Result<()> {
             let endpoint = flags.endpoint.clone();
             // The trials run on threads of their own, each with its own runtime.
             tokio::task::spawn_blocking(move || study::run_study(&plan, &endpoint, &out)).await??;
+        }
+        Command::Trial {
+            flags,
+            aged_episodes,
+            scenario,
+            out,
+        } => {
+            let base = flags.config()?;
+            let plan = study::StudyPlan {
+                aged_episodes: aged_episodes.unwrap_or(base.episodes / 2),
+                base,
+                seeds: 1,
+                jobs: 1,
+                scenarios: scenario.into_iter().collect(),
+                scenario_seeds: 1,
+            };
+            let endpoint = flags.endpoint.clone();
+            let done = tokio::task::spawn_blocking(move || {
+                study::run_single_trial(&plan, &endpoint, &out, scenario)
+            })
+            .await??;
+            println!("{}", serde_json::to_string(&done)?);
         }
         Command::Report { dir } => study::write_report(&dir)?,
     }

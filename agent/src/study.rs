@@ -12,6 +12,7 @@ use crate::train::{write_json, EpisodeRow, RunPaths};
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
 use std::fmt::Write as _;
+use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -51,6 +52,14 @@ impl Trial {
         match self {
             Trial::Paper(obs, seed) => run_name(obs, seed),
             Trial::Scenario(s, seed) => s.run_name(seed),
+        }
+    }
+
+    /// The run directories the trial writes inside the study directory.
+    fn run_names(self) -> Vec<String> {
+        match self {
+            Trial::Paper(obs, seed) => vec![run_name(obs, seed), aged_name(obs, seed)],
+            Trial::Scenario(s, seed) => vec![s.run_name(seed)],
         }
     }
 }
@@ -111,7 +120,8 @@ fn run_paths(
         out,
         init_from,
         resume: false,
-        progress_bar: plan.jobs == 1,
+        // One trial at a time on a terminal: a bar; in a log or beside others: none.
+        progress_bar: plan.jobs == 1 && std::io::stderr().is_terminal(),
     }
 }
 
@@ -126,6 +136,47 @@ async fn run_trial(plan: &StudyPlan, endpoint: &str, out: &Path, trial: Trial) -
         }
     }
     Ok(started.elapsed().as_secs_f64())
+}
+
+/// What one trial run on its own left in the study directory.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TrialDone {
+    /// The trial's name (its first run directory).
+    pub trial: String,
+    /// Its run directories, inside the study directory.
+    pub runs: Vec<String>,
+    /// Its wall time, s.
+    pub wall_s: f64,
+    /// The commit it ran from.
+    pub commit: String,
+}
+
+/// Runs one trial of the study into `out` with the study's `config.toml` beside it, as a
+/// node of a cluster does for its share: the paper's trial of `plan.base`'s observation
+/// mode and seed, or the run of `scenario` with that seed.
+pub fn run_single_trial(
+    plan: &StudyPlan,
+    endpoint: &str,
+    out: &Path,
+    scenario: Option<Scenario>,
+) -> Result<TrialDone> {
+    std::fs::create_dir_all(out)?;
+    std::fs::write(out.join("config.toml"), toml::to_string_pretty(&plan.base)?)?;
+    let seed = plan.base.seed;
+    let trial = scenario.map_or(Trial::Paper(plan.base.obs, seed), |s| {
+        Trial::Scenario(s, seed)
+    });
+    let wall_s = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?
+        .block_on(run_trial(plan, endpoint, out, trial))
+        .with_context(|| format!("trial {}", trial.name()))?;
+    Ok(TrialDone {
+        trial: trial.name(),
+        runs: trial.run_names(),
+        wall_s,
+        commit: git_commit(),
+    })
 }
 
 /// Runs every trial, `plan.jobs` at a time (each on its own thread and connection), then

@@ -241,6 +241,7 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
         total_s: started.elapsed().as_secs_f64(),
         paper_s,
         jobs: plan.jobs,
+        cluster_nodes: None,
         trials: walls,
     };
     write_json(&out.join("timing.json"), &timing)?;
@@ -259,6 +260,10 @@ pub struct Timing {
     pub paper_s: Option<f64>,
     /// Trials run at once.
     pub jobs: usize,
+    /// Nodes of the Ray cluster the trials ran on (`python -m battery_sim.ray`), each with
+    /// its own server; none: one machine and one server.
+    #[serde(default)]
+    pub cluster_nodes: Option<usize>,
     /// Each trial (fresh run, its evaluation on the aged cell, its adaptation), s.
     pub trials: Vec<(String, f64)>,
 }
@@ -789,7 +794,11 @@ pub fn write_report(out: &Path) -> Result<()> {
         let paper = t.paper_s.filter(|&p| p < t.total_s).map_or(String::new(), |p| {
             format!(" ({:.1} min until the paper's trials had finished; the scenarios were queued after them and overlap the last of them)", p / 60.0)
         });
-        writeln!(md, "{} trials at a time on this machine, one `battery-sim serve` for all: {:.1} min in all{paper}.\n", t.jobs, t.total_s / 60.0)?;
+        let place = t.cluster_nodes.map_or_else(
+            || "on this machine, one `battery-sim serve` for all".to_string(),
+            |n| format!("on a Ray cluster of {n} nodes, one `battery-sim serve` per node"),
+        );
+        writeln!(md, "{} trials at a time {place}: {:.1} min in all{paper}.\n", t.jobs, t.total_s / 60.0)?;
         writeln!(
             md,
             "| trial (a paper trial is a fresh run, its evaluation on the aged cell and its adaptation) | wall, s |"

@@ -1,0 +1,158 @@
+"""The study on a real local Ray cluster: `ray start --head` plus a second node process on
+this machine (one CPU each, token authentication on, a token made here), two short trials
+against the two nodes' servers, gathered on the driver. Needs the `ray` extra: `pip install
+"./client-py[ray]"` (.ci/run installs it; under CI=true a missing Ray fails, not skips)."""
+
+import csv
+import importlib
+import json
+import math
+import os
+import pathlib
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+import pytest
+
+from conftest import REPO
+
+if os.environ.get("CI"):
+    importlib.import_module("ray")
+else:
+    pytest.importorskip("ray")
+
+BIN_DIR = REPO / "target" / "release"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _alive_nodes(address: str, env: dict) -> int:
+    r = subprocess.run(["ray", "status", "--address", address], env=env, capture_output=True, text=True)
+    return sum(line.strip().startswith("1 node_") for line in r.stdout.split("Pending:")[0].splitlines())
+
+
+def _session_pids(sid: int) -> list:
+    """Processes still in the session `sid` (each Ray node process runs in its own)."""
+    pids = []
+    for p in pathlib.Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                if os.getsid(int(p.name)) == sid:
+                    pids.append(int(p.name))
+            except (ProcessLookupError, PermissionError):
+                pass
+    return pids
+
+
+def _processes_mentioning(text: str) -> list:
+    found = []
+    for p in pathlib.Path("/proc").iterdir():
+        try:
+            if p.name.isdigit() and text in (p / "cmdline").read_bytes().decode(errors="replace"):
+                found.append(int(p.name))
+        except OSError:
+            pass
+    return found
+
+
+def _stop_node(proc: subprocess.Popen) -> None:
+    os.killpg(proc.pid, signal.SIGTERM)
+    deadline = time.monotonic() + 30
+    while _session_pids(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    for pid in _session_pids(proc.pid):
+        os.kill(pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """(address, environment, scratch directory) of a head and a second node on loopback."""
+    with tempfile.TemporaryDirectory(prefix="bsray-") as d:
+        env = {
+            **os.environ,
+            "RAY_AUTH_TOKEN": secrets.token_hex(32),
+            "RAY_USAGE_STATS_ENABLED": "0",
+            "PYTHONPATH": str(REPO / "client-py"),
+            "OPENBLAS_NUM_THREADS": "1",
+        }
+        address = f"127.0.0.1:{_free_port()}"
+        small = ["--node-ip-address=127.0.0.1", "--num-cpus=1", "--object-store-memory=100000000",
+                 "--disable-usage-stats", f"--temp-dir={d}/ray", "--block"]
+        logs = open(pathlib.Path(d, "ray.log"), "w")
+        nodes = []
+        try:
+            nodes.append(subprocess.Popen(
+                ["ray", "start", "--head", f"--port={address.split(':')[1]}", "--include-dashboard=false", *small],
+                env=env, stdout=logs, stderr=logs, start_new_session=True))
+            deadline = time.monotonic() + 120
+            while _alive_nodes(address, env) < 1:
+                assert time.monotonic() < deadline, "the head did not start"
+                time.sleep(1)
+            nodes.append(subprocess.Popen(["ray", "start", f"--address={address}", *small],
+                                          env=env, stdout=logs, stderr=logs, start_new_session=True))
+            while _alive_nodes(address, env) < 2:
+                assert time.monotonic() < deadline, "the second node did not join"
+                time.sleep(1)
+            yield address, env, pathlib.Path(d)
+        finally:
+            for proc in reversed(nodes):
+                _stop_node(proc)
+            logs.close()
+
+
+def _study(address, env, *args, timeout_s=420):
+    return subprocess.run(
+        [sys.executable, "-m", "battery_sim.ray", "study", "--address", address, *args],
+        env=env, capture_output=True, text=True, timeout=timeout_s,
+    )
+
+
+def test_two_trials_spread_over_two_nodes_and_come_back_with_their_servers_stopped(cluster):
+    address, env, scratch = cluster
+    out = scratch / "study"
+    r = _study(address, env, "--seeds", "1", "--episodes", "20", "--aged-episodes", "10",
+               "--bin-dir", str(BIN_DIR), "--socket-dir", str(scratch), "--out", str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    with open(out / "trials.csv") as f:
+        rows = list(csv.DictReader(f))
+    # A paper trial per observation mode, each a fresh run and its adaptation on the aged cell.
+    assert sorted(row["run"] for row in rows) == ["full-seed0", "full-seed0-aged", "reduced-seed0", "reduced-seed0-aged"]
+    assert {(row["obs"], row["cell"]) for row in rows} == {
+        ("reduced", "fresh"), ("reduced", "aged"), ("full", "fresh"), ("full", "aged")}
+    # One CPU a node, one CPU a trial: the two trials ran on the two nodes at once.
+    assert len({row["node"] for row in rows}) == 2
+    for row in rows:
+        for col in ("charge_time_min", "governor_charge_time_min", "test_return", "max_voltage_violation_v",
+                    "max_temp_violation_k", "run_wall_s", "trial_wall_s"):
+            assert math.isfinite(float(row[col])), (col, row)
+        run = out / row["run"]
+        assert (run / "metrics.csv").exists() and (run / "actor.ot").exists()
+        assert len((run / "metrics.csv").read_text().splitlines()) == 1 + (20 if row["cell"] == "fresh" else 10)
+    assert (out / "reduced-seed0" / "fresh_policy_on_aged.json").exists()
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["cluster_nodes"] == 2 and timing["jobs"] == 2
+    report = (out / "report.md").read_text()
+    assert "on a Ray cluster of 2 nodes, one `battery-sim serve` per node" in report
+    assert (out / "fresh_curves.png").exists()
+    # Each node's server was stopped and its socket directory removed.
+    assert _processes_mentioning(str(scratch / "battery-sim-ray-")) == []
+    assert list(scratch.glob("battery-sim-ray-*")) == []
+
+
+def test_a_missing_binary_is_named_and_leaves_nothing_running(cluster):
+    address, env, scratch = cluster
+    r = _study(address, env, "--seeds", "1", "--episodes", "10", "--bin-dir", str(scratch / "nowhere"),
+               "--socket-dir", str(scratch), "--out", str(scratch / "bad"), timeout_s=120)
+    assert r.returncode != 0
+    assert f"battery-sim not found in {scratch / 'nowhere'}" in r.stderr
+    assert _processes_mentioning(str(scratch / "battery-sim-ray-")) == []

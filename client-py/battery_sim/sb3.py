@@ -23,12 +23,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from battery_sim.client import PlantClient
 from battery_sim.envs import AUTHORS_OCV_V, AUTHORS_TEMP_K, _pack_options, _unit_info
-
-# The authors' observation scaling: x -> (x - offset) / scale, per physical quantity.
-_SOC = (0.5, 1.0)
-_VOLTAGE_V = (3.5, 1.2)
-_TEMP_K = (308.0, 22.0)
-_SCALING = {"reduced": [_SOC, _TEMP_K], "outputs": [_SOC, _VOLTAGE_V, _TEMP_K]}
+from battery_sim.scaling import authors_scaling
 
 
 class PackVecEnv(VecEnv):
@@ -54,13 +49,7 @@ class PackVecEnv(VecEnv):
         self._cells = num_envs
         self._open()
         info = self._pack.info
-        if observation == "full":
-            self._offset = np.zeros(info.observation_size)
-            self._scale = np.ones(info.observation_size)
-        else:
-            pairs = list(_SCALING[observation]) + ([_TEMP_K] if info.observe_ambient else [])
-            self._offset = np.array([p[0] for p in pairs])
-            self._scale = np.array([p[1] for p in pairs])
+        self._offset, self._scale = authors_scaling(observation, info)
         self._limits_a = (info.min_current_a, info.max_current_a)
         observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(info.observation_size,), dtype=np.float32)
         action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)

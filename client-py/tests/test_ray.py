@@ -156,3 +156,18 @@ def test_a_missing_binary_is_named_and_leaves_nothing_running(cluster):
     assert r.returncode != 0
     assert f"battery-sim not found in {scratch / 'nowhere'}" in r.stderr
     assert _processes_mentioning(str(scratch / "battery-sim-ray-")) == []
+
+
+def test_rllib_sac_trains_with_an_env_runner_on_each_node_against_its_server(cluster):
+    address, env, scratch = cluster
+    r = subprocess.run(
+        [sys.executable, str(REPO / "client-py" / "examples" / "train_sac_rllib.py"), "--address", address,
+         "--env-runners", "2", "--iterations", "3", "--bin-dir", str(BIN_DIR), "--socket-dir", str(scratch)],
+        env=env, capture_output=True, text=True, timeout=420,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    runners = next(line for line in r.stdout.splitlines() if line.startswith("env runners on nodes: "))
+    assert len(set(eval(runners.removeprefix("env runners on nodes: ")))) == 2, runners
+    assert "iteration 3: " in r.stdout
+    assert "validation charge: " in r.stdout
+    assert _processes_mentioning(str(scratch / "battery-sim-ray-")) == []

@@ -50,29 +50,6 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _start_servers(run_id: str, alive: list, bin_dir, socket_dir) -> list:
-    servers = [
-        nodes.PlantServer.options(
-            name=nodes.server_name(run_id, n["NodeID"]),
-            namespace=nodes.NAMESPACE,
-            scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False),
-        ).remote(bin_dir, socket_dir)
-        for n in alive
-    ]
-    ray.get([s.endpoint.remote() for s in servers])  # raises if one failed to start
-    return servers
-
-
-def _stop(actors: list, servers: list) -> None:
-    for s in servers:
-        try:
-            ray.get(s.stop.remote(), timeout=30)
-        except Exception as e:  # a node lost: its server dies with its actor
-            print(f"warning: could not stop a plant server: {e}", file=sys.stderr)
-    for a in actors:
-        ray.kill(a)
-
-
 def study(args) -> int:
     """Runs the study on the cluster; returns the exit code (1 when a trial failed)."""
     if args.seeds < 1:
@@ -99,7 +76,7 @@ def study(args) -> int:
     servers = []
     started_unix_s, started = time.time(), time.monotonic()
     try:
-        servers = _start_servers(run_id, alive, bin_dir, args.socket_dir)
+        servers = nodes.start_servers(run_id, alive, bin_dir, args.socket_dir)
         launch = {"run_id": run_id, "bin_dir": bin_dir, "collector": f"collector-{run_id}"}
         tuner = tune.Tuner(
             tune.with_resources(nodes.run_trial, {"cpu": args.cpus_per_trial}),
@@ -108,7 +85,8 @@ def study(args) -> int:
         )
         grid = tuner.fit()
     finally:
-        _stop([collector], servers)
+        nodes.stop_servers(servers)
+        ray.kill(collector)
     total_s = time.monotonic() - started
     failed = [r.error for r in grid if r.error is not None]
     reported = [{**r.metrics, "args": r.config["trial"]["args"], "point": r.config["trial"]["point"]}

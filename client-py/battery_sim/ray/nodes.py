@@ -10,6 +10,7 @@ import pathlib
 import shutil
 import signal
 import subprocess
+import sys
 import tarfile
 import tempfile
 import time
@@ -17,6 +18,7 @@ from typing import Optional
 
 import ray
 from ray import tune
+from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 #: The namespace of the launcher's named actors.
 NAMESPACE = "battery_sim"
@@ -92,6 +94,41 @@ class PlantServer:
         return self._proc.returncode
 
 
+def start_servers(run_id: str, alive: list, bin_dir: Optional[str], socket_dir: Optional[str]) -> list:
+    """A `PlantServer` pinned to each node of `alive` (entries of `ray.nodes()`), named for
+    `run_id` so that the trials and env runners there find it; waits until all listen."""
+    servers = [
+        PlantServer.options(
+            name=server_name(run_id, n["NodeID"]),
+            namespace=NAMESPACE,
+            scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False),
+        ).remote(bin_dir, socket_dir)
+        for n in alive
+    ]
+    ray.get([s.endpoint.remote() for s in servers])  # raises if one failed to start
+    return servers
+
+
+def stop_servers(servers: list) -> None:
+    """Stops every server and its actor; a lost node's server dies with its actor."""
+    for s in servers:
+        try:
+            ray.get(s.stop.remote(), timeout=30)
+        except Exception as e:
+            print(f"warning: could not stop a plant server: {e}", file=sys.stderr)
+        ray.kill(s)
+
+
+def node_server(run_id: str) -> str:
+    """The endpoint of the plant server on the node this process runs on."""
+    node_id = ray.get_runtime_context().get_node_id()
+    try:
+        server = ray.get_actor(server_name(run_id, node_id), namespace=NAMESPACE)
+    except ValueError:
+        raise RuntimeError(f"no plant server on node {node_label(node_id)}: it joined after the launch") from None
+    return ray.get(server.endpoint.remote())
+
+
 @ray.remote(num_cpus=0)
 class Collector:
     """On the driver's node: unpacks each trial's run directories into the study directory."""
@@ -123,11 +160,7 @@ def run_trial(config: dict) -> None:
     """
     trial, launch = config["trial"], config["launch"]
     node_id = ray.get_runtime_context().get_node_id()
-    try:
-        server = ray.get_actor(server_name(launch["run_id"], node_id), namespace=NAMESPACE)
-    except ValueError:
-        raise RuntimeError(f"no plant server on node {node_label(node_id)}: it joined after the launch") from None
-    endpoint = ray.get(server.endpoint.remote())
+    endpoint = node_server(launch["run_id"])
     with tempfile.TemporaryDirectory(prefix="battery-sim-trial-") as d:
         root = pathlib.Path(d)
         args = list(trial["args"])

@@ -171,3 +171,21 @@ def test_rllib_sac_trains_with_an_env_runner_on_each_node_against_its_server(clu
     assert "iteration 3: " in r.stdout
     assert "validation charge: " in r.stdout
     assert _processes_mentioning(str(scratch / "battery-sim-ray-")) == []
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--seeds", "0"], "--seeds must be positive, got 0"),
+        (["--seeds", "1", "--episodes", "-5"], "--episodes must be positive, got -5"),
+        (["--seeds", "1", "--cpus-per-trial", "nan"], "--cpus-per-trial must be positive, got nan"),
+        (["--seeds", "1", "--grid", "episodes"], "--grid expects FIELD=V1,V2,..., got 'episodes'"),
+        (["--seeds", "1", "--obs", "everything"], "invalid choice: 'everything'"),
+    ],
+)
+def test_bad_flags_are_refused_by_name_before_joining_a_cluster(flags, message, tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "battery_sim.ray", "study", "--address", "127.0.0.1:1", "--out", str(tmp_path), *flags],
+        env={**os.environ, "PYTHONPATH": str(REPO / "client-py")}, capture_output=True, text=True, timeout=60,
+    )
+    assert r.returncode == 2 and message in r.stderr, r.stderr

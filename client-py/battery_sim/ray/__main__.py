@@ -50,15 +50,10 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def study(args) -> int:
-    """Runs the study on the cluster; returns the exit code (1 when a trial failed)."""
-    if args.seeds < 1:
-        raise SystemExit("--seeds must be >= 1")
+def study(args, specs: list) -> int:
+    """Runs the trials `specs` on the cluster; returns the exit code (1 when a trial failed)."""
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    specs = plan.trials(args.obs, args.seeds, args.scenarios,
-                        args.seeds if args.scenario_seeds is None else args.scenario_seeds,
-                        args.episodes, args.aged_episodes, args.grid)
     # A relative --bin-dir means the same place below this directory on every node.
     bin_dir = os.path.abspath(args.bin_dir) if args.bin_dir else None
     run_id = uuid.uuid4().hex[:8]
@@ -111,8 +106,21 @@ def study(args) -> int:
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
-    return study(args)
+    ap = _parser()
+    args = ap.parse_args(argv)
+    for flag in ("seeds", "episodes", "aged_episodes", "scenario_seeds"):
+        value = getattr(args, flag)
+        if value is not None and value < (0 if flag == "scenario_seeds" else 1):
+            ap.error(f"--{flag.replace('_', '-')} must be positive, got {value}")
+    if not args.cpus_per_trial > 0:
+        ap.error(f"--cpus-per-trial must be positive, got {args.cpus_per_trial}")
+    try:
+        specs = plan.trials(args.obs, args.seeds, args.scenarios,
+                            args.seeds if args.scenario_seeds is None else args.scenario_seeds,
+                            args.episodes, args.aged_episodes, args.grid)
+    except ValueError as e:
+        ap.error(str(e))
+    return study(args, specs)
 
 
 if __name__ == "__main__":

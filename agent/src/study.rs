@@ -796,9 +796,17 @@ pub fn write_report(out: &Path) -> Result<()> {
         });
         let place = t.cluster_nodes.map_or_else(
             || "on this machine, one `battery-sim serve` for all".to_string(),
-            |n| format!("on a Ray cluster of {n} nodes, one `battery-sim serve` per node"),
+            |n| {
+                let nodes = if n == 1 { "node" } else { "nodes" };
+                format!("on a Ray cluster of {n} {nodes}, one `battery-sim serve` per node")
+            },
         );
-        writeln!(md, "{} trials at a time {place}: {:.1} min in all{paper}.\n", t.jobs, t.total_s / 60.0)?;
+        writeln!(
+            md,
+            "{} trials at a time {place}: {:.1} min in all{paper}.\n",
+            t.jobs,
+            t.total_s / 60.0
+        )?;
         writeln!(
             md,
             "| trial (a paper trial is a fresh run, its evaluation on the aged cell and its adaptation) | wall, s |"

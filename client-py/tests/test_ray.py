@@ -117,7 +117,12 @@ def _study(address, env, *args, timeout_s=420):
     )
 
 
-def test_two_trials_spread_over_two_nodes_and_come_back_with_their_servers_stopped(cluster):
+def _metrics_without_wall_time(path: pathlib.Path) -> list:
+    with open(path) as f:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
+
+
+def test_two_trials_spread_over_two_nodes_and_come_back_with_their_servers_stopped(cluster, unix_server):
     address, env, scratch = cluster
     out = scratch / "study"
     r = _study(address, env, "--seeds", "1", "--episodes", "20", "--aged-episodes", "10",
@@ -144,6 +149,13 @@ def test_two_trials_spread_over_two_nodes_and_come_back_with_their_servers_stopp
     report = (out / "report.md").read_text()
     assert "on a Ray cluster of 2 nodes, one `battery-sim serve` per node" in report
     assert (out / "fresh_curves.png").exists()
+    # The same trial run here against one local server gives the same runs, to the digit.
+    local = scratch / "local"
+    subprocess.run([str(BIN_DIR / "ddpg-agent"), "trial", "--endpoint", unix_server, "--obs", "reduced", "--seed", "0",
+                    "--episodes", "20", "--aged-episodes", "10", "--out", str(local)],
+                   env=env, check=True, capture_output=True, timeout=300)
+    for run in ("reduced-seed0", "reduced-seed0-aged"):
+        assert _metrics_without_wall_time(out / run / "metrics.csv") == _metrics_without_wall_time(local / run / "metrics.csv")
     # Each node's server was stopped and its socket directory removed.
     assert _processes_mentioning(str(scratch / "battery-sim-ray-")) == []
     assert list(scratch.glob("battery-sim-ray-*")) == []

@@ -126,20 +126,31 @@ def test_two_trials_spread_over_two_nodes_and_come_back_with_their_servers_stopp
     address, env, scratch = cluster
     out = scratch / "study"
     r = _study(address, env, "--seeds", "1", "--episodes", "20", "--aged-episodes", "10",
+               "--scenarios", "plating", "--scenario-seeds", "1",
                "--bin-dir", str(BIN_DIR), "--socket-dir", str(scratch), "--out", str(out))
     assert r.returncode == 0, r.stderr[-3000:]
     with open(out / "trials.csv") as f:
         rows = list(csv.DictReader(f))
-    # A paper trial per observation mode, each a fresh run and its adaptation on the aged cell.
-    assert sorted(row["run"] for row in rows) == ["full-seed0", "full-seed0-aged", "reduced-seed0", "reduced-seed0-aged"]
-    assert {(row["obs"], row["cell"]) for row in rows} == {
-        ("reduced", "fresh"), ("reduced", "aged"), ("full", "fresh"), ("full", "aged")}
-    # One CPU a node, one CPU a trial: the two trials ran on the two nodes at once.
-    assert len({row["node"] for row in rows}) == 2
+    # A paper trial per observation mode, each a fresh run and its adaptation on the aged
+    # cell, then the scenario's run.
+    assert sorted(row["run"] for row in rows) == [
+        "full-seed0", "full-seed0-aged", "plating-reduced-seed0", "reduced-seed0", "reduced-seed0-aged"]
+    assert {(row["obs"], row["cell"], row["scenario"]) for row in rows} == {
+        ("reduced", "fresh", ""), ("reduced", "aged", ""), ("full", "fresh", ""), ("full", "aged", ""),
+        ("reduced", "fresh", "plating")}
+    # One CPU a node, one CPU a trial: the two paper trials started on the two nodes at once.
+    paper = [row for row in rows if not row["scenario"]]
+    assert len({row["node"] for row in paper}) == 2
     for row in rows:
-        for col in ("charge_time_min", "governor_charge_time_min", "test_return", "max_voltage_violation_v",
-                    "max_temp_violation_k", "run_wall_s", "trial_wall_s"):
+        for col in ("governor_charge_time_min", "test_return", "max_voltage_violation_v",
+                    "max_temp_violation_k", "max_plating_violation_v", "run_wall_s", "trial_wall_s"):
             assert math.isfinite(float(row[col])), (col, row)
+        # A charge time only for a validation charge that reached the target.
+        assert row["reached_target"] in ("True", "False")
+        if row["reached_target"] == "True":
+            assert 0 < float(row["charge_time_min"]) <= 240, row
+        else:
+            assert row["charge_time_min"] == "", row
         run = out / row["run"]
         assert (run / "metrics.csv").exists() and (run / "actor.ot").exists()
         assert len((run / "metrics.csv").read_text().splitlines()) == 1 + (20 if row["cell"] == "fresh" else 10)
@@ -148,6 +159,7 @@ def test_two_trials_spread_over_two_nodes_and_come_back_with_their_servers_stopp
     assert timing["cluster_nodes"] == 2 and timing["jobs"] == 2
     report = (out / "report.md").read_text()
     assert "on a Ray cluster of 2 nodes, one `battery-sim serve` per node" in report
+    assert "plating" in report.lower()
     assert (out / "fresh_curves.png").exists()
     # The same trial run here against one local server gives the same runs, to the digit.
     local = scratch / "local"

@@ -7,6 +7,8 @@ import json
 import pathlib
 import tomllib
 
+from battery_sim.ray.plan import SCENARIOS
+
 #: trials.csv's columns, one row per run directory (a paper trial has a fresh and an aged run).
 COLUMNS = (
     "grid_point",
@@ -42,7 +44,8 @@ def run_row(study: pathlib.Path, point: str, metrics: dict, run: str) -> dict:
     validation = _json(d / "validation.json")
     governor = next(b for b in _json(d / "baselines.json") if b["name"].startswith("governor"))
     last_soc = validation["trajectory"][-1][4]
-    scenario = run.split("-", 1)[0] if run.split("-", 1)[0] in ("plating", "ambient") else ""
+    prefix = run.split("-", 1)[0]
+    scenario = prefix if prefix in SCENARIOS else ""
 
     def minutes(s):
         return "" if s is None else f"{s / 60.0:.1f}"

@@ -27,6 +27,8 @@ else:
     pytest.importorskip("ray")
 
 BIN_DIR = REPO / "target" / "release"
+# The `ray` command of the interpreter running the tests, whatever is first on PATH.
+RAY = [sys.executable, "-m", "ray.scripts.scripts"]
 
 
 def _free_port() -> int:
@@ -36,7 +38,7 @@ def _free_port() -> int:
 
 
 def _alive_nodes(address: str, env: dict) -> int:
-    r = subprocess.run(["ray", "status", "--address", address], env=env, capture_output=True, text=True)
+    r = subprocess.run([*RAY, "status", "--address", address], env=env, capture_output=True, text=True)
     return sum(line.strip().startswith("1 node_") for line in r.stdout.split("Pending:")[0].splitlines())
 
 
@@ -92,13 +94,13 @@ def cluster():
         nodes = []
         try:
             nodes.append(subprocess.Popen(
-                ["ray", "start", "--head", f"--port={address.split(':')[1]}", "--include-dashboard=false", *small],
+                [*RAY, "start", "--head", f"--port={address.split(':')[1]}", "--include-dashboard=false", *small],
                 env=env, stdout=logs, stderr=logs, start_new_session=True))
             deadline = time.monotonic() + 120
             while _alive_nodes(address, env) < 1:
                 assert time.monotonic() < deadline, "the head did not start"
                 time.sleep(1)
-            nodes.append(subprocess.Popen(["ray", "start", f"--address={address}", *small],
+            nodes.append(subprocess.Popen([*RAY, "start", f"--address={address}", *small],
                                           env=env, stdout=logs, stderr=logs, start_new_session=True))
             while _alive_nodes(address, env) < 2:
                 assert time.monotonic() < deadline, "the second node did not join"

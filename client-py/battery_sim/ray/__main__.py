@@ -50,6 +50,10 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _nodes(n: int) -> str:
+    return f"{n} node" if n == 1 else f"{n} nodes"
+
+
 def study(args, specs: list) -> int:
     """Runs the trials `specs` on the cluster; returns the exit code (1 when a trial failed)."""
     out = args.out.resolve()
@@ -62,7 +66,7 @@ def study(args, specs: list) -> int:
     alive = [n for n in ray.nodes() if n["Alive"]]
     cpus = sum(n["Resources"].get("CPU", 0.0) for n in alive)
     jobs = max(1, min(len(specs), int(cpus // args.cpus_per_trial)))
-    print(f"{len(specs)} trials on {len(alive)} nodes ({cpus:g} CPUs, {jobs} at a time)", file=sys.stderr)
+    print(f"{len(specs)} trials on {_nodes(len(alive))} ({cpus:g} CPUs, {jobs} at a time)", file=sys.stderr)
     collector = nodes.Collector.options(
         name=f"collector-{run_id}",
         namespace=nodes.NAMESPACE,
@@ -96,7 +100,7 @@ def study(args, specs: list) -> int:
             agent = nodes.binary("ddpg-agent", bin_dir)
             subprocess.run([agent, "report", str(out / point)], check=True)
     used = sorted({r["node"] for r in rows})
-    print(f"{len(reported)} of {len(specs)} trials done on {len(used)} nodes in {total_s:.0f} s; "
+    print(f"{len(reported)} of {len(specs)} trials done on {_nodes(len(used))} in {total_s:.0f} s; "
           f"{out / 'trials.csv'}", file=sys.stderr)
     for e in failed:
         print(f"trial failed: {e}", file=sys.stderr)

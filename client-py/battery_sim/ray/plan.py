@@ -9,6 +9,8 @@ import tomllib
 PAPER_OBS = ("reduced", "full")
 #: The study's scenarios (`ddpg-agent experiment --scenarios`).
 SCENARIOS = ("plating", "ambient")
+#: TrainConfig fields each trial sets itself (its flags override a config file).
+PER_TRIAL = ("obs", "seed", "cell")
 
 
 def toml_value(text: str) -> str:
@@ -34,7 +36,7 @@ def parse_grid(items: list) -> list:
 
 def point_name(point: list) -> str:
     """The study subdirectory of one grid point ('' without a grid)."""
-    return ",".join(f"{field}={value.strip(chr(34))}" for field, value in point)
+    return "+".join(f"{field}={value.strip(chr(34))}" for field, value in point)
 
 
 def trials(
@@ -49,8 +51,14 @@ def trials(
     """Every trial: per grid point, the paper's trials (seed-major, so concurrent trials mix
     the observation modes, as `ddpg-agent experiment` orders them), then the scenarios'."""
     common = [] if episodes is None else ["--episodes", str(episodes)]
+    points = parse_grid(grid)
+    for field, _ in points[0]:
+        if field in PER_TRIAL:
+            raise ValueError(f"--grid {field}: the study sets {', '.join(PER_TRIAL)} per trial")
+        if field == "episodes" and episodes is not None:
+            raise ValueError("--grid episodes and --episodes: give one (the flag would win)")
     out = []
-    for point in parse_grid(grid):
+    for point in points:
         toml = "".join(f"{field} = {value}\n" for field, value in point)
         base = {"subdir": point_name(point), "config_toml": toml, "point": point_name(point)}
         for seed, mode in itertools.product(range(seeds), obs):

@@ -13,6 +13,7 @@ use crate::train::{write_json, EpisodeRow, RunPaths};
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
 use std::fmt::Write as _;
+use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -52,6 +53,14 @@ impl Trial {
         match self {
             Trial::Paper(obs, seed) => run_name(obs, seed),
             Trial::Scenario(s, seed) => s.run_name(seed),
+        }
+    }
+
+    /// The run directories the trial writes inside the study directory.
+    fn run_names(self) -> Vec<String> {
+        match self {
+            Trial::Paper(obs, seed) => vec![run_name(obs, seed), aged_name(obs, seed)],
+            Trial::Scenario(s, seed) => vec![s.run_name(seed)],
         }
     }
 }
@@ -113,7 +122,8 @@ fn run_paths(
         init_from,
         resume: false,
         retry: crate::reconnect::RetryPolicy::default(),
-        progress_bar: plan.jobs == 1,
+        // One trial at a time on a terminal: a bar; in a log or beside others: none.
+        progress_bar: plan.jobs == 1 && std::io::stderr().is_terminal(),
     }
 }
 
@@ -128,6 +138,47 @@ async fn run_trial(plan: &StudyPlan, endpoint: &str, out: &Path, trial: Trial) -
         }
     }
     Ok(started.elapsed().as_secs_f64())
+}
+
+/// What one trial run on its own left in the study directory.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TrialDone {
+    /// The trial's name (its first run directory).
+    pub trial: String,
+    /// Its run directories, inside the study directory.
+    pub runs: Vec<String>,
+    /// Its wall time, s.
+    pub wall_s: f64,
+    /// The commit it ran from.
+    pub commit: String,
+}
+
+/// Runs one trial of the study into `out` with the study's `config.toml` beside it, as a
+/// node of a cluster does for its share: the paper's trial of `plan.base`'s observation
+/// mode and seed, or the run of `scenario` with that seed.
+pub fn run_single_trial(
+    plan: &StudyPlan,
+    endpoint: &str,
+    out: &Path,
+    scenario: Option<Scenario>,
+) -> Result<TrialDone> {
+    std::fs::create_dir_all(out)?;
+    std::fs::write(out.join("config.toml"), toml::to_string_pretty(&plan.base)?)?;
+    let seed = plan.base.seed;
+    let trial = scenario.map_or(Trial::Paper(plan.base.obs, seed), |s| {
+        Trial::Scenario(s, seed)
+    });
+    let wall_s = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?
+        .block_on(run_trial(plan, endpoint, out, trial))
+        .with_context(|| format!("trial {}", trial.name()))?;
+    Ok(TrialDone {
+        trial: trial.name(),
+        runs: trial.run_names(),
+        wall_s,
+        commit: git_commit(),
+    })
 }
 
 /// Runs every trial, `plan.jobs` at a time (each on its own thread and connection), then
@@ -192,6 +243,7 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
         total_s: started.elapsed().as_secs_f64(),
         paper_s,
         jobs: plan.jobs,
+        cluster_nodes: None,
         trials: walls,
     };
     write_json(&out.join("timing.json"), &timing)?;
@@ -210,6 +262,10 @@ pub struct Timing {
     pub paper_s: Option<f64>,
     /// Trials run at once.
     pub jobs: usize,
+    /// Nodes of the Ray cluster the trials ran on (`python -m battery_sim.ray`), each with
+    /// its own server; none: one machine and one server.
+    #[serde(default)]
+    pub cluster_nodes: Option<usize>,
     /// Each trial (fresh run, its evaluation on the aged cell, its adaptation), s.
     pub trials: Vec<(String, f64)>,
 }
@@ -749,7 +805,19 @@ pub fn write_report(out: &Path) -> Result<()> {
         let paper = t.paper_s.filter(|&p| p < t.total_s).map_or(String::new(), |p| {
             format!(" ({:.1} min until the paper's trials had finished; the scenarios were queued after them and overlap the last of them)", p / 60.0)
         });
-        writeln!(md, "{} trials at a time on this machine, one `battery-sim serve` for all: {:.1} min in all{paper}.\n", t.jobs, t.total_s / 60.0)?;
+        let place = t.cluster_nodes.map_or_else(
+            || "on this machine, one `battery-sim serve` for all".to_string(),
+            |n| {
+                let nodes = if n == 1 { "node" } else { "nodes" };
+                format!("on a Ray cluster of {n} {nodes}, one `battery-sim serve` per node")
+            },
+        );
+        writeln!(
+            md,
+            "{} trials at a time {place}: {:.1} min in all{paper}.\n",
+            t.jobs,
+            t.total_s / 60.0
+        )?;
         writeln!(
             md,
             "| trial (a paper trial is a fresh run, its evaluation on the aged cell and its adaptation) | wall, s |"

@@ -1,11 +1,13 @@
 //! `battery-sim serve`: the plant as a gRPC server.
 
-use anyhow::Result;
-use battery_sim::service::registry::Limits;
+use anyhow::{bail, Context, Result};
+use battery_sim::service::auth::Auth;
+use battery_sim::service::registry::{Limits, Quota};
 use battery_sim::service::serve;
 use battery_sim::transport::{Address, Listener};
 use clap::Args;
 use std::io::Write;
+use std::path::PathBuf;
 use std::time::Duration;
 
 /// Flags of `battery-sim serve`.
@@ -37,6 +39,71 @@ pub struct ServeArgs {
     /// pack over it is refused at creation with RESOURCE_EXHAUSTED.
     #[arg(long, default_value_t = Limits::default().max_cell_substeps_per_step)]
     pub max_cell_substeps_per_step: usize,
+    /// Server certificate chain, PEM: serve TLS (with --tls-key; TCP only).
+    #[arg(long, requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// Private key of --tls-cert, PEM.
+    #[arg(long, requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Token file, lines `NAME TOKEN [cells=N] [packs=N]`, readable by its owner only:
+    /// battery.v1 requests need `authorization: Bearer TOKEN`, and packs belong to their
+    /// token.
+    #[arg(long)]
+    pub tokens: Option<PathBuf>,
+    /// Most cells over one token's packs, unless its line sets cells=N [default:
+    /// --max-total-cells].
+    #[arg(long)]
+    pub quota_cells: Option<usize>,
+    /// Most packs of one token, unless its line sets packs=N [default: --max-packs].
+    #[arg(long)]
+    pub quota_packs: Option<usize>,
+    /// Serve without --tokens on an address other than loopback (anyone who reaches it may
+    /// use the server).
+    #[arg(long)]
+    pub insecure: bool,
+}
+
+/// The token check and TLS identity that the flags ask for; refuses an open server off
+/// loopback unless --insecure.
+fn trust(a: &ServeArgs, limits: &Limits) -> Result<serve::Trust> {
+    let server_quota = Quota::of_server(limits);
+    let quota = Quota {
+        max_cells: a.quota_cells.unwrap_or(server_quota.max_cells),
+        max_packs: a.quota_packs.unwrap_or(server_quota.max_packs),
+    };
+    let auth = match &a.tokens {
+        Some(path) => Auth::from_file(path, quota)?,
+        None => {
+            let loopback = match &a.addr {
+                Address::Tcp(addr) => addr.ip().is_loopback(),
+                Address::TcpUri(_) | Address::Unix(_) => true,
+            };
+            if !loopback && !a.insecure {
+                bail!(
+                    "--addr {} is not loopback and no --tokens is given: anyone who reaches it \
+                     could use the server; give --tokens FILE, or --insecure to serve it open",
+                    a.addr
+                );
+            }
+            Auth::open(quota)
+        }
+    };
+    let tls = match (&a.tls_cert, &a.tls_key) {
+        (Some(cert), Some(key)) => {
+            if matches!(a.addr, Address::Unix(_)) {
+                bail!("TLS is for TCP: a unix:PATH socket is protected by its file permissions");
+            }
+            let read = |p: &PathBuf| {
+                std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))
+            };
+            Some(tonic::transport::Identity::from_pem(
+                read(cert)?,
+                read(key)?,
+            ))
+        }
+        _ => None,
+    };
+    Ok(serve::Trust { auth, tls })
 }
 
 /// Runs the server until SIGINT or SIGTERM.
@@ -53,6 +120,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
         max_cell_substeps_per_step: a.max_cell_substeps_per_step,
         ..Limits::default()
     };
+    let trust = trust(&a, &limits)?;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -60,6 +128,17 @@ pub fn run(a: ServeArgs) -> Result<()> {
         )
         .with_writer(std::io::stderr)
         .init();
+    match (&a.tokens, &a.addr) {
+        (Some(path), _) => {
+            tracing::info!(tokens = %path.display(), names = ?trust.auth.names(), "battery.v1 needs a token")
+        }
+        (None, Address::Tcp(addr)) if !addr.ip().is_loopback() => {
+            tracing::warn!("--insecure: no --tokens, and listening beyond loopback: every client is trusted")
+        }
+        (None, _) => tracing::warn!(
+            "no --tokens: every client is trusted, so the server listens on loopback (or a unix socket) only"
+        ),
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(a.io_threads.max(1))
         .enable_all()
@@ -69,7 +148,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
         // One machine-readable line on stdout, for scripts and tests started with port 0.
         println!("listening on {}", listener.local_addr()?);
         std::io::stdout().flush()?;
-        serve::serve(listener, limits, serve::termination_signal()).await
+        serve::serve(listener, limits, trust, serve::termination_signal()).await
     });
     // A step still running on a blocking thread would hold a plain drop of the runtime
     // for as long as it takes (31 s for one 65,536-cell step of an hour): give it 1 s.

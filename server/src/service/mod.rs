@@ -3,6 +3,7 @@
 // tonic's `Status` is the error of every handler and of the checks that feed them.
 #![allow(clippy::result_large_err)]
 
+pub mod auth;
 pub mod convert;
 pub mod registry;
 pub mod serve;
@@ -45,9 +46,13 @@ impl PlantServer {
         &self.registry
     }
 
-    async fn step_pack(&self, req: pb::StepRequest) -> Result<pb::StepResponse, Status> {
+    async fn step_pack(
+        &self,
+        owner: &str,
+        req: pb::StepRequest,
+    ) -> Result<pb::StepResponse, Status> {
         let started = Instant::now();
-        let slot = self.registry.get(&req.pack_id)?;
+        let slot = self.registry.get(owner, &req.pack_id)?;
         let guard = slot.pack.clone().lock_owned().await;
         let cfg = guard.config();
         let substeps = registry::substeps_per_step(cfg.control_step_s);
@@ -172,7 +177,9 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::CreatePackRequest>,
     ) -> Result<Response<pb::CreatePackResponse>, Status> {
+        let caller = auth::caller_of(&req)?;
         let req = req.into_inner();
+        self.registry.admit_quota(&caller, req.num_cells as usize)?;
         let cfg = convert::pack_config(&req, &self.registry)?;
         let num_cells = cfg.num_cells;
         // Building thousands of cells (OCV inversion per cell) is real work: not on the reactor.
@@ -184,8 +191,8 @@ impl PlantService for PlantServer {
         let observations = pack.observations(&all);
         let measurements = convert::measurements(pack.measurements(&all));
         let info_cfg = pack.config().clone();
-        let (id, _) = self.registry.insert(pack)?;
-        tracing::info!(pack = %id, cells = num_cells, params = %info_cfg.parameter_set, dt_s = info_cfg.control_step_s, "pack created");
+        let (id, _) = self.registry.insert(&caller, pack)?;
+        tracing::info!(pack = %id, owner = %caller.name, cells = num_cells, params = %info_cfg.parameter_set, dt_s = info_cfg.control_step_s, "pack created");
         Ok(Response::new(pb::CreatePackResponse {
             info: Some(convert::pack_info(&id, &info_cfg)),
             observations,
@@ -197,8 +204,9 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::ResetCellsRequest>,
     ) -> Result<Response<pb::ResetCellsResponse>, Status> {
+        let caller = auth::caller_of(&req)?;
         let req = req.into_inner();
-        let slot = self.registry.get(&req.pack_id)?;
+        let slot = self.registry.get(&caller.name, &req.pack_id)?;
         let spec = convert::initial_spec(req.initial.as_ref())?;
         let mut pack = slot.pack.lock().await;
         let cells: Vec<usize> = if req.cells.is_empty() {
@@ -221,8 +229,9 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::DeletePackRequest>,
     ) -> Result<Response<pb::DeletePackResponse>, Status> {
+        let caller = auth::caller_of(&req)?;
         let id = req.into_inner().pack_id;
-        if !self.registry.remove(&id) {
+        if !self.registry.remove(&caller.name, &id) {
             return Err(registry::not_found(&id));
         }
         tracing::info!(pack = %id, "pack deleted");
@@ -233,7 +242,10 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::StepRequest>,
     ) -> Result<Response<pb::StepResponse>, Status> {
-        self.step_pack(req.into_inner()).await.map(Response::new)
+        let caller = auth::caller_of(&req)?;
+        self.step_pack(&caller.name, req.into_inner())
+            .await
+            .map(Response::new)
     }
 
     type StepStreamStream = BoxStream<pb::StepResponse>;
@@ -242,6 +254,7 @@ impl PlantService for PlantServer {
         &self,
         req: Request<Streaming<pb::StepRequest>>,
     ) -> Result<Response<Self::StepStreamStream>, Status> {
+        let caller = auth::caller_of(&req)?;
         let mut inbound = req.into_inner();
         let (tx, rx) = mpsc::channel(2);
         let svc = self.clone();
@@ -259,7 +272,7 @@ impl PlantService for PlantServer {
                     msg = inbound.message() => match msg {
                         Ok(Some(req)) => {
                             stepped.insert(req.pack_id.clone());
-                            let result = svc.step_pack(req).await;
+                            let result = svc.step_pack(&caller.name, req).await;
                             let failed = result.is_err();
                             if tx.send(result).await.is_err() {
                                 abandoned = true;
@@ -279,7 +292,7 @@ impl PlantService for PlantServer {
             }
             if abandoned {
                 for id in stepped {
-                    if svc.registry.remove(&id) {
+                    if svc.registry.remove(&caller.name, &id) {
                         tracing::info!(pack = %id, "pack deleted: its stream's client vanished");
                     }
                 }
@@ -294,8 +307,9 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::WatchPackRequest>,
     ) -> Result<Response<Self::WatchPackStream>, Status> {
+        let caller = auth::caller_of(&req)?;
         let id = req.into_inner().pack_id;
-        let slot = self.registry.get(&id)?;
+        let slot = self.registry.get(&caller.name, &id)?;
         let mut updates = slot.telemetry.subscribe();
         drop(slot);
         let (tx, rx) = mpsc::channel(TELEMETRY_QUEUE);

@@ -1,5 +1,7 @@
-//! The server's packs: who exists, how many cells are in use, who has gone idle.
+//! The server's packs: who exists, whose they are, how many cells are in use, who has gone
+//! idle.
 
+use super::auth::Caller;
 use super::status;
 use crate::model::Model;
 use crate::plant::Pack;
@@ -44,6 +46,25 @@ impl Default for Limits {
     }
 }
 
+/// What one caller (token) may hold at once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Quota {
+    /// Most cells over the caller's packs.
+    pub max_cells: usize,
+    /// Most packs.
+    pub max_packs: usize,
+}
+
+impl Quota {
+    /// A quota as large as the server's own limits.
+    pub fn of_server(limits: &Limits) -> Self {
+        Self {
+            max_cells: limits.max_total_cells,
+            max_packs: limits.max_packs,
+        }
+    }
+}
+
 /// Telemetry fan-out buffer per pack: a watcher more than this many steps behind skips.
 const TELEMETRY_BUFFER: usize = 64;
 
@@ -74,11 +95,38 @@ impl Slot {
     }
 }
 
+/// The packs of one owner.
+#[derive(Debug, Default)]
+struct Holdings {
+    packs: HashMap<String, Arc<Slot>>,
+    cells: usize,
+}
+
 #[derive(Debug, Default)]
 struct Table {
-    packs: HashMap<String, Arc<Slot>>,
+    /// Packs by owner name, then id: another owner's pack is simply not there.
+    owners: HashMap<Arc<str>, Holdings>,
+    total_packs: usize,
     total_cells: usize,
     created: u64,
+}
+
+impl Table {
+    fn remove(&mut self, owner: &str, id: &str) -> bool {
+        let Some(holdings) = self.owners.get_mut(owner) else {
+            return false;
+        };
+        let Some(slot) = holdings.packs.remove(id) else {
+            return false;
+        };
+        holdings.cells -= slot.num_cells;
+        if holdings.packs.is_empty() {
+            self.owners.remove(owner);
+        }
+        self.total_packs -= 1;
+        self.total_cells -= slot.num_cells;
+        true
+    }
 }
 
 /// All packs of the server.
@@ -107,6 +155,10 @@ impl Registry {
 
     /// Refuses a pack of `num_cells` that would break a limit.
     pub fn admit(&self, num_cells: usize) -> Result<(), Status> {
+        self.admit_locked(&self.table(), num_cells)
+    }
+
+    fn admit_locked(&self, t: &Table, num_cells: usize) -> Result<(), Status> {
         let l = &self.limits;
         if num_cells > l.max_cells_per_pack {
             return Err(status::resource_exhausted(format!(
@@ -114,8 +166,7 @@ impl Registry {
                 l.max_cells_per_pack
             )));
         }
-        let t = self.table();
-        if t.packs.len() >= l.max_packs {
+        if t.total_packs >= l.max_packs {
             return Err(status::resource_exhausted(format!(
                 "the server already holds its limit of {} packs",
                 l.max_packs
@@ -128,6 +179,11 @@ impl Registry {
             )));
         }
         Ok(())
+    }
+
+    /// Refuses a pack of `num_cells` that would break `caller`'s quota.
+    pub fn admit_quota(&self, caller: &Caller, num_cells: usize) -> Result<(), Status> {
+        quota_locked(&self.table(), caller, num_cells)
     }
 
     /// Refuses, before any work, a pack whose every step would exceed the work cap.
@@ -145,11 +201,13 @@ impl Registry {
         Ok(())
     }
 
-    /// Stores a new pack under a fresh id; re-checks the limits under the lock.
-    pub fn insert(&self, pack: Pack) -> Result<(String, Arc<Slot>), Status> {
+    /// Stores a new pack of `owner` under a fresh id; re-checks the limits and quota.
+    pub fn insert(&self, owner: &Caller, pack: Pack) -> Result<(String, Arc<Slot>), Status> {
         let num_cells = pack.len();
-        self.admit(num_cells)?;
+        // One lock for the checks and the insertion: concurrent creations cannot both pass.
         let mut t = self.table();
+        self.admit_locked(&t, num_cells)?;
+        quota_locked(&t, owner, num_cells)?;
         t.created += 1;
         let id = format!("pack-{:06}-{:08x}", t.created, rand::random::<u32>());
         let (telemetry, _) = broadcast::channel(TELEMETRY_BUFFER);
@@ -159,62 +217,83 @@ impl Registry {
             last_used: Mutex::new(Instant::now()),
             telemetry,
         });
+        t.total_packs += 1;
         t.total_cells += num_cells;
-        t.packs.insert(id.clone(), slot.clone());
+        let holdings = t.owners.entry(owner.name.clone()).or_default();
+        holdings.cells += num_cells;
+        holdings.packs.insert(id.clone(), slot.clone());
         Ok((id, slot))
     }
 
-    /// The pack `id`, marked as used.
-    pub fn get(&self, id: &str) -> Result<Arc<Slot>, Status> {
+    /// The pack `id` of `owner`, marked as used; NOT_FOUND, as for no pack, if it is
+    /// another owner's.
+    pub fn get(&self, owner: &str, id: &str) -> Result<Arc<Slot>, Status> {
         let slot = self
             .table()
-            .packs
-            .get(id)
+            .owners
+            .get(owner)
+            .and_then(|h| h.packs.get(id))
             .cloned()
             .ok_or_else(|| not_found(id))?;
         slot.touch();
         Ok(slot)
     }
 
-    /// Deletes pack `id`; false if there was none.
-    pub fn remove(&self, id: &str) -> bool {
-        let mut t = self.table();
-        match t.packs.remove(id) {
-            Some(slot) => {
-                t.total_cells -= slot.num_cells;
-                true
-            }
-            None => false,
-        }
+    /// Deletes pack `id` of `owner`; false if `owner` has none such.
+    pub fn remove(&self, owner: &str, id: &str) -> bool {
+        self.table().remove(owner, id)
     }
 
     /// Deletes every pack idle for longer than the timeout; returns their ids.
     pub fn reap_idle(&self) -> Vec<String> {
         let timeout = self.limits.idle_timeout;
         let mut t = self.table();
-        let idle: Vec<String> = t
-            .packs
+        let idle: Vec<(Arc<str>, String)> = t
+            .owners
             .iter()
-            .filter(|(_, s)| s.idle_for() > timeout)
-            .map(|(k, _)| k.clone())
+            .flat_map(|(owner, h)| {
+                h.packs
+                    .iter()
+                    .filter(|(_, s)| s.idle_for() > timeout)
+                    .map(|(id, _)| (owner.clone(), id.clone()))
+            })
             .collect();
-        for id in &idle {
-            if let Some(slot) = t.packs.remove(id) {
-                t.total_cells -= slot.num_cells;
-            }
+        for (owner, id) in &idle {
+            t.remove(owner, id);
         }
-        idle
+        idle.into_iter().map(|(_, id)| id).collect()
     }
 
     /// Number of packs held.
     pub fn len(&self) -> usize {
-        self.table().packs.len()
+        self.table().total_packs
     }
 
     /// True when no pack is held.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+}
+
+fn quota_locked(t: &Table, caller: &Caller, num_cells: usize) -> Result<(), Status> {
+    let (packs, cells) = t
+        .owners
+        .get(&caller.name)
+        .map_or((0, 0), |h| (h.packs.len(), h.cells));
+    let (name, q) = (&caller.name, caller.quota);
+    if packs >= q.max_packs {
+        return Err(status::resource_exhausted(format!(
+            "`{name}` already holds its quota of {} packs",
+            q.max_packs
+        )));
+    }
+    if cells + num_cells > q.max_cells {
+        return Err(status::resource_exhausted(format!(
+            "{num_cells} more cells would exceed `{name}`'s quota of {} cells ({cells} in use)",
+            q.max_cells
+        )));
+    }
+    Ok(())
 }
 
 /// Sub-steps of one cell in a control step of `control_step_s`.

@@ -1,5 +1,7 @@
-//! Running the service: tonic server, health, reflection, idle reaping, graceful shutdown.
+//! Running the service: tonic server, TLS, tokens, health, reflection, idle reaping,
+//! graceful shutdown.
 
+use super::auth::Auth;
 use super::registry::{Limits, Registry};
 use super::PlantServer;
 use crate::transport::{Listener, HTTP2_WINDOW_BYTES};
@@ -10,12 +12,22 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::watch;
 
+/// Who may call and how the connection is protected.
+#[derive(Debug, Clone)]
+pub struct Trust {
+    /// Token check of `battery.v1` requests (health and reflection stay open).
+    pub auth: Auth,
+    /// The server's certificate chain and key for TLS; plaintext without.
+    pub tls: Option<tonic::transport::Identity>,
+}
+
 /// Serves `battery.v1` on `listener` until `stop` resolves, then drains and returns.
 ///
 /// Open streams are ended with UNAVAILABLE when `stop` fires, so that draining finishes.
 pub async fn serve(
     listener: Listener,
     limits: Limits,
+    trust: Trust,
     stop: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let registry = Arc::new(Registry::new(limits));
@@ -39,6 +51,8 @@ pub async fn serve(
     let plant = PlantServiceServer::new(service)
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
+    let plant =
+        tonic::service::interceptor::InterceptedService::new(plant, trust.auth.interceptor());
 
     let addr = listener.local_addr()?;
     tracing::info!(%addr, "battery.v1 plant server listening");
@@ -48,7 +62,12 @@ pub async fn serve(
         tracing::info!("shutting down: ending streams and draining connections");
         let _ = shutdown_tx.send(true);
     };
-    let router = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(identity) = trust.tls {
+        builder =
+            builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))?;
+    }
+    let router = builder
         .initial_stream_window_size(Some(HTTP2_WINDOW_BYTES))
         .initial_connection_window_size(Some(HTTP2_WINDOW_BYTES))
         .add_service(health_service)

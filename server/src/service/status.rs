@@ -38,6 +38,11 @@ pub fn resource_exhausted(message: impl Into<String>) -> Status {
     bounded(Code::ResourceExhausted, message)
 }
 
+/// UNAUTHENTICATED.
+pub fn unauthenticated(message: impl Into<String>) -> Status {
+    bounded(Code::Unauthenticated, message)
+}
+
 /// INTERNAL.
 pub fn internal(message: impl Into<String>) -> Status {
     bounded(Code::Internal, message)

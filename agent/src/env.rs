@@ -3,10 +3,11 @@
 
 use anyhow::{bail, Context, Result};
 use battery_proto::v1 as pb;
+use battery_sim::credentials::Credentials;
+use battery_sim::transport::PlantChannel;
 use pb::plant_service_client::PlantServiceClient;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::transport::Channel;
 
 /// Which observation the agent learns from (the server's observation modes).
 #[derive(
@@ -177,16 +178,25 @@ impl Observer {
 
 /// A pack being stepped over one stream.
 pub struct PackEnv {
-    client: PlantServiceClient<Channel>,
+    client: PlantServiceClient<PlantChannel>,
     requests: mpsc::Sender<pb::StepRequest>,
     responses: tonic::Streaming<pb::StepResponse>,
     /// The pack's effective settings.
     pub info: pb::PackInfo,
 }
 
-/// Connects to the plant server at `endpoint` (`http://HOST:PORT` or `unix:PATH`).
-pub async fn connect(endpoint: &str) -> Result<PlantServiceClient<Channel>> {
-    let channel = battery_sim::transport::connect(endpoint)
+/// The plant server and what the agent presents to it.
+#[derive(Debug, Clone)]
+pub struct Server {
+    /// `http://HOST:PORT`, `https://HOST:PORT` or `unix:PATH`.
+    pub endpoint: String,
+    /// The CA to trust for https and the bearer token.
+    pub credentials: Credentials,
+}
+
+/// Connects to the plant server.
+pub async fn connect(server: &Server) -> Result<PlantServiceClient<PlantChannel>> {
+    let channel = battery_sim::transport::connect(&server.endpoint, &server.credentials)
         .await
         .context("cannot reach the plant server")?;
     Ok(PlantServiceClient::new(channel).max_decoding_message_size(256 << 20))
@@ -195,7 +205,7 @@ pub async fn connect(endpoint: &str) -> Result<PlantServiceClient<Channel>> {
 impl PackEnv {
     /// Creates a pack and opens its stream; returns the environment and first observations.
     pub async fn create(
-        mut client: PlantServiceClient<Channel>,
+        mut client: PlantServiceClient<PlantChannel>,
         req: pb::CreatePackRequest,
     ) -> Result<(Self, Vec<f64>)> {
         let created = client

@@ -4,7 +4,7 @@
 use crate::baselines::{self, BaselineRun};
 use crate::config::{CellPreset, TrainConfig};
 use crate::ddpg::learner::Learner;
-use crate::env::{self, PackEnv};
+use crate::env::{self, PackEnv, Server};
 use crate::plots;
 use crate::train::{
     self, evaluate, pack_request, write_json, Ambient, Evaluation, RunPaths, Summary,
@@ -96,8 +96,8 @@ impl EvalStart {
     }
 }
 
-async fn validation_pack(cfg: &TrainConfig, endpoint: &str, start: &EvalStart) -> Result<PackEnv> {
-    let client = env::connect(endpoint).await?;
+async fn validation_pack(cfg: &TrainConfig, server: &Server, start: &EvalStart) -> Result<PackEnv> {
+    let client = env::connect(server).await?;
     let req = pack_request(cfg, 1, start.initial(), false, cfg.seed, start.ambient);
     Ok(PackEnv::create(client, req).await?.0)
 }
@@ -105,11 +105,11 @@ async fn validation_pack(cfg: &TrainConfig, endpoint: &str, start: &EvalStart) -
 /// Runs a baseline from `start` with the run's limits.
 pub async fn baseline(
     cfg: &TrainConfig,
-    endpoint: &str,
+    server: &Server,
     which: BaselineKind,
     start: &EvalStart,
 ) -> Result<BaselineRun> {
-    let mut pack = validation_pack(cfg, endpoint, start).await?;
+    let mut pack = validation_pack(cfg, server, start).await?;
     let run = match which {
         BaselineKind::Cccv => baselines::cccv(&mut pack).await?,
         BaselineKind::Governor => {
@@ -133,14 +133,14 @@ pub async fn baseline(
 /// Evaluates an actor checkpoint without noise from `start`.
 pub async fn eval_checkpoint(
     cfg: &TrainConfig,
-    endpoint: &str,
+    server: &Server,
     checkpoint: &Path,
     start: &EvalStart,
 ) -> Result<Evaluation> {
     let observer = env::Observer::for_run(cfg);
     let mut learner = Learner::new(cfg.learner, observer.dim())?;
     learner.load_actor(checkpoint)?;
-    let mut pack = validation_pack(cfg, endpoint, start).await?;
+    let mut pack = validation_pack(cfg, server, start).await?;
     let ev = evaluate(&learner, &mut pack, &observer).await?;
     pack.close().await?;
     Ok(ev)
@@ -150,8 +150,8 @@ pub async fn eval_checkpoint(
 pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Summary> {
     let (summary, validation) = train::train(cfg, paths).await?;
     let start = EvalStart::validation(cfg);
-    let cccv = baseline(cfg, &paths.endpoint, BaselineKind::Cccv, &start).await?;
-    let governor = baseline(cfg, &paths.endpoint, BaselineKind::Governor, &start).await?;
+    let cccv = baseline(cfg, &paths.server, BaselineKind::Cccv, &start).await?;
+    let governor = baseline(cfg, &paths.server, BaselineKind::Governor, &start).await?;
     write_json(&paths.out.join("baselines.json"), &[&cccv, &governor])?;
     let rows = plots::read_metrics(&paths.out.join("metrics.csv"))?;
     let label = format!("{:?} state", cfg.obs).to_lowercase();

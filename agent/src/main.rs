@@ -11,6 +11,7 @@ mod study;
 mod train;
 
 use anyhow::{Context, Result};
+use battery_sim::credentials::{CredentialFlags, Credentials};
 use clap::{Parser, Subcommand};
 use config::{CellPreset, TrainConfig};
 use std::path::PathBuf;
@@ -29,9 +30,12 @@ struct Cli {
 /// Flags that override the training configuration (file or defaults).
 #[derive(Debug, clap::Args)]
 struct TrainFlags {
-    /// Plant server: http://HOST:PORT or unix:PATH.
+    /// Plant server: http://HOST:PORT, https://HOST:PORT or unix:PATH.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     endpoint: String,
+    /// The server's CA and the agent's token.
+    #[command(flatten)]
+    credentials: CredentialFlags,
     /// A TOML file with any TrainConfig fields (see runs/*/config.toml for the full set).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -87,6 +91,14 @@ fn parse_range_k(s: &str) -> Result<[f64; 2], String> {
 }
 
 impl TrainFlags {
+    /// The plant server with the CA and token the flags name.
+    fn server(&self) -> Result<env::Server> {
+        Ok(env::Server {
+            endpoint: self.endpoint.clone(),
+            credentials: Credentials::load(&self.credentials)?,
+        })
+    }
+
     fn config(&self) -> Result<TrainConfig> {
         self.config_or(None)
     }
@@ -265,7 +277,7 @@ async fn run(command: Command) -> Result<()> {
         } => {
             let cfg = flags.config()?;
             let paths = train::RunPaths {
-                endpoint: flags.endpoint.clone(),
+                server: flags.server()?,
                 out,
                 init_from,
                 resume,
@@ -299,15 +311,11 @@ async fn run(command: Command) -> Result<()> {
             if let Some(t) = t0_k {
                 start.temp_k = t;
             }
-            let ev =
-                experiment::eval_checkpoint(&cfg, &flags.endpoint, &checkpoint, &start).await?;
-            let governor = experiment::baseline(
-                &cfg,
-                &flags.endpoint,
-                experiment::BaselineKind::Governor,
-                &start,
-            )
-            .await?;
+            let server = flags.server()?;
+            let ev = experiment::eval_checkpoint(&cfg, &server, &checkpoint, &start).await?;
+            let governor =
+                experiment::baseline(&cfg, &server, experiment::BaselineKind::Governor, &start)
+                    .await?;
             // On a string, also the governor of that very string (its cells and spread).
             let string_governor = (cfg.series > 0)
                 .then(|| {
@@ -372,7 +380,7 @@ async fn run(command: Command) -> Result<()> {
         Command::Baseline { which, flags } => {
             let cfg = flags.config()?;
             let start = experiment::EvalStart::validation(&cfg);
-            let run = experiment::baseline(&cfg, &flags.endpoint, which, &start).await?;
+            let run = experiment::baseline(&cfg, &flags.server()?, which, &start).await?;
             println!(
                 "{}",
                 serde_json::json!({
@@ -410,9 +418,9 @@ async fn run(command: Command) -> Result<()> {
                 scenarios,
                 scenario_seeds: scenario_seeds.unwrap_or(seeds),
             };
-            let endpoint = flags.endpoint.clone();
+            let server = flags.server()?;
             // The trials run on threads of their own, each with its own runtime.
-            tokio::task::spawn_blocking(move || study::run_study(&plan, &endpoint, &out)).await??;
+            tokio::task::spawn_blocking(move || study::run_study(&plan, &server, &out)).await??;
         }
         Command::Report { dir } => study::write_report(&dir)?,
     }

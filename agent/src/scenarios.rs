@@ -117,9 +117,8 @@ pub async fn trial(
     let mut evals = Vec::new();
     for &ambient_k in scenario.ambients_k() {
         let start = EvalStart::at_ambient(ambient_k);
-        let ev =
-            eval_checkpoint(&cfg, &paths.endpoint, &paths.out.join("actor.ot"), &start).await?;
-        let governor = baseline(&cfg, &paths.endpoint, BaselineKind::Governor, &start).await?;
+        let ev = eval_checkpoint(&cfg, &paths.server, &paths.out.join("actor.ot"), &start).await?;
+        let governor = baseline(&cfg, &paths.server, BaselineKind::Governor, &start).await?;
         evals.push(AmbientEval {
             ambient_k,
             charge_time_s: ev.charge_time_s,

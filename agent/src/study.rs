@@ -4,7 +4,7 @@
 //! `ddpg-agent report DIR` redraws it and fails on any run that is missing.
 
 use crate::config::{CellPreset, TrainConfig};
-use crate::env::ObsMode;
+use crate::env::{ObsMode, Server};
 use crate::experiment::{eval_checkpoint, train_and_report, EvalStart};
 use crate::plots::{self, mean_ci};
 use crate::scenarios::{self, Scenario};
@@ -69,7 +69,7 @@ const FRESH_ON_AGED: &str = "fresh_policy_on_aged.json";
 /// One trial: train on the fresh cell, evaluate that policy on the aged cell, train on.
 async fn paper_trial(
     plan: &StudyPlan,
-    endpoint: &str,
+    server: &Server,
     out: &Path,
     obs: ObsMode,
     seed: u64,
@@ -81,7 +81,7 @@ async fn paper_trial(
         ..plan.base.clone()
     };
     let dir = out.join(run_name(obs, seed));
-    let paths = |out: PathBuf, init_from| run_paths(plan, endpoint, out, init_from);
+    let paths = |out: PathBuf, init_from| run_paths(plan, server, out, init_from);
     train_and_report(&cfg, &paths(dir.clone(), None)).await?;
     let aged_cfg = TrainConfig {
         cell: CellPreset::Aged,
@@ -90,7 +90,7 @@ async fn paper_trial(
     };
     let before = eval_checkpoint(
         &aged_cfg,
-        endpoint,
+        server,
         &dir.join("actor.ot"),
         &EvalStart::validation(&cfg),
     )
@@ -102,12 +102,12 @@ async fn paper_trial(
 
 fn run_paths(
     plan: &StudyPlan,
-    endpoint: &str,
+    server: &Server,
     out: PathBuf,
     init_from: Option<PathBuf>,
 ) -> RunPaths {
     RunPaths {
-        endpoint: endpoint.to_string(),
+        server: server.clone(),
         out,
         init_from,
         resume: false,
@@ -116,12 +116,12 @@ fn run_paths(
 }
 
 /// Runs one trial; returns its wall time, s.
-async fn run_trial(plan: &StudyPlan, endpoint: &str, out: &Path, trial: Trial) -> Result<f64> {
+async fn run_trial(plan: &StudyPlan, server: &Server, out: &Path, trial: Trial) -> Result<f64> {
     let started = Instant::now();
     match trial {
-        Trial::Paper(obs, seed) => paper_trial(plan, endpoint, out, obs, seed).await?,
+        Trial::Paper(obs, seed) => paper_trial(plan, server, out, obs, seed).await?,
         Trial::Scenario(scenario, seed) => {
-            let paths = run_paths(plan, endpoint, out.join(scenario.run_name(seed)), None);
+            let paths = run_paths(plan, server, out.join(scenario.run_name(seed)), None);
             scenarios::trial(scenario, &plan.base, &paths, seed).await?
         }
     }
@@ -130,7 +130,7 @@ async fn run_trial(plan: &StudyPlan, endpoint: &str, out: &Path, trial: Trial) -
 
 /// Runs every trial, `plan.jobs` at a time (each on its own thread and connection), then
 /// writes the report. Trials are ordered so that concurrent ones mix both variants.
-pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
+pub fn run_study(plan: &StudyPlan, server: &Server, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out)?;
     std::fs::write(out.join("config.toml"), toml::to_string_pretty(&plan.base)?)?;
     // The code that runs is the code checked out now, whatever is committed meanwhile.
@@ -158,7 +158,7 @@ pub fn run_study(plan: &StudyPlan, endpoint: &str, out: &Path) -> Result<()> {
                             return Ok(());
                         };
                         let wall = runtime
-                            .block_on(run_trial(plan, endpoint, out, trial))
+                            .block_on(run_trial(plan, server, out, trial))
                             .with_context(|| format!("trial {}", trial.name()))?;
                         let since_start_s = started.elapsed().as_secs_f64();
                         eprintln!(

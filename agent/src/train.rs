@@ -6,7 +6,7 @@ use crate::ddpg::learner::{Learner, Probe};
 use crate::ddpg::noise::Noise;
 use crate::ddpg::optim::FlushSubnormals;
 use crate::ddpg::replay::{Batch, ReplayBuffer, Transition};
-use crate::env::{self, Observer, PackEnv};
+use crate::env::{self, Observer, PackEnv, Server};
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
 use rand::{rngs::StdRng, SeedableRng};
@@ -17,8 +17,8 @@ use std::time::Instant;
 /// Where training starts from and where it writes.
 #[derive(Debug, Clone)]
 pub struct RunPaths {
-    /// Plant server endpoint.
-    pub endpoint: String,
+    /// The plant server.
+    pub server: Server,
     /// Run directory.
     pub out: PathBuf,
     /// Checkpoint directory to start the networks from.
@@ -352,7 +352,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     }
     std::fs::write(paths.out.join("config.toml"), toml::to_string_pretty(cfg)?)?;
 
-    let client = env::connect(&paths.endpoint).await?;
+    let client = env::connect(&paths.server).await?;
     // Over an ambient range each cell starts at its ambient; otherwise at the authors' T0.
     let (initial, ambient) = match cfg.ambient_k_range {
         Some(range) => (env::random_ocv_initial(None), Ambient::Random(range)),

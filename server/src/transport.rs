@@ -1,6 +1,8 @@
-//! Where the plant server listens and how clients reach it: TCP (`HOST:PORT`, the default)
-//! or a Unix socket (`unix:PATH`), for `serve --addr` and every client's `--endpoint`.
+//! Where the plant server listens and how clients reach it: TCP (`HOST:PORT`, the default;
+//! TLS for `https://` endpoints) or a Unix socket (`unix:PATH`), for `serve --addr` and
+//! every client's `--endpoint`.
 
+use crate::credentials::{Bearer, Credentials};
 use anyhow::{bail, Context, Result};
 use hyper_util::rt::TokioIo;
 use std::fmt;
@@ -9,7 +11,8 @@ use std::os::unix::fs::{FileTypeExt, MetadataExt};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use tokio::net::{TcpListener, UnixListener, UnixStream};
-use tonic::transport::{Channel, Endpoint};
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 
 /// HTTP/2 flow-control window, bytes, for streams and connections, on both sides.
 ///
@@ -22,7 +25,8 @@ pub const HTTP2_WINDOW_BYTES: u32 = 16 << 20;
 pub enum Address {
     /// A TCP socket address, as `serve --addr` takes it.
     Tcp(SocketAddr),
-    /// A TCP server named by URI (`http://host:port`), as clients take it.
+    /// A TCP server named by URI (`http://host:port`, or `https://host:port` for TLS), as
+    /// clients take it.
     TcpUri(String),
     /// The path of a Unix socket.
     Unix(PathBuf),
@@ -62,16 +66,16 @@ impl Address {
         })
     }
 
-    /// Parses a client endpoint: `http://HOST:PORT`, `HOST:PORT` (taken as http) or
-    /// `unix:PATH`.
+    /// Parses a client endpoint: `http://HOST:PORT`, `https://HOST:PORT`, `HOST:PORT`
+    /// (taken as http) or `unix:PATH`.
     pub fn endpoint(s: &str) -> Result<Self> {
         if let Some(path) = unix_path(s) {
             return path.map(Address::Unix);
         }
         let uri = match s.split_once("://") {
-            Some(("http", _)) => s.to_string(),
+            Some(("http" | "https", _)) => s.to_string(),
             Some((scheme, _)) => bail!(
-                "{s:?}: scheme {scheme:?} is not supported; use http://HOST:PORT or unix:PATH"
+                "{s:?}: scheme {scheme:?} is not supported; use http://HOST:PORT, https://HOST:PORT or unix:PATH"
             ),
             None => format!("http://{s}"),
         };
@@ -215,10 +219,18 @@ async fn remove_stale_socket(path: &Path) -> Result<()> {
         .with_context(|| format!("cannot remove the stale socket unix:{}", path.display()))
 }
 
-/// Connects a gRPC channel to `endpoint` (`http://HOST:PORT`, `HOST:PORT` or `unix:PATH`),
-/// with TCP_NODELAY and [`HTTP2_WINDOW_BYTES`] windows.
-pub async fn connect(endpoint: &str) -> Result<Channel> {
+/// A channel to the plant server that sends the client's bearer token, if any.
+pub type PlantChannel = InterceptedService<Channel, Bearer>;
+
+/// Connects a gRPC channel to `endpoint` (`http://HOST:PORT`, `https://HOST:PORT`,
+/// `HOST:PORT` or `unix:PATH`), with TCP_NODELAY and [`HTTP2_WINDOW_BYTES`] windows, TLS
+/// for https (trusting `credentials`' CA, else the public web roots) and the bearer token.
+pub async fn connect(endpoint: &str, credentials: &Credentials) -> Result<PlantChannel> {
     let address = Address::endpoint(endpoint)?;
+    let tls = matches!(&address, Address::TcpUri(u) if u.starts_with("https://"));
+    if credentials.tls_ca_pem.is_some() && !tls {
+        bail!("--tls-ca is given but {endpoint} is not https://HOST:PORT: TLS is only over TCP");
+    }
     let configure = |e: Endpoint| {
         e.tcp_nodelay(true)
             .initial_stream_window_size(HTTP2_WINDOW_BYTES)
@@ -240,15 +252,26 @@ pub async fn connect(endpoint: &str) -> Result<Channel> {
                 .connect()
                 .await
         }
-        Address::TcpUri(uri) => configure(Endpoint::from_shared(uri)?).connect().await,
+        Address::TcpUri(uri) => {
+            let mut e = configure(Endpoint::from_shared(uri)?);
+            if tls {
+                let config = match &credentials.tls_ca_pem {
+                    Some(pem) => ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem)),
+                    None => ClientTlsConfig::new().with_webpki_roots(),
+                };
+                e = e.tls_config(config)?;
+            }
+            e.connect().await
+        }
     };
     // tonic's transport error repeats its source in its own message: name the cause once.
-    channel.map_err(|e| {
+    let channel = channel.map_err(|e| {
         let cause = std::iter::successors(Some(&e as &dyn std::error::Error), |e| e.source())
             .last()
             .map_or_else(|| e.to_string(), ToString::to_string);
         anyhow::anyhow!("cannot connect to {endpoint}: {cause}")
-    })
+    })?;
+    Ok(InterceptedService::new(channel, credentials.interceptor()))
 }
 
 #[cfg(test)]
@@ -289,6 +312,10 @@ mod tests {
             Address::TcpUri("http://127.0.0.1:50051".into())
         );
         assert_eq!(
+            Address::endpoint("https://h:1").unwrap(),
+            Address::TcpUri("https://h:1".into())
+        );
+        assert_eq!(
             Address::endpoint("localhost:50051").unwrap(),
             Address::TcpUri("http://localhost:50051".into())
         );
@@ -298,7 +325,8 @@ mod tests {
         );
         for bad in [
             "unix:",
-            "https://h:1",
+            "ftp://h:1",
+            "https://h",
             "http://",
             "h",
             "http://h",

@@ -109,7 +109,7 @@ fn create() -> pb::CreatePackRequest {
 
 /// Creates a pack and steps it twice by unary calls and twice over the stream.
 async fn four_steps(
-    mut client: PlantServiceClient<tonic::transport::Channel>,
+    mut client: PlantServiceClient<battery_sim::transport::PlantChannel>,
 ) -> Vec<pb::StepResponse> {
     let created = client.create_pack(create()).await.unwrap().into_inner();
     let info = created.info.unwrap();
@@ -142,12 +142,17 @@ async fn a_unix_socket_serves_the_same_plant_as_tcp_to_every_client() {
     let tcp = Server::start(&[]);
 
     let over_unix = four_steps(PlantServiceClient::new(
-        battery_sim::transport::connect(&server.endpoint)
+        battery_sim::transport::connect(&server.endpoint, &Default::default())
             .await
             .unwrap(),
     ))
     .await;
-    let over_tcp = four_steps(tcp.client().await).await;
+    let over_tcp = four_steps(PlantServiceClient::new(
+        battery_sim::transport::connect(&tcp.endpoint, &Default::default())
+            .await
+            .unwrap(),
+    ))
+    .await;
     assert_eq!(over_unix.len(), 4);
     for (u, t) in over_unix.iter().zip(&over_tcp) {
         assert_eq!(u.step, t.step);

@@ -16,18 +16,21 @@
 use super::pingpong;
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
-use battery_sim::transport::{self, Address};
+use battery_sim::credentials::{CredentialFlags, Credentials};
+use battery_sim::transport::{self, Address, PlantChannel};
 use clap::Args;
 use pb::plant_service_client::PlantServiceClient;
 use std::time::{Duration, Instant};
-use tonic::transport::Channel;
 
 /// Flags of `battery-sim bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Server to load: http://HOST:PORT or unix:PATH.
+    /// Server to load: http://HOST:PORT, https://HOST:PORT or unix:PATH.
     #[arg(long, required_unless_present = "in_process")]
     pub endpoint: Option<String>,
+    /// The server's CA and the client's token.
+    #[command(flatten)]
+    pub credentials: CredentialFlags,
     /// No server: step the vector and the scalar stepper on the same cells in one run and
     /// report cell-seconds per second of each and their ratio.
     #[arg(long)]
@@ -220,8 +223,9 @@ impl ServerSplit {
 async fn load(a: &BenchArgs) -> Result<(Vec<ClientReport>, f64)> {
     let mut clients = Vec::new();
     let endpoint = a.endpoint.as_deref().context("--endpoint is required")?;
+    let credentials = Credentials::load(&a.credentials)?;
     for _ in 0..a.clients {
-        let channel = transport::connect(endpoint).await?;
+        let channel = transport::connect(endpoint, &credentials).await?;
         let mut client = PlantServiceClient::new(channel).max_decoding_message_size(usize::MAX);
         let created = client
             .create_pack(pb::CreatePackRequest {
@@ -253,7 +257,7 @@ async fn load(a: &BenchArgs) -> Result<(Vec<ClientReport>, f64)> {
 }
 
 async fn drive(
-    mut client: PlantServiceClient<Channel>,
+    mut client: PlantServiceClient<PlantChannel>,
     info: pb::PackInfo,
     stream: bool,
     deadline: Instant,

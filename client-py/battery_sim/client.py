@@ -6,7 +6,9 @@ by cell; observations are shaped (num_cells, observation_size).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import os
 import queue
 from typing import Iterable, Optional, Sequence
 
@@ -207,12 +209,78 @@ class LockStepStream:
         self.close()
 
 
+TOKEN_ENV = "BATTERY_SIM_TOKEN"
+"""The environment variable that holds the client's token when none is given."""
+
+
+class _CallDetails(
+    collections.namedtuple("_CallDetails", ("method", "timeout", "metadata", "credentials", "wait_for_ready", "compression")),
+    grpc.ClientCallDetails,
+):
+    pass
+
+
+class _Bearer(
+    grpc.UnaryUnaryClientInterceptor,
+    grpc.UnaryStreamClientInterceptor,
+    grpc.StreamUnaryClientInterceptor,
+    grpc.StreamStreamClientInterceptor,
+):
+    """Adds `authorization: Bearer TOKEN` to every call (over TLS or plaintext alike, which
+    grpcio's call credentials are not)."""
+
+    def __init__(self, token: str):
+        self._header = ("authorization", f"Bearer {token}")
+
+    def _details(self, d):
+        metadata = list(d.metadata or []) + [self._header]
+        return _CallDetails(d.method, d.timeout, metadata, d.credentials, d.wait_for_ready, d.compression)
+
+    def intercept_unary_unary(self, continuation, details, request):
+        return continuation(self._details(details), request)
+
+    def intercept_unary_stream(self, continuation, details, request):
+        return continuation(self._details(details), request)
+
+    def intercept_stream_unary(self, continuation, details, requests):
+        return continuation(self._details(details), requests)
+
+    def intercept_stream_stream(self, continuation, details, requests):
+        return continuation(self._details(details), requests)
+
+
+def _token(token: Optional[str], token_file: Optional[str]) -> Optional[str]:
+    """The token given, else the first line of `token_file`, else $BATTERY_SIM_TOKEN."""
+    if token is None and token_file is not None:
+        with open(token_file, encoding="utf-8") as f:
+            token = f.readline().strip()
+        if not token:
+            raise ValueError(f"token file {token_file} holds no token")
+    if token is None:
+        token = os.environ.get(TOKEN_ENV) or None
+    return token
+
+
 class PlantClient:
     """A connection to `battery-sim serve` at `address`: `HOST:PORT` (an `http://` prefix is
-    dropped) or `unix:PATH` for a server started with `--addr unix:PATH`."""
+    dropped), `https://HOST:PORT` for a server started with `--tls-cert` (trusting the CA
+    in the PEM file `tls_ca`, else the system's roots), or `unix:PATH` for a server started
+    with `--addr unix:PATH`. For a server started with `--tokens`, the token is `token`, else
+    the first line of `token_file`, else the `BATTERY_SIM_TOKEN` environment variable."""
 
-    def __init__(self, address: str = "127.0.0.1:50051", max_message_bytes: int = 256 << 20):
-        address = address.removeprefix("http://")
+    def __init__(
+        self,
+        address: str = "127.0.0.1:50051",
+        max_message_bytes: int = 256 << 20,
+        *,
+        tls_ca: Optional[str] = None,
+        token: Optional[str] = None,
+        token_file: Optional[str] = None,
+    ):
+        tls = address.startswith("https://")
+        if tls_ca is not None and not tls:
+            raise ValueError(f"tls_ca is given but {address!r} is not https://HOST:PORT (TLS is only over TCP)")
+        address = address.removeprefix("http://").removeprefix("https://")
         options = [
             ("grpc.max_receive_message_length", max_message_bytes),
             ("grpc.max_send_message_length", max_message_bytes),
@@ -221,7 +289,18 @@ class PlantClient:
             # grpcio would send the socket path, percent-encoded, as the HTTP/2 :authority,
             # which the server's HTTP/2 stack refuses as malformed (RST_STREAM).
             options.append(("grpc.default_authority", "localhost"))
-        self._channel = grpc.insecure_channel(address, options=options)
+        if tls:
+            root = None
+            if tls_ca is not None:
+                with open(tls_ca, "rb") as f:
+                    root = f.read()
+            credentials = grpc.ssl_channel_credentials(root_certificates=root)
+            self._channel = grpc.secure_channel(address, credentials, options=options)
+        else:
+            self._channel = grpc.insecure_channel(address, options=options)
+        token = _token(token, token_file)
+        if token is not None:
+            self._channel = grpc.intercept_channel(self._channel, _Bearer(token))
         self._stub = pb_grpc.PlantServiceStub(self._channel)
         # Step and StepStream carry bytes both ways, read and written by `_wire`.
         self._step = self._channel.unary_unary(f"/{_SERVICE}/Step")

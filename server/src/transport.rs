@@ -80,10 +80,10 @@ impl Address {
             None => format!("http://{s}"),
         };
         let parsed: tonic::codegen::http::Uri = uri.parse().map_err(|e| {
-            anyhow::anyhow!("{s:?} is not an endpoint ({e}); use http://HOST:PORT or unix:PATH")
+            anyhow::anyhow!("{s:?} is not an endpoint ({e}); use http://HOST:PORT, https://HOST:PORT or unix:PATH")
         })?;
         if parsed.port_u16().is_none() || !matches!(parsed.host(), Some(h) if !h.is_empty()) {
-            bail!("{s:?} names no host and port; use http://HOST:PORT or unix:PATH");
+            bail!("{s:?} names no host and port; use http://HOST:PORT, https://HOST:PORT or unix:PATH");
         }
         Ok(Address::TcpUri(uri))
     }

@@ -254,12 +254,7 @@ fn bad_addresses_and_endpoints_are_refused_with_what_is_expected() {
     for (bin, args) in [
         (
             "battery-sim",
-            vec![
-                "bench",
-                "--endpoint",
-                "https://127.0.0.1:1",
-                "--no-baseline",
-            ],
+            vec!["bench", "--endpoint", "ftp://127.0.0.1:1", "--no-baseline"],
         ),
         (
             "ddpg-agent",
@@ -268,7 +263,7 @@ fn bad_addresses_and_endpoints_are_refused_with_what_is_expected() {
     ] {
         let e = fails(bin, &args);
         assert!(
-            e.contains("use http://HOST:PORT or unix:PATH"),
+            e.contains("use http://HOST:PORT, https://HOST:PORT or unix:PATH"),
             "{bin}: {e}"
         );
     }

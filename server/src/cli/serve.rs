@@ -76,6 +76,7 @@ fn trust(a: &ServeArgs, limits: &Limits) -> Result<serve::Trust> {
         None => {
             let loopback = match &a.addr {
                 Address::Tcp(addr) => addr.ip().is_loopback(),
+                // A unix socket is guarded by its file's permissions; a URL is refused at bind.
                 Address::TcpUri(_) | Address::Unix(_) => true,
             };
             if !loopback && !a.insecure {

@@ -13,12 +13,22 @@ use std::time::Duration;
 use tokio::sync::watch;
 
 /// Who may call and how the connection is protected.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct Trust {
     /// Token check of `battery.v1` requests (health and reflection stay open).
     pub auth: Auth,
     /// The server's certificate chain and key for TLS; plaintext without.
     pub tls: Option<tonic::transport::Identity>,
+}
+
+impl std::fmt::Debug for Trust {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // tonic's `Identity` would print the private key.
+        f.debug_struct("Trust")
+            .field("auth", &self.auth)
+            .field("tls", &self.tls.is_some())
+            .finish()
+    }
 }
 
 /// Serves `battery.v1` on `listener` until `stop` resolves, then drains and returns.

@@ -4,7 +4,7 @@
 //! since it was created, from which a checkpoint restores it exactly.
 
 use crate::ddpg::learner::Learner;
-use crate::env::{self, is_plant_lost, Observer, PackEnv, PlantLost};
+use crate::env::{self, is_plant_lost, Observer, PackEnv, PlantLost, Server};
 use crate::train::{evaluate, Evaluation};
 use anyhow::{bail, Result};
 use battery_proto::v1 as pb;
@@ -73,7 +73,7 @@ pub enum Stepped {
 
 /// The training and evaluation packs, kept alive across server restarts.
 pub struct Plant {
-    endpoint: String,
+    server: Server,
     retry: RetryPolicy,
     train_request: pb::CreatePackRequest,
     eval_request: pb::CreatePackRequest,
@@ -88,19 +88,19 @@ pub struct Plant {
 }
 
 impl Plant {
-    /// Connects to `endpoint`, creates the training pack as `history` records it (its seed
+    /// Connects to `server`, creates the training pack as `history` records it (its seed
     /// replaces the request's; its currents are stepped again) and the evaluation pack;
     /// returns the plant and the training pack's current observations. `restarts` counts
     /// the losses before (it seeds the packs created after the next one).
     pub async fn open(
-        endpoint: &str,
+        server: &Server,
         retry: RetryPolicy,
         train_request: pb::CreatePackRequest,
         eval_request: pb::CreatePackRequest,
         history: PackHistory,
         restarts: u64,
     ) -> Result<(Self, Vec<f64>)> {
-        let client = env::connect(endpoint).await?;
+        let client = env::connect(server).await?;
         let (mut train, mut raw) = PackEnv::create(
             client.clone(),
             pb::CreatePackRequest {
@@ -115,7 +115,7 @@ impl Plant {
         }
         let (eval, _) = PackEnv::create(client, eval_request.clone()).await?;
         let plant = Self {
-            endpoint: endpoint.to_string(),
+            server: server.clone(),
             retry,
             train_request,
             eval_request,
@@ -191,7 +191,7 @@ impl Plant {
             .wrapping_add(self.restarts.wrapping_mul(0x9e37_79b9_7f4a_7c15));
         eprintln!(
             "ddpg-agent: lost the plant server at {} ({lost:#}); reconnecting",
-            self.endpoint
+            self.server.endpoint
         );
         let started = Instant::now();
         let (mut delay_s, mut attempt) = (self.retry.first_delay_s, 0);
@@ -215,14 +215,14 @@ impl Plant {
         }
         bail!(
             "the plant server at {} did not come back within {} s ({attempt} attempts)",
-            self.endpoint,
+            self.server.endpoint,
             self.retry.budget_s
         )
     }
 
     /// Connects anew and creates both packs, the training one with `seed`.
     async fn create_packs(&mut self, seed: u64) -> Result<Vec<f64>> {
-        let client = env::connect(&self.endpoint)
+        let client = env::connect(&self.server)
             .await
             .map_err(|e| PlantLost(format!("{e:#}")))?;
         let request = pb::CreatePackRequest {

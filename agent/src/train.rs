@@ -6,7 +6,7 @@ use crate::config::{aged_cell, CellPreset, TrainConfig};
 use crate::ddpg::learner::Learner;
 use crate::ddpg::optim::FlushSubnormals;
 use crate::ddpg::replay::{Batch, ReplayBuffer, Transition};
-use crate::env::{self, Observer, PackEnv};
+use crate::env::{self, Observer, PackEnv, Server};
 use crate::reconnect::{PackHistory, Plant, RetryPolicy, Stepped};
 use crate::selection::{policy_dir, Selection};
 use anyhow::{Context, Result};
@@ -19,8 +19,8 @@ use std::time::Instant;
 /// Where training starts from and where it writes.
 #[derive(Debug, Clone)]
 pub struct RunPaths {
-    /// Plant server endpoint.
-    pub endpoint: String,
+    /// The plant server.
+    pub server: Server,
     /// Run directory.
     pub out: PathBuf,
     /// Checkpoint directory to start the networks from.
@@ -411,7 +411,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         |(saved, _)| (saved.history.clone(), saved.restarts),
     );
     let (mut plant, mut raw) = Plant::open(
-        &paths.endpoint,
+        &paths.server,
         paths.retry,
         train_req,
         eval_req,

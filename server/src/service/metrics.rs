@@ -18,11 +18,6 @@ use std::sync::Arc;
 use std::task::{Context, Poll};
 use std::time::Duration;
 
-/// Who a request's usage is counted against: "anonymous" until requests carry tokens.
-pub fn owner_of<T>(_request: &tonic::Request<T>) -> String {
-    "anonymous".to_string()
-}
-
 /// The label of a refusal: its gRPC status code, as tonic names it (`InvalidArgument`).
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
 struct CodeLabel {

@@ -3,6 +3,7 @@
 // tonic's `Status` is the error of every handler and of the checks that feed them.
 #![allow(clippy::result_large_err)]
 
+pub mod auth;
 pub mod convert;
 pub mod metrics;
 pub mod registry;
@@ -12,7 +13,7 @@ pub mod status;
 use crate::model::{Cancel, CancelOnDrop};
 use crate::plant::Pack;
 use battery_proto::v1 as pb;
-use metrics::{owner_of, Metrics};
+use metrics::Metrics;
 use pb::plant_service_server::PlantService;
 use registry::{Registry, Slot};
 use std::collections::HashSet;
@@ -67,7 +68,7 @@ impl PlantServer {
         req: pb::StepRequest,
     ) -> Result<pb::StepResponse, Status> {
         let started = Instant::now();
-        let slot = self.registry.get(&req.pack_id)?;
+        let slot = self.registry.get(owner, &req.pack_id)?;
         let guard = slot.pack.clone().lock_owned().await;
         if let Some(why) = guard.interrupted() {
             return Err(status::failed_precondition(why));
@@ -215,7 +216,9 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::CreatePackRequest>,
     ) -> Result<Response<pb::CreatePackResponse>, Status> {
+        let caller = auth::caller_of(&req)?;
         let req = req.into_inner();
+        self.registry.admit_quota(&caller, req.num_cells as usize)?;
         let cfg = convert::pack_config(&req, &self.registry)?;
         let num_cells = cfg.num_cells;
         // Building thousands of cells (OCV inversion per cell) is real work: not on the reactor.
@@ -227,8 +230,8 @@ impl PlantService for PlantServer {
         let observations = pack.observations(&all);
         let measurements = convert::measurements(pack.measurements(&all));
         let info_cfg = pack.config().clone();
-        let (id, _) = self.registry.insert(pack)?;
-        tracing::info!(pack = %id, cells = num_cells, params = %info_cfg.parameter_set, dt_s = info_cfg.control_step_s, "pack created");
+        let (id, _) = self.registry.insert(&caller, pack)?;
+        tracing::info!(pack = %id, owner = %caller.name, cells = num_cells, params = %info_cfg.parameter_set, dt_s = info_cfg.control_step_s, "pack created");
         Ok(Response::new(pb::CreatePackResponse {
             info: Some(convert::pack_info(&id, &info_cfg)),
             observations,
@@ -240,8 +243,9 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::ResetCellsRequest>,
     ) -> Result<Response<pb::ResetCellsResponse>, Status> {
+        let caller = auth::caller_of(&req)?;
         let req = req.into_inner();
-        let slot = self.registry.get(&req.pack_id)?;
+        let slot = self.registry.get(&caller.name, &req.pack_id)?;
         let spec = convert::initial_spec(req.initial.as_ref())?;
         let mut pack = slot.pack.lock().await;
         let cells: Vec<usize> = if req.cells.is_empty() {
@@ -264,8 +268,9 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::DeletePackRequest>,
     ) -> Result<Response<pb::DeletePackResponse>, Status> {
+        let caller = auth::caller_of(&req)?;
         let id = req.into_inner().pack_id;
-        if !self.registry.remove(&id) {
+        if !self.registry.remove(&caller.name, &id) {
             return Err(registry::not_found(&id));
         }
         tracing::info!(pack = %id, "pack deleted");
@@ -276,8 +281,8 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::StepRequest>,
     ) -> Result<Response<pb::StepResponse>, Status> {
-        let owner = owner_of(&req);
-        self.step_pack(&owner, req.into_inner())
+        let caller = auth::caller_of(&req)?;
+        self.step_pack(&caller.name, req.into_inner())
             .await
             .map(Response::new)
     }
@@ -288,7 +293,7 @@ impl PlantService for PlantServer {
         &self,
         req: Request<Streaming<pb::StepRequest>>,
     ) -> Result<Response<Self::StepStreamStream>, Status> {
-        let owner = owner_of(&req);
+        let owner = auth::caller_of(&req)?.name.clone();
         let mut inbound = req.into_inner();
         let (tx, rx) = mpsc::channel(2);
         let svc = self.clone();
@@ -336,7 +341,7 @@ impl PlantService for PlantServer {
             }
             if abandoned {
                 for id in stepped {
-                    if svc.registry.remove(&id) {
+                    if svc.registry.remove(&owner, &id) {
                         tracing::info!(pack = %id, "pack deleted: its stream's client vanished");
                     }
                 }
@@ -351,8 +356,9 @@ impl PlantService for PlantServer {
         &self,
         req: Request<pb::WatchPackRequest>,
     ) -> Result<Response<Self::WatchPackStream>, Status> {
+        let caller = auth::caller_of(&req)?;
         let id = req.into_inner().pack_id;
-        let slot = self.registry.get(&id)?;
+        let slot = self.registry.get(&caller.name, &id)?;
         let mut updates = slot.telemetry.subscribe();
         drop(slot);
         let (tx, rx) = mpsc::channel(TELEMETRY_QUEUE);

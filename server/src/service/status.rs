@@ -52,6 +52,11 @@ pub fn cancelled(message: impl Into<String>) -> Status {
     bounded(Code::Cancelled, message)
 }
 
+/// UNAUTHENTICATED.
+pub fn unauthenticated(message: impl Into<String>) -> Status {
+    bounded(Code::Unauthenticated, message)
+}
+
 /// INTERNAL.
 pub fn internal(message: impl Into<String>) -> Status {
     bounded(Code::Internal, message)

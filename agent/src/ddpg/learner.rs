@@ -414,18 +414,30 @@ mod tests {
             ..LearnerConfig::default()
         };
         let mut l = Learner::new(config, 2).unwrap();
-        let weights = |vs: &nn::VarStore| Vec::<f32>::from(&vs.variables()["out.weight"].view([-1]));
+        let weights =
+            |vs: &nn::VarStore| Vec::<f32>::from(&vs.variables()["out.weight"].view([-1]));
         let b = batch(64, false);
         let (actor0, target0) = (weights(&l.actor_vs), weights(&l.target_actor_vs));
         let critic0 = weights(&l.critic_vs);
         let first = l.update(&b);
-        assert!(first.actor.is_nan(), "the first update reports no actor loss");
+        assert!(
+            first.actor.is_nan(),
+            "the first update reports no actor loss"
+        );
         assert_eq!(weights(&l.actor_vs), actor0, "the actor waits");
         assert_eq!(weights(&l.target_actor_vs), target0, "the targets wait");
-        assert_ne!(weights(&l.critic_vs), critic0, "the critic moves every update");
+        assert_ne!(
+            weights(&l.critic_vs),
+            critic0,
+            "the critic moves every update"
+        );
         let second = l.update(&b);
         assert!(second.actor.is_finite());
-        assert_ne!(weights(&l.actor_vs), actor0, "the second update moves the actor");
+        assert_ne!(
+            weights(&l.actor_vs),
+            actor0,
+            "the second update moves the actor"
+        );
         assert_ne!(weights(&l.target_actor_vs), target0, "and the targets");
     }
 
@@ -455,9 +467,20 @@ mod tests {
         let far = dist.max().double_value(&[]);
         // About 4 % of N(0, 10) draws fall inside +-0.5: allow them, no more.
         let inside = dist.gt(1e-6).sum(Kind::Int64).int64_value(&[]);
-        assert!(inside <= 30, "{inside} of 256 targets not at a clipped shift (max {far})");
-        let at_hi = (&got - &hi).abs().lt(1e-6).sum(Kind::Int64).int64_value(&[]);
-        let at_lo = (&got - &lo).abs().lt(1e-6).sum(Kind::Int64).int64_value(&[]);
+        assert!(
+            inside <= 30,
+            "{inside} of 256 targets not at a clipped shift (max {far})"
+        );
+        let at_hi = (&got - &hi)
+            .abs()
+            .lt(1e-6)
+            .sum(Kind::Int64)
+            .int64_value(&[]);
+        let at_lo = (&got - &lo)
+            .abs()
+            .lt(1e-6)
+            .sum(Kind::Int64)
+            .int64_value(&[]);
         assert!(at_hi > 50 && at_lo > 50, "shifts: {at_lo} down, {at_hi} up");
     }
 

@@ -165,7 +165,14 @@ pub fn run(a: ServeArgs) -> Result<()> {
         stdout.write_all(banner.as_bytes())?;
         stdout.flush()?;
         drop(stdout);
-        serve::serve(listener, metrics, limits, trust, serve::termination_signal()).await
+        serve::serve(
+            listener,
+            metrics,
+            limits,
+            trust,
+            serve::termination_signal(),
+        )
+        .await
     });
     // A step still running on a blocking thread would hold a plain drop of the runtime
     // for as long as it takes (31 s for one 65,536-cell step of an hour): give it 1 s.

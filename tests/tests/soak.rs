@@ -14,6 +14,9 @@ use tonic::Code;
 const CLIENTS: u64 = 16;
 const CELLS: u32 = 256;
 const SOAK: Duration = Duration::from_secs(60);
+/// Packs a client left behind (a stream half-closed before its reset ends cleanly, and
+/// its pack stays) are reaped after this; every live pack is stepped far more often.
+const IDLE_TIMEOUT: Duration = Duration::from_secs(3);
 /// At most this many actions per client, whatever the machine's speed.
 const MAX_ACTIONS: u32 = 20_000;
 
@@ -211,8 +214,28 @@ async fn round(server: &Server, until: Instant) -> Vec<Tally> {
     tallies
 }
 
-/// The server's RSS once it has settled: the lowest of a few readings over 1 s.
+/// Packs the server holds, from its metrics.
+fn packs_held(server: &Server) -> u64 {
+    let text = server.scrape();
+    text.lines()
+        .find_map(|l| l.strip_prefix("battery_sim_packs "))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no battery_sim_packs in the scrape:\n{text}"))
+}
+
+/// The server's RSS once its packs are gone (deleted by their clients, with their streams,
+/// or reaped after the idle timeout) and it has settled: the lowest of a few readings over
+/// 1 s.
 async fn settled_rss(server: &Server) -> u64 {
+    let deadline = Instant::now() + IDLE_TIMEOUT * 4;
+    while packs_held(server) > 0 {
+        assert!(
+            Instant::now() < deadline,
+            "{} packs still held {IDLE_TIMEOUT:?} after the clients stopped",
+            packs_held(server)
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     let mut lowest = u64::MAX;
     for _ in 0..10 {
         tokio::time::sleep(Duration::from_millis(100)).await;
@@ -226,10 +249,12 @@ async fn settled_rss(server: &Server) -> u64 {
 /// arena exists and holds its working set, which a cold process does not yet have and
 /// which is not a leak. What must not happen is growth over the next minute.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "fails its memory bound: RSS 17.5 MiB at the start, 21.6 MiB after the soak; \
-            leak or allocator retention not yet told apart (docs/faults.md)"]
+#[ignore = "fails its memory bound with every pack gone: RSS 19.9 MiB at the start, 25.5 MiB \
+            after the soak (malloc_trim did not help, so not only glibc's arenas); run it with \
+            `cargo test --release -p battery-e2e --test soak -- --ignored` (docs/faults.md)"]
 async fn sixteen_clients_soak_for_a_minute_and_memory_comes_back() {
-    let server = Server::start(&[]);
+    let idle_s = IDLE_TIMEOUT.as_secs_f64().to_string();
+    let server = Server::start(&["--metrics-addr", "127.0.0.1:0", "--idle-timeout-s", &idle_s]);
     let warm_up = round(&server, Instant::now() + Duration::from_secs(3)).await;
     let unexpected: Vec<&String> = warm_up.iter().flat_map(|t| &t.unexpected).collect();
     assert!(unexpected.is_empty(), "warm-up: {unexpected:#?}");

@@ -171,3 +171,28 @@ impl Drop for Server {
         let _ = self.child.wait();
     }
 }
+
+/// A new empty directory under the system's temp directory, named for the test and unique
+/// to this process and moment.
+pub fn scratch_dir(name: &str) -> PathBuf {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos();
+    let dir =
+        std::env::temp_dir().join(format!("battery-e2e-{name}-{}-{nanos}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The id of the pack a CreatePack call made (panics on a refusal: for calls that must pass).
+pub fn created_pack_id(
+    created: Result<tonic::Response<battery_proto::v1::CreatePackResponse>, tonic::Status>,
+) -> String {
+    created
+        .expect("CreatePack")
+        .into_inner()
+        .info
+        .expect("CreatePack without info")
+        .pack_id
+}

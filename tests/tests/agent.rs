@@ -1,19 +1,7 @@
 //! The real `ddpg-agent` against the real `battery-sim serve`, on loopback.
 
-use battery_e2e::{binary, Server};
-use std::path::PathBuf;
+use battery_e2e::{binary, scratch_dir, Server};
 use std::process::Command;
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos();
-    let dir =
-        std::env::temp_dir().join(format!("battery-e2e-{name}-{}-{nanos}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn run_agent(args: &[&str]) -> std::process::Output {
     Command::new(binary("ddpg-agent"))

@@ -2,7 +2,7 @@
 //! to their token, per-token quotas, and the start-up refusals (a readable token file, an
 //! open server off loopback).
 
-use battery_e2e::{binary, Server};
+use battery_e2e::{binary, created_pack_id, Server};
 use battery_proto::v1 as pb;
 use battery_sim::credentials::{CredentialFlags, Credentials};
 use battery_sim::service::registry;
@@ -124,13 +124,7 @@ fn create(num_cells: u32) -> pb::CreatePackRequest {
 }
 
 async fn new_pack(c: &mut PlantServiceClient<PlantChannel>, num_cells: u32) -> String {
-    c.create_pack(create(num_cells))
-        .await
-        .unwrap()
-        .into_inner()
-        .info
-        .unwrap()
-        .pack_id
+    created_pack_id(c.create_pack(create(num_cells)).await)
 }
 
 fn https(server: &Server) -> String {

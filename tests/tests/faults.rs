@@ -1,7 +1,7 @@
 //! Work bounded by its caller: a step whose caller gives up stops, a refused step costs
 //! nothing, SIGTERM does not wait for a step; and the metrics endpoint counts it all.
 
-use battery_e2e::Server;
+use battery_e2e::{created_pack_id, Server};
 use battery_proto::v1 as pb;
 use std::time::{Duration, Instant};
 use tokio_stream::wrappers::ReceiverStream;
@@ -32,13 +32,7 @@ async fn create(
     c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
     req: pb::CreatePackRequest,
 ) -> String {
-    c.create_pack(req)
-        .await
-        .unwrap()
-        .into_inner()
-        .info
-        .unwrap()
-        .pack_id
+    created_pack_id(c.create_pack(req).await)
 }
 
 /// Watches the server's CPU time from `since` (when the caller gave up) for 1 s, and

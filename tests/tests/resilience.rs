@@ -2,21 +2,10 @@
 //! writes the uninterrupted run's metrics bit for bit; with its server killed and started
 //! again mid-run, it reconnects, drops the cut episodes and completes.
 
-use battery_e2e::{binary, Server};
-use std::path::{Path, PathBuf};
+use battery_e2e::{binary, scratch_dir, Server};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos();
-    let dir =
-        std::env::temp_dir().join(format!("battery-e2e-{name}-{}-{nanos}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// `ddpg-agent train` with `args`, writing into `out`, running in the background.
 fn spawn_train(args: &[&str], out: &Path) -> Child {

@@ -178,11 +178,54 @@ pub fn scratch_dir(name: &str) -> PathBuf {
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
-        .as_nanos();
-    let dir =
-        std::env::temp_dir().join(format!("battery-e2e-{name}-{}-{nanos}", std::process::id()));
+        .subsec_nanos();
+    // Short: a Unix socket path inside it has at most 107 bytes.
+    let dir = std::env::temp_dir().join(format!("be2e-{name}-{}-{nanos}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// A [`scratch_dir`] removed when dropped.
+pub struct Scratch(PathBuf);
+
+impl Scratch {
+    /// A new scratch directory named for the test.
+    pub fn new(name: &str) -> Self {
+        Self(scratch_dir(name))
+    }
+
+    /// The path of `file` inside it.
+    pub fn path(&self, file: &str) -> PathBuf {
+        self.0.join(file)
+    }
+
+    /// That path as a string, for command lines.
+    pub fn path_str(&self, file: &str) -> String {
+        self.path(file).to_str().unwrap().to_string()
+    }
+
+    /// Writes `text` to `file` with permissions `mode`; returns its path.
+    pub fn file(&self, file: &str, text: &str, mode: u32) -> PathBuf {
+        use std::os::unix::fs::PermissionsExt;
+        let path = self.path(file);
+        std::fs::write(&path, text).unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).unwrap();
+        path
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Creates a pack over the harness's client and returns its id (panics on a refusal).
+pub async fn new_pack(
+    c: &mut PlantServiceClient<Channel>,
+    req: battery_proto::v1::CreatePackRequest,
+) -> String {
+    created_pack_id(c.create_pack(req).await)
 }
 
 /// The id of the pack a CreatePack call made (panics on a refusal: for calls that must pass).

@@ -2,56 +2,18 @@
 //! to their token, per-token quotas, and the start-up refusals (a readable token file, an
 //! open server off loopback).
 
-use battery_e2e::{binary, created_pack_id, Server};
+use battery_e2e::{binary, created_pack_id, Scratch, Server};
 use battery_proto::v1 as pb;
 use battery_sim::credentials::{CredentialFlags, Credentials};
 use battery_sim::service::registry;
 use battery_sim::transport::{self, PlantChannel};
 use pb::plant_service_client::PlantServiceClient;
-use std::os::unix::fs::PermissionsExt;
-use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use tonic::Code;
 
 const TOKEN_A: &str = "alice-token-0123456789";
 const TOKEN_B: &str = "bob-token-9876543210ab";
-
-/// A scratch directory, removed when dropped.
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Self {
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_nanos();
-        let dir = std::env::temp_dir().join(format!(
-            "battery-e2e-auth-{name}-{}-{nanos}",
-            std::process::id()
-        ));
-        std::fs::create_dir_all(&dir).unwrap();
-        Self(dir)
-    }
-
-    /// Writes `text` to `name` with `mode`; returns its path.
-    fn file(&self, name: &str, text: &str, mode: u32) -> PathBuf {
-        let path = self.0.join(name);
-        std::fs::write(&path, text).unwrap();
-        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).unwrap();
-        path
-    }
-
-    fn path_str(&self, name: &str) -> String {
-        self.0.join(name).to_str().unwrap().to_string()
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// Makes a CA (`ca.pem`), a server certificate for 127.0.0.1 and localhost signed by it
 /// (`server.pem`, `server.key`), and an unrelated CA (`other-ca.pem`).
@@ -101,7 +63,7 @@ fn token_file(dir: &Scratch) -> String {
 fn credentials(dir: &Scratch, ca: Option<&str>, token: Option<&str>) -> Credentials {
     let token_file = token.map(|t| dir.file(&format!("token-{t}"), &format!("{t}\n"), 0o600));
     Credentials::load(&CredentialFlags {
-        tls_ca: ca.map(|c| dir.0.join(c)),
+        tls_ca: ca.map(|c| dir.path(c)),
         token_file,
     })
     .unwrap()
@@ -452,9 +414,9 @@ fn ddpg_agent_trains_over_tls_with_a_token_file_and_refuses_without_one() {
     let run = |extra: &[&str]| {
         Command::new(binary("ddpg-agent"))
             .args(["train", "--endpoint", &https(&server), "--tls-ca"])
-            .arg(dir.0.join("ca.pem"))
+            .arg(dir.path("ca.pem"))
             .args(["--episodes", "3", "--cells", "2", "--seed", "1", "--out"])
-            .arg(dir.0.join("run"))
+            .arg(dir.path("run"))
             .args(extra)
             .env("OPENBLAS_NUM_THREADS", "1")
             .env_remove("BATTERY_SIM_TOKEN")
@@ -471,7 +433,7 @@ fn ddpg_agent_trains_over_tls_with_a_token_file_and_refuses_without_one() {
         "ddpg-agent over TLS failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(dir.0.join("run/actor.ot").exists());
+    assert!(dir.path("run/actor.ot").exists());
 }
 
 #[test]
@@ -480,7 +442,7 @@ fn bench_loads_a_tls_server_with_the_token_from_the_environment() {
     let server = tls_token_server(&dir);
     let out = Command::new(binary("battery-sim"))
         .args(["bench", "--endpoint", &https(&server), "--tls-ca"])
-        .arg(dir.0.join("ca.pem"))
+        .arg(dir.path("ca.pem"))
         .args(["--seconds", "0.5", "--max-steps", "20", "--no-baseline"])
         .env("BATTERY_SIM_TOKEN", TOKEN_B)
         .output()

@@ -1,7 +1,7 @@
 //! Work bounded by its caller: a step whose caller gives up stops, a refused step costs
 //! nothing, SIGTERM does not wait for a step; and the metrics endpoint counts it all.
 
-use battery_e2e::{created_pack_id, Server};
+use battery_e2e::{new_pack, Server};
 use battery_proto::v1 as pb;
 use std::time::{Duration, Instant};
 use tokio_stream::wrappers::ReceiverStream;
@@ -26,13 +26,6 @@ fn step(pack_id: &str, num_cells: u32) -> pb::StepRequest {
         pack_id: pack_id.to_string(),
         charge_current_a: vec![30.0; num_cells as usize],
     }
-}
-
-async fn create(
-    c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
-    req: pb::CreatePackRequest,
-) -> String {
-    created_pack_id(c.create_pack(req).await)
 }
 
 /// Watches the server's CPU time from `since` (when the caller gave up) for 1 s, and
@@ -73,7 +66,7 @@ async fn a_step_whose_caller_gives_up_stops_burning_cpu() {
         "127.0.0.1:0",
     ]);
     let mut c = server.client().await;
-    let id = create(&mut c, big_pack()).await;
+    let id = new_pack(&mut c, big_pack()).await;
 
     // A unary step with a 1 s deadline.
     let mut req = tonic::Request::new(step(&id, BIG_CELLS));
@@ -177,7 +170,7 @@ async fn the_work_cap_refuses_before_any_work() {
 async fn sigterm_stops_a_step_in_flight_and_exits_within_the_drain() {
     let mut server = Server::start(&["--max-cell-substeps-per-step", BIG_WORK_CAP]);
     let mut c = server.client().await;
-    let id = create(&mut c, big_pack()).await;
+    let id = new_pack(&mut c, big_pack()).await;
     let mut stepper = c.clone();
     let stepping = tokio::spawn(async move { stepper.step(step(&id, BIG_CELLS)).await });
     tokio::time::sleep(Duration::from_millis(500)).await;
@@ -206,8 +199,8 @@ async fn the_metrics_endpoint_counts_what_the_server_did() {
         control_step_s: Some(30.0),
         ..Default::default()
     };
-    let a = create(&mut c, small(3)).await;
-    let b = create(&mut c, small(5)).await;
+    let a = new_pack(&mut c, small(3)).await;
+    let b = new_pack(&mut c, small(5)).await;
     for _ in 0..4 {
         c.step(step(&a, 3)).await.unwrap();
     }

@@ -1,6 +1,6 @@
 //! The real `battery-sim serve` on loopback, driven by a tonic client.
 
-use battery_e2e::{created_pack_id, Server};
+use battery_e2e::{new_pack, Server};
 use battery_proto::v1 as pb;
 use battery_sim::plant::Pack;
 use battery_sim::service::{convert, registry};
@@ -29,14 +29,6 @@ fn reset(pack_id: &str, cells: Vec<u32>) -> pb::ResetCellsRequest {
         cells,
         initial: None,
     }
-}
-
-/// Creates a pack and returns its id.
-async fn new_pack(
-    c: &mut pb::plant_service_client::PlantServiceClient<tonic::transport::Channel>,
-    req: pb::CreatePackRequest,
-) -> String {
-    created_pack_id(c.create_pack(req).await)
 }
 
 /// Opens the telemetry stream of a pack.

@@ -1,38 +1,12 @@
 //! The plant over a Unix socket (`serve --addr unix:PATH`) against the same plant over TCP,
 //! with every Rust client (bench, ddpg-agent, a tonic channel), and bad addresses refused.
 
-use battery_e2e::{binary, Server};
+use battery_e2e::{binary, Scratch, Server};
 use battery_proto::v1 as pb;
 use pb::plant_service_client::PlantServiceClient;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
-
-/// A fresh directory for sockets and runs, removed when dropped.
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Self {
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .subsec_nanos();
-        // Short: a Unix socket path has at most 107 bytes.
-        let dir = std::env::temp_dir().join(format!("be2e-{name}-{}-{nanos}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        Self(dir)
-    }
-
-    fn path(&self, file: &str) -> PathBuf {
-        self.0.join(file)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn unix_addr(path: &Path) -> String {
     format!("unix:{}", path.display())

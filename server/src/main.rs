@@ -22,6 +22,9 @@ enum Command {
     Serve(cli::serve::ServeArgs),
     /// Load-test a running server: cell-steps per second and step latency.
     Bench(cli::bench::BenchArgs),
+    /// The echo peer of `bench`'s raw ping-pong (started by `bench` itself).
+    #[command(hide = true)]
+    RawEcho(cli::pingpong::RawEchoArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -30,6 +33,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => cli::simulate::run(args),
         Command::Serve(args) => cli::serve::run(args),
         Command::Bench(args) => cli::bench::run(args),
+        Command::RawEcho(args) => cli::pingpong::raw_echo(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

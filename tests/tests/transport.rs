@@ -146,6 +146,10 @@ async fn a_unix_socket_serves_the_same_plant_as_tcp_to_every_client() {
             assert!(j["cell_steps_per_s"].as_f64().unwrap() > 0.0, "{j}");
             assert!(j["p50_us"].as_u64().unwrap() > 0, "{j}");
             assert!(j["raw_p50_us"].is_u64(), "raw_p50_us missing: {j}");
+            assert!(
+                j["raw_thread_p50_us"].is_u64(),
+                "raw_thread_p50_us missing: {j}"
+            );
         }
     }
 

@@ -4,7 +4,8 @@
 //! server answers for a bounded time and count. It first measures the in-process batched
 //! model on the same pack size and control step (the baseline, same run) and reports the
 //! gRPC throughput as a ratio of it. Around the load it times a raw ping-pong over the same
-//! transport (TCP or Unix socket), the floor under the round trip, and prints both. With
+//! transport (TCP or Unix socket) to a second process, the floor under the round trip, and
+//! prints both (and the same ping-pong to a thread, which pays no cross-process wake-up). With
 //! `--in-process` it runs no load and compares the vector and the scalar stepper instead
 //! (see [`super::bench_in_process`]).
 //!
@@ -113,18 +114,20 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    // Half the raw ping-pong before the load and half after, so that a machine whose load
-    // changes during the run weighs on both figures alike.
+    // Half of each raw ping-pong before the load and half after, so that a machine whose
+    // load changes during the run weighs on every figure alike.
     let raw_time = Duration::from_secs_f64((a.seconds / 2.0).min(RAW_SECONDS));
-    let mut raw_us = pingpong::round_trips_us(raw_transport, raw_time, RAW_MAX_ROUND_TRIPS)?;
+    let raw_half =
+        |peer| pingpong::round_trips_us(raw_transport, peer, raw_time, RAW_MAX_ROUND_TRIPS);
+    let mut raw_us = raw_half(pingpong::Peer::Process)?;
+    let mut raw_thread_us = raw_half(pingpong::Peer::Thread)?;
     let (reports, wall_s) = runtime.block_on(load(&a))?;
-    raw_us.extend(pingpong::round_trips_us(
-        raw_transport,
-        raw_time,
-        RAW_MAX_ROUND_TRIPS,
-    )?);
+    raw_us.extend(raw_half(pingpong::Peer::Process)?);
+    raw_thread_us.extend(raw_half(pingpong::Peer::Thread)?);
     raw_us.sort_unstable();
+    raw_thread_us.sort_unstable();
     let raw_p50_us = percentile(&raw_us, 0.5);
+    let raw_thread_p50_us = percentile(&raw_thread_us, 0.5);
     let steps: u64 = reports.iter().map(|r| r.steps).sum();
     let errors: u64 = reports.iter().map(|r| r.errors).sum();
     let split = ServerSplit::of(&reports);
@@ -149,12 +152,14 @@ pub fn run(a: BenchArgs) -> Result<()> {
         errors
     );
     println!(
-        "raw ping-pong over {}, {} bytes each way: p50 {} us ({} round trips); gRPC p50 - raw p50 = {} us",
+        "raw ping-pong over {}, {} bytes each way, to a second process: p50 {} us ({} round \
+         trips); gRPC p50 - raw p50 = {} us; to a thread of this process: p50 {} us",
         raw_transport.name(),
         pingpong::MESSAGE_BYTES,
         raw_p50_us,
         raw_us.len(),
-        i64::from(pct(0.5)) - i64::from(raw_p50_us)
+        i64::from(pct(0.5)) - i64::from(raw_p50_us),
+        raw_thread_p50_us
     );
     println!(
         "server time per step p50 {:.0} us = physics p50 {:.0} us + the rest p50 {:.0} us; \
@@ -166,7 +171,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         cell_steps_per_s / b
     });
     println!(
-        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}, \"in_process_step_us\": {}, \"raw_p50_us\": {}, \"transport\": \"{}\", \"server_p50_us\": {:.1}, \"physics_p50_us\": {:.1}, \"rest_p50_us\": {:.1}, \"outside_p50_us\": {:.1}}}",
+        "{{\"cell_steps_per_s\": {:.1}, \"p50_us\": {}, \"p99_us\": {}, \"errors\": {}, \"in_process_cell_steps_per_s\": {}, \"ratio_to_in_process\": {}, \"in_process_step_us\": {}, \"raw_p50_us\": {}, \"raw_thread_p50_us\": {}, \"transport\": \"{}\", \"server_p50_us\": {:.1}, \"physics_p50_us\": {:.1}, \"rest_p50_us\": {:.1}, \"outside_p50_us\": {:.1}}}",
         cell_steps_per_s,
         pct(0.5),
         pct(0.99),
@@ -175,6 +180,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         ratio.map_or("null".to_string(), |r| format!("{r:.3}")),
         baseline.map_or("null".to_string(), |b| format!("{:.1}", a.cells as f64 / b * 1e6)),
         raw_p50_us,
+        raw_thread_p50_us,
         raw_transport.name(),
         split.server_p50_us,
         split.physics_p50_us,

@@ -660,6 +660,56 @@ mod tests {
         PackConfig::new(Arc::new(Model::nmc_pouch()), "nmc-pouch", num_cells)
     }
 
+    /// A pack that draws everything there is to draw: random starts and temperatures,
+    /// random ambients, cell-to-cell spread and observation noise, with auto-reset.
+    fn drawing_config(num_cells: usize, seed: u64) -> PackConfig {
+        let mut cfg = config(num_cells);
+        cfg.seed = seed;
+        cfg.initial = InitialSpec::Random {
+            start: (Start::OcvV(3.5), Start::OcvV(3.7)),
+            temp_k: Some((298.0, 305.0)),
+        };
+        cfg.ambient_temp_k_range = Some((283.15, 313.15));
+        cfg.observe_ambient = true;
+        cfg.variation.diffusivity_scale_spread = 0.05;
+        cfg.variation.heat_generation_spread = 0.05;
+        cfg.variation.film_resistance_spread_ohm_m2 = 0.001;
+        cfg.noise.temp_std_k = 0.5;
+        cfg.noise.soc_std = 0.01;
+        cfg.soc_target = 0.4; // episodes end within a few steps: resets draw again
+        cfg.auto_reset = true;
+        cfg
+    }
+
+    /// Every value a pack's draws decide over `steps` steps at `current_a`, in order.
+    fn drawn_values(pack: &mut Pack, steps: usize, current_a: f64) -> Vec<f64> {
+        let units: Vec<usize> = (0..pack.num_units()).collect();
+        let m = pack.measurements(&units);
+        let mut values = pack.observations(&units);
+        values.extend(m.soc.iter().chain(&m.temp_k).chain(&m.ambient_temp_k));
+        for _ in 0..steps {
+            let r = pack.step(&vec![current_a; units.len()]).unwrap();
+            let m = &r.measurements;
+            values.extend(r.observations.iter().chain(&r.final_observations));
+            values.extend(m.soc.iter().chain(&m.voltage_v).chain(&m.temp_k));
+            values.extend(r.reset_cells.iter().map(|&u| u as f64));
+        }
+        values
+    }
+
+    #[test]
+    fn the_default_single_stream_draws_what_it_always_drew() {
+        // A fingerprint of the draws of one pack as they were before per-cell streams
+        // existed: the committed study and the tests that compare runs depend on them.
+        let mut pack = Pack::new(drawing_config(6, 7)).unwrap();
+        let values = drawn_values(&mut pack, 6, 100.0);
+        let fingerprint = values
+            .iter()
+            .fold(0u64, |h, v| h.rotate_left(5) ^ v.to_bits());
+        assert_eq!(values.len(), 280, "7 auto-resets in 6 steps");
+        assert_eq!(fingerprint, 0xd565_65db_5c4d_db23);
+    }
+
     #[test]
     fn reward_is_the_papers_with_violations_penalised() {
         let mut cfg = config(1);

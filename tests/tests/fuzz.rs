@@ -176,7 +176,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             sometimes(any::<u32>()),
             enum_value(),
             any::<bool>(),
-            any::<u64>(),
+            (any::<u64>(), sometimes(any::<u32>())),
             sometimes(range()),
             any::<bool>(),
             sometimes((0..6u32, enum_value(), enum_value(), wild()).prop_map(
@@ -201,7 +201,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
                 max_steps,
                 observation,
                 auto_reset,
-                seed,
+                (seed, first_cell_index),
                 ambient_temp_k_range,
                 observe_ambient,
                 topology,
@@ -226,6 +226,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             ambient_temp_k_range,
             observe_ambient,
             topology,
+            first_cell_index,
         },
     )
 }

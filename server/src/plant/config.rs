@@ -177,6 +177,11 @@ pub struct PackConfig {
     pub auto_reset: bool,
     /// Seed of the pack's random draws.
     pub seed: u64,
+    /// Per-cell random streams: `Some(k)` makes the pack's cell `i` the global cell `k + i`,
+    /// and each unit draw from streams of its own keyed by the seed and the global index of
+    /// its first cell, so that packs splitting a range of cells draw what one pack of them
+    /// draws. `None`: one stream for the whole pack (draws depend on the pack's size).
+    pub first_cell_index: Option<u64>,
     /// Series strings, one current per string; `None`: independent cells.
     pub strings: Option<SeriesStrings>,
 }
@@ -208,6 +213,7 @@ impl PackConfig {
             noise: Noise::default(),
             auto_reset: false,
             seed: 0,
+            first_cell_index: None,
             strings: None,
         }
     }

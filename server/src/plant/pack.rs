@@ -100,8 +100,7 @@ pub struct InvalidRequest(pub String);
 pub struct Pack {
     config: PackConfig,
     batch: Batch,
-    rng: StdRng,
-    noise_rng: StdRng,
+    draws: Draws,
     steps: u64,
     episode_steps: Vec<u32>,
     finished: Vec<(bool, bool)>,
@@ -117,14 +116,14 @@ impl Pack {
     pub fn new(config: PackConfig) -> Result<Self, InvalidRequest> {
         config.validate().map_err(InvalidRequest)?;
         let (units, s) = (config.num_units(), config.cells_per_unit());
-        let mut rng = StdRng::seed_from_u64(config.seed);
-        let noise_rng = StdRng::seed_from_u64(config.seed ^ 0x9e37_79b9_7f4a_7c15);
+        let mut draws = Draws::new(&config);
         let mut batch = Batch::new(config.model.clone());
         for u in 0..units {
+            let rng = draws.draws(u);
             let ageing: Vec<Ageing> = (u * s..(u + 1) * s)
-                .map(|i| cell_ageing(&config, i, &mut rng))
+                .map(|i| cell_ageing(&config, i, rng))
                 .collect();
-            let ambient_temp_k = draw_ambient(&config, &mut rng);
+            let ambient_temp_k = draw_ambient(&config, rng);
             let cfgs: Vec<CellConfig> = ageing
                 .into_iter()
                 .map(|ageing| CellConfig {
@@ -132,7 +131,7 @@ impl Pack {
                     ambient_temp_k,
                 })
                 .collect();
-            let starts = draw_starts(&config, &config.initial, u, &cfgs, &mut rng)?;
+            let starts = draw_starts(&config, &config.initial, u, &cfgs, rng)?;
             for (k, (cfg, (soc, temp_k))) in cfgs.into_iter().zip(starts).enumerate() {
                 batch
                     .push(soc, temp_k, cfg)
@@ -143,8 +142,7 @@ impl Pack {
         Ok(Self {
             config,
             batch,
-            rng,
-            noise_rng,
+            draws,
             steps: 0,
             episode_steps: vec![0; units],
             finished: vec![(false, false); units],
@@ -220,7 +218,7 @@ impl Pack {
             Some(StringObservation::Bms) => {
                 let v = StringView::of(&self.batch.outputs()[cells.clone()]);
                 let nz = self.config.noise;
-                let rng = &mut self.noise_rng;
+                let rng = self.draws.noise(u);
                 out.push(noisy(v.min_soc, nz.soc_std, rng));
                 out.push(noisy(v.mean_soc, nz.soc_std, rng));
                 out.push(noisy(v.max_voltage_v, nz.voltage_std_v, rng));
@@ -228,7 +226,7 @@ impl Pack {
             }
             None | Some(StringObservation::EveryCell) => {
                 for i in cells.clone() {
-                    self.observe_cell(i, out);
+                    self.observe_cell(u, i, out);
                 }
             }
         }
@@ -237,15 +235,16 @@ impl Pack {
             out.push(noisy(
                 ambient_k,
                 self.config.noise.temp_std_k,
-                &mut self.noise_rng,
+                self.draws.noise(u),
             ));
         }
     }
 
-    fn observe_cell(&mut self, i: usize, out: &mut Vec<f64>) {
+    /// Appends the observation of cell `i` (of unit `u`).
+    fn observe_cell(&mut self, u: usize, i: usize, out: &mut Vec<f64>) {
         let o = self.batch.outputs()[i];
         let nz = self.config.noise;
-        let rng = &mut self.noise_rng;
+        let rng = self.draws.noise(u);
         match self.config.observation {
             ObservationMode::Reduced => {
                 out.push(noisy(o.soc, nz.soc_std, rng));
@@ -358,11 +357,11 @@ impl Pack {
         let cells = self.cells_of(u);
         let mut cfgs = self.batch.configs()[cells.clone()].to_vec();
         if self.config.ambient_temp_k_range.is_some() {
-            let ambient_temp_k = draw_ambient(&self.config, &mut self.rng);
+            let ambient_temp_k = draw_ambient(&self.config, self.draws.draws(u));
             cfgs.iter_mut()
                 .for_each(|c| c.ambient_temp_k = ambient_temp_k);
         }
-        let starts = draw_starts(&self.config, spec, u, &cfgs, &mut self.rng)?;
+        let starts = draw_starts(&self.config, spec, u, &cfgs, self.draws.draws(u))?;
         for ((i, cfg), (soc, temp_k)) in cells.zip(cfgs).zip(starts) {
             self.batch
                 .reset(i, soc, temp_k, cfg)
@@ -534,6 +533,67 @@ impl Pack {
         r.observations = self.observations(&all);
         Ok(Some(r))
     }
+}
+
+/// Where a pack's random draws (starts, ambients, spread) and its observation noise come
+/// from: one stream of draws and one of noise for the whole pack, both from its seed (what
+/// a unit draws then depends on the units before it); or, with per-cell streams, a stream
+/// of each per unit, keyed by the seed and the global index of the unit's first cell (see
+/// `PackConfig::first_cell_index`).
+#[derive(Debug)]
+struct Draws {
+    draws: Vec<StdRng>,
+    noise: Vec<StdRng>,
+}
+
+impl Draws {
+    /// The streams `config` asks for.
+    fn new(config: &PackConfig) -> Self {
+        match config.first_cell_index {
+            None => Self {
+                draws: vec![StdRng::seed_from_u64(config.seed)],
+                noise: vec![StdRng::seed_from_u64(config.seed ^ 0x9e37_79b9_7f4a_7c15)],
+            },
+            Some(first) => {
+                let s = config.cells_per_unit() as u64;
+                let streams = |purpose: u64| {
+                    (0..config.num_units() as u64)
+                        .map(|u| cell_stream(config.seed, first + u * s, purpose))
+                        .collect()
+                };
+                Self {
+                    draws: streams(0),
+                    noise: streams(1),
+                }
+            }
+        }
+    }
+
+    /// The stream unit `u` draws its starts, ambient and spread from.
+    fn draws(&mut self, u: usize) -> &mut StdRng {
+        unit_stream(&mut self.draws, u)
+    }
+
+    /// The stream of unit `u`'s observation noise.
+    fn noise(&mut self, u: usize) -> &mut StdRng {
+        unit_stream(&mut self.noise, u)
+    }
+}
+
+/// Unit `u`'s stream: the only one, or its own.
+fn unit_stream(streams: &mut [StdRng], u: usize) -> &mut StdRng {
+    let k = if streams.len() == 1 { 0 } else { u };
+    &mut streams[k]
+}
+
+/// The stream of global cell `cell` for `purpose` (0: draws, 1: noise): a ChaCha key made
+/// of the three numbers, so that no two (seed, cell, purpose) share a stream.
+fn cell_stream(seed: u64, cell: u64, purpose: u64) -> StdRng {
+    let mut key = [0u8; 32];
+    for (chunk, x) in key.chunks_exact_mut(8).zip([seed, cell, purpose]) {
+        chunk.copy_from_slice(&x.to_le_bytes());
+    }
+    StdRng::from_seed(key)
 }
 
 /// Each unit's value repeated for its `s` cells.
@@ -708,6 +768,104 @@ mod tests {
             .fold(0u64, |h, v| h.rotate_left(5) ^ v.to_bits());
         assert_eq!(values.len(), 280, "7 auto-resets in 6 steps");
         assert_eq!(fingerprint, 0xd565_65db_5c4d_db23);
+    }
+
+    #[test]
+    fn packs_with_per_cell_streams_split_a_pack_exactly() {
+        let mut strings = drawing_config(12, 3);
+        strings.strings = Some(crate::plant::SeriesStrings::of(3));
+        // (configuration, cells in the first part): 16 cells as 8 + 8 and as 5 + 11, and
+        // four strings of three as 6 + 6 cells.
+        for (cfg, split) in [
+            (drawing_config(16, 7), 8),
+            (drawing_config(16, 7), 5),
+            (strings, 6),
+        ] {
+            let with_first = |first: usize, cells: usize| {
+                let mut c = cfg.clone();
+                c.num_cells = cells;
+                c.first_cell_index = Some(first as u64);
+                Pack::new(c).unwrap()
+            };
+            let mut whole = with_first(0, cfg.num_cells);
+            let mut parts = [
+                with_first(0, split),
+                with_first(split, cfg.num_cells - split),
+            ];
+            let (units, first_units) = (whole.num_units(), parts[0].num_units());
+            let drawn = |m: &Measurements| {
+                [
+                    &m.soc,
+                    &m.voltage_v,
+                    &m.temp_k,
+                    &m.ambient_temp_k,
+                    &m.string_voltage_v,
+                ]
+                .map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>())
+            };
+            let joined = |a: &Measurements, b: &Measurements| {
+                let (mut x, y) = (drawn(a), drawn(b));
+                x.iter_mut().zip(y).for_each(|(x, y)| x.extend(y));
+                x
+            };
+            let all: Vec<usize> = (0..units).collect();
+            let (a_all, b_all): (Vec<usize>, Vec<usize>) =
+                ((0..first_units).collect(), (0..units - first_units).collect());
+            assert_eq!(
+                drawn(&whole.measurements(&all)),
+                joined(
+                    &parts[0].measurements(&a_all),
+                    &parts[1].measurements(&b_all)
+                )
+            );
+            let mut observed = whole.observations(&all);
+            assert_eq!(
+                observed,
+                [parts[0].observations(&a_all), parts[1].observations(&b_all)].concat()
+            );
+            let mut resets = 0;
+            for k in 0..8 {
+                let currents: Vec<f64> = (0..units)
+                    .map(|u| 40.0 + 10.0 * ((u + k) % 7) as f64)
+                    .collect();
+                let w = whole.step(&currents).unwrap();
+                let a = parts[0].step(&currents[..first_units]).unwrap();
+                let b = parts[1].step(&currents[first_units..]).unwrap();
+                assert_eq!(w.observations, [a.observations, b.observations].concat());
+                assert_eq!(
+                    w.final_observations,
+                    [a.final_observations, b.final_observations].concat()
+                );
+                let shifted = b.reset_cells.iter().map(|u| u + first_units);
+                assert_eq!(
+                    w.reset_cells,
+                    a.reset_cells.iter().copied().chain(shifted).collect::<Vec<_>>()
+                );
+                assert_eq!(w.rewards, [a.rewards, b.rewards].concat());
+                assert_eq!(
+                    drawn(&w.measurements),
+                    joined(&a.measurements, &b.measurements),
+                    "step {k}"
+                );
+                resets += w.reset_cells.len();
+                observed.extend(w.observations);
+            }
+            assert!(resets >= 4, "resets draw again: {resets}");
+            // The streams are the cells' own, not the pack's, and follow the seed.
+            let mut single = cfg.clone();
+            single.first_cell_index = None;
+            assert_ne!(
+                Pack::new(single).unwrap().observations(&all),
+                observed[..units * cfg.observation_size()]
+            );
+            let mut other_seed = cfg.clone();
+            other_seed.first_cell_index = Some(0);
+            other_seed.seed += 1;
+            assert_ne!(
+                Pack::new(other_seed).unwrap().observations(&all),
+                observed[..units * cfg.observation_size()]
+            );
+        }
     }
 
     #[test]

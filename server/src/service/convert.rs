@@ -251,6 +251,7 @@ pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<P
     }
     cfg.auto_reset = req.auto_reset;
     cfg.seed = req.seed;
+    cfg.first_cell_index = req.first_cell_index.map(u64::from);
     cfg.strings = series_strings(req.topology.as_ref())?;
     cfg.validate().map_err(invalid)?;
     Ok(cfg)
@@ -284,6 +285,7 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
         observe_ambient: cfg.observe_ambient,
         topology: cfg.strings.as_ref().map(topology_value),
         num_strings: cfg.strings.map_or(0, |_| cfg.num_units() as u32),
+        first_cell_index: cfg.first_cell_index.map(|i| i as u32),
     }
 }
 

@@ -83,6 +83,11 @@ pub struct TrainConfig {
     pub heat_spread: f64,
     /// Half-width of the cells' film-resistance spread (both electrodes), Ohm m^2.
     pub film_resistance_spread_ohm_m2: f64,
+    /// Per-cell random streams for the training cells (the plant's `first_cell_index`):
+    /// each cell draws its starts, ambients and spread from a stream of its own, so that
+    /// the run is the same on one server or with its cells split across several (which
+    /// turns this on). Off: one stream for the pack, the draws of runs before it existed.
+    pub cell_streams: bool,
 }
 
 impl TrainConfig {
@@ -170,6 +175,7 @@ impl Default for TrainConfig {
             diffusivity_spread: 0.0,
             heat_spread: 0.0,
             film_resistance_spread_ohm_m2: 0.0,
+            cell_streams: false,
         }
     }
 }

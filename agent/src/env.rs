@@ -301,13 +301,24 @@ impl PackEnv {
 
     /// One lock-step step.
     pub async fn step(&mut self, charge_current_a: Vec<f64>) -> Result<pb::StepResponse> {
+        self.send(charge_current_a).await?;
+        self.receive().await
+    }
+
+    /// Sends a step's currents without waiting for its answer (see [`PackEnv::receive`]),
+    /// so that packs on several servers step at once.
+    pub async fn send(&mut self, charge_current_a: Vec<f64>) -> Result<()> {
         self.requests
             .send(pb::StepRequest {
                 pack_id: self.info.pack_id.clone(),
                 charge_current_a,
             })
             .await
-            .map_err(|_| PlantLost("the step stream closed".into()))?;
+            .map_err(|_| PlantLost("the step stream closed".into()).into())
+    }
+
+    /// The answer to the step sent last.
+    pub async fn receive(&mut self) -> Result<pb::StepResponse> {
         match self.responses.message().await {
             Ok(Some(r)) => Ok(r),
             Ok(None) => Err(PlantLost("the server ended the step stream".into()).into()),

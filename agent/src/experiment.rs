@@ -150,8 +150,8 @@ pub async fn eval_checkpoint(
 pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Summary> {
     let (summary, validation) = train::train(cfg, paths).await?;
     let start = EvalStart::validation(cfg);
-    let cccv = baseline(cfg, &paths.server, BaselineKind::Cccv, &start).await?;
-    let governor = baseline(cfg, &paths.server, BaselineKind::Governor, &start).await?;
+    let cccv = baseline(cfg, paths.server(), BaselineKind::Cccv, &start).await?;
+    let governor = baseline(cfg, paths.server(), BaselineKind::Governor, &start).await?;
     write_json(&paths.out.join("baselines.json"), &[&cccv, &governor])?;
     let rows = plots::read_metrics(&paths.out.join("metrics.csv"))?;
     let label = format!("{:?} state", cfg.obs).to_lowercase();

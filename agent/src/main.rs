@@ -33,9 +33,19 @@ struct Cli {
 /// Flags that override the training configuration (file or defaults).
 #[derive(Debug, clap::Args)]
 struct TrainFlags {
-    /// Plant server: http://HOST:PORT, https://HOST:PORT or unix:PATH.
+    /// Plant server: http://HOST:PORT, https://HOST:PORT or unix:PATH. `train` takes it
+    /// more than once: its training cells (strings) are split contiguously across the
+    /// servers, as evenly as possible (the first servers one more when it does not divide),
+    /// one pack and one stream each, stepped at once; the evaluation pack and the baselines
+    /// run on the first. Several endpoints turn on --cell-streams, so that the run is the
+    /// one a single server gives with --cell-streams. Other commands take one.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
-    endpoint: String,
+    endpoint: Vec<String>,
+    /// Per-cell random streams for the training cells: each draws its starts, ambients and
+    /// spread from its own stream, so that the run does not depend on how its cells are
+    /// split across servers. Off (one server): the pack's single stream, as runs before.
+    #[arg(long)]
+    cell_streams: bool,
     /// The server's CA and the agent's token.
     #[command(flatten)]
     credentials: CredentialFlags,
@@ -94,12 +104,28 @@ fn parse_range_k(s: &str) -> Result<[f64; 2], String> {
 }
 
 impl TrainFlags {
-    /// The plant server with the CA and token the flags name.
+    /// The plant servers, each with the CA and token the flags name.
+    fn servers(&self) -> Result<Vec<env::Server>> {
+        let credentials = Credentials::load(&self.credentials)?;
+        Ok(self
+            .endpoint
+            .iter()
+            .map(|endpoint| env::Server {
+                endpoint: endpoint.clone(),
+                credentials: credentials.clone(),
+            })
+            .collect())
+    }
+
+    /// The one plant server of a command that uses one.
     fn server(&self) -> Result<env::Server> {
-        Ok(env::Server {
-            endpoint: self.endpoint.clone(),
-            credentials: Credentials::load(&self.credentials)?,
-        })
+        let mut servers = self.servers()?;
+        anyhow::ensure!(
+            servers.len() == 1,
+            "--endpoint given {} times: only `train` splits its cells across several servers",
+            servers.len()
+        );
+        Ok(servers.remove(0))
     }
 
     fn config(&self) -> Result<TrainConfig> {
@@ -154,6 +180,7 @@ impl TrainFlags {
         if let Some(v) = self.film_resistance_spread_ohm_m2 {
             cfg.film_resistance_spread_ohm_m2 = v;
         }
+        cfg.cell_streams |= self.cell_streams;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -309,7 +336,15 @@ async fn run(command: Command) -> Result<()> {
             reconnect_budget_s,
             out,
         } => {
-            let cfg = flags.config()?;
+            let mut cfg = flags.config()?;
+            let servers = flags.servers()?;
+            if servers.len() > 1 && !cfg.cell_streams {
+                eprintln!(
+                    "ddpg-agent: {} servers: per-cell random streams on (cell_streams = true)",
+                    servers.len()
+                );
+                cfg.cell_streams = true;
+            }
             let retry = reconnect::RetryPolicy {
                 first_delay_s: reconnect_first_delay_s,
                 max_delay_s: reconnect_max_delay_s,
@@ -317,7 +352,7 @@ async fn run(command: Command) -> Result<()> {
             };
             retry.validate()?;
             let paths = train::RunPaths {
-                server: flags.server()?,
+                servers,
                 out,
                 init_from,
                 resume,

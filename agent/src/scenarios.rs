@@ -120,12 +120,12 @@ pub async fn trial(
         let start = EvalStart::at_ambient(ambient_k);
         let ev = eval_checkpoint(
             &cfg,
-            &paths.server,
+            paths.server(),
             &policy_dir(&paths.out).join("actor.ot"),
             &start,
         )
         .await?;
-        let governor = baseline(&cfg, &paths.server, BaselineKind::Governor, &start).await?;
+        let governor = baseline(&cfg, paths.server(), BaselineKind::Governor, &start).await?;
         evals.push(AmbientEval {
             ambient_k,
             charge_time_s: ev.charge_time_s,

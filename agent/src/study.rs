@@ -117,7 +117,7 @@ fn run_paths(
     init_from: Option<PathBuf>,
 ) -> RunPaths {
     RunPaths {
-        server: server.clone(),
+        servers: vec![server.clone()],
         out,
         init_from,
         resume: false,

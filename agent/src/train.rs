@@ -19,8 +19,9 @@ use std::time::Instant;
 /// Where training starts from and where it writes.
 #[derive(Debug, Clone)]
 pub struct RunPaths {
-    /// The plant server.
-    pub server: Server,
+    /// The plant servers: the training cells split across them; the first also runs the
+    /// evaluations and baselines.
+    pub servers: Vec<Server>,
     /// Run directory.
     pub out: PathBuf,
     /// Checkpoint directory to start the networks from.
@@ -31,6 +32,13 @@ pub struct RunPaths {
     pub retry: RetryPolicy,
     /// Draw a progress bar on stderr (off when several runs share the terminal).
     pub progress_bar: bool,
+}
+
+impl RunPaths {
+    /// The first plant server: evaluations and baselines run on it.
+    pub fn server(&self) -> &Server {
+        &self.servers[0]
+    }
 }
 
 /// One row of `metrics.csv`: a training episode, with the latest evaluation beside it.
@@ -389,7 +397,10 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             Ambient::Default,
         ),
     };
-    let train_req = pack_request(cfg, cfg.cells, initial, true, cfg.seed, ambient);
+    let train_req = pb::CreatePackRequest {
+        first_cell_index: cfg.cell_streams.then_some(0),
+        ..pack_request(cfg, cfg.cells, initial, true, cfg.seed, ambient)
+    };
     let eval_req = pack_request(
         cfg,
         evaluation_starts(cfg).len() as u32,
@@ -411,7 +422,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         |(saved, _)| (saved.history.clone(), saved.restarts),
     );
     let (mut plant, mut raw) = Plant::open(
-        &paths.server,
+        &paths.servers,
         paths.retry,
         train_req,
         eval_req,
@@ -419,9 +430,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         restarts,
     )
     .await?;
-    let pack = plant.train_pack();
-
-    let (n, cells_per_unit) = (pack.num_units(), pack.cells_per_unit());
+    let (n, cells_per_unit) = (plant.num_units(), plant.cells_per_unit());
     let obs_size = raw.len() / n;
     let obs_dim = observer.dim();
     anyhow::ensure!(
@@ -492,8 +501,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         let actions: Vec<f64> = (0..n)
             .map(|i| (policy[i] as f64 + noise.sample(i, &mut rng)).clamp(-1.0, 1.0))
             .collect();
-        let pack = plant.train_pack();
-        let currents: Vec<f64> = actions.iter().map(|&a| pack.current_for(a)).collect();
+        let currents: Vec<f64> = actions.iter().map(|&a| plant.current_for(a)).collect();
         let t0 = Instant::now();
         let r = match plant.step(currents).await? {
             Stepped::Step(r) => *r,

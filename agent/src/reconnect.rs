@@ -167,7 +167,11 @@ impl Layout {
 
     /// Sends each training pack its share of `charge_current_a`, then collects the answers
     /// (so that the servers step at once) and joins them.
-    async fn step(&self, train: &mut [PackEnv], charge_current_a: &[f64]) -> Result<pb::StepResponse> {
+    async fn step(
+        &self,
+        train: &mut [PackEnv],
+        charge_current_a: &[f64],
+    ) -> Result<pb::StepResponse> {
         for (k, pack) in train.iter_mut().enumerate() {
             pack.send(charge_current_a[self.shares[k].clone()].to_vec())
                 .await
@@ -187,7 +191,10 @@ impl Layout {
 
 /// Cells per unit of a pack request: the string length, or 1.
 fn cells_per_unit(request: &pb::CreatePackRequest) -> u32 {
-    request.topology.as_ref().map_or(1, |t| t.cells_per_string.max(1))
+    request
+        .topology
+        .as_ref()
+        .map_or(1, |t| t.cells_per_string.max(1))
 }
 
 /// `units` split into `parts` contiguous ranges in order, as even as possible (the first
@@ -249,14 +256,18 @@ fn join(answers: Vec<pb::StepResponse>) -> pb::StepResponse {
         whole.terminated.extend(terminated);
         whole.truncated.extend(truncated);
         whole.status.extend(status);
-        whole.faults.extend(faults.into_iter().map(|f| pb::CellFault {
-            cell: f.cell + cells,
-            ..f
-        }));
+        whole
+            .faults
+            .extend(faults.into_iter().map(|f| pb::CellFault {
+                cell: f.cell + cells,
+                ..f
+            }));
         if let (Some(m), Some(more)) = (whole.measurements.as_mut(), measurements) {
             join_measurements(m, more);
         }
-        whole.reset_cells.extend(reset_cells.iter().map(|u| u + units));
+        whole
+            .reset_cells
+            .extend(reset_cells.iter().map(|u| u + units));
         whole.final_observations.extend(final_observations);
         (units, cells) = (units + part_units, cells + part_cells);
     }
@@ -560,11 +571,18 @@ mod tests {
         assert_eq!(join(vec![a.clone()]), a, "one answer passes through");
         let b = answer(3, 10.0, vec![0, 2], vec![2]);
         let whole = join(vec![a.clone(), b.clone()]);
-        assert_eq!(whole.observations, [&a.observations[..], &b.observations].concat());
+        assert_eq!(
+            whole.observations,
+            [&a.observations[..], &b.observations].concat()
+        );
         assert_eq!(whole.rewards, [&a.rewards[..], &b.rewards].concat());
         assert_eq!(whole.terminated, vec![false, true, true, false, true]);
         assert_eq!(whole.status.len(), 5);
-        assert_eq!(whole.reset_cells, vec![1, 2, 4], "numbered across the packs");
+        assert_eq!(
+            whole.reset_cells,
+            vec![1, 2, 4],
+            "numbered across the packs"
+        );
         assert_eq!(whole.final_observations, vec![1001.0, 1010.0, 1012.0]);
         let faulted: Vec<u32> = whole.faults.iter().map(|f| f.cell).collect();
         assert_eq!(faulted, vec![0, 4]);

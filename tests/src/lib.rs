@@ -5,8 +5,8 @@
 
 use battery_proto::v1::plant_service_client::PlantServiceClient;
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::{Duration, Instant};
 use tonic::transport::Channel;
 
@@ -238,4 +238,92 @@ pub fn created_pack_id(
         .info
         .expect("CreatePack without info")
         .pack_id
+}
+
+/// `ddpg-agent train` with `args`, writing into `out`, running in the background (stdout
+/// and stderr piped).
+pub fn spawn_train(args: &[&str], out: &Path) -> Child {
+    Command::new(binary("ddpg-agent"))
+        .arg("train")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .env("OPENBLAS_NUM_THREADS", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start ddpg-agent")
+}
+
+/// Waits for `child` up to `timeout` (killing it past that); its output.
+pub fn finish(mut child: Child, timeout: Duration) -> Output {
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "ddpg-agent still running after {timeout:?}:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+/// The stderr of a run that must have succeeded (panics with it otherwise).
+pub fn succeeded(out: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "ddpg-agent failed:\n{stderr}");
+    stderr
+}
+
+/// Polls every 5 ms, up to `timeout`, until `ready` holds; false on timeout.
+pub fn wait_until(timeout: Duration, mut ready: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if ready() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    false
+}
+
+/// A run directory's metrics.csv as its header and rows of fields.
+pub fn metrics(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let mut reader = csv::Reader::from_path(dir.join("metrics.csv")).unwrap();
+    let header = reader.headers().unwrap().iter().map(String::from).collect();
+    let rows = reader
+        .records()
+        .map(|r| r.unwrap().iter().map(String::from).collect())
+        .collect();
+    (header, rows)
+}
+
+/// The columns of metrics.csv that the seed does not decide: `wall_s`, the wall-clock time
+/// since the run started. Every other column is computed from the plant's answers, the
+/// networks and the seeded random streams only.
+pub const WALL_TIME_COLUMNS: [&str; 1] = ["wall_s"];
+
+/// Asserts that run directory `got` wrote `expected`'s metrics.csv: the same header, rows
+/// and fields, text for text, except the [`WALL_TIME_COLUMNS`]; `what` names the case.
+pub fn assert_same_metrics(expected: &Path, got: &Path, what: &str) {
+    let (header, want) = metrics(expected);
+    let (got_header, have) = metrics(got);
+    assert_eq!(header, got_header, "{what}: header");
+    assert_eq!(want.len(), have.len(), "{what}: rows");
+    for (k, (e, g)) in want.iter().zip(&have).enumerate() {
+        for (c, name) in header.iter().enumerate() {
+            if !WALL_TIME_COLUMNS.contains(&name.as_str()) {
+                assert_eq!(e[c], g[c], "{what}: row {k} column {name}");
+            }
+        }
+    }
+}
+
+/// A JSON file's value.
+pub fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }

@@ -2,74 +2,11 @@
 //! writes the uninterrupted run's metrics bit for bit; with its server killed and started
 //! again mid-run, it reconnects, drops the cut episodes and completes.
 
-use battery_e2e::{binary, scratch_dir, Server};
-use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
-
-/// `ddpg-agent train` with `args`, writing into `out`, running in the background.
-fn spawn_train(args: &[&str], out: &Path) -> Child {
-    Command::new(binary("ddpg-agent"))
-        .arg("train")
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .env("OPENBLAS_NUM_THREADS", "1")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start ddpg-agent")
-}
-
-/// Waits for `child` up to `timeout` (killing it past that); its output.
-fn finish(mut child: Child, timeout: Duration) -> Output {
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > timeout {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "ddpg-agent still running after {timeout:?}:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
-}
-
-fn succeeded(out: &Output) -> String {
-    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(out.status.success(), "ddpg-agent failed:\n{stderr}");
-    stderr
-}
-
-/// Polls every 5 ms, up to `timeout`, until `ready` holds; false on timeout.
-fn wait_until(timeout: Duration, mut ready: impl FnMut() -> bool) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if ready() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    false
-}
-
-/// metrics.csv as its header and rows of fields.
-fn metrics(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let mut reader = csv::Reader::from_path(dir.join("metrics.csv")).unwrap();
-    let header = reader.headers().unwrap().iter().map(String::from).collect();
-    let rows = reader
-        .records()
-        .map(|r| r.unwrap().iter().map(String::from).collect())
-        .collect();
-    (header, rows)
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
+use battery_e2e::{
+    assert_same_metrics, finish, json, metrics, scratch_dir, spawn_train, succeeded, wait_until,
+    Server,
+};
+use std::time::Duration;
 
 #[test]
 fn a_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() {
@@ -126,18 +63,12 @@ fn a_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() 
         Duration::from_secs(60),
     ));
 
-    let (header, expected) = metrics(&whole);
-    let (split_header, got) = metrics(&split);
-    assert_eq!(header, split_header);
-    assert_eq!(got.len(), 60, "one row per episode, none repeated");
-    let wall = header.iter().position(|h| h == "wall_s").unwrap();
-    for (k, (e, g)) in expected.iter().zip(&got).enumerate() {
-        for (c, name) in header.iter().enumerate() {
-            if c != wall {
-                assert_eq!(e[c], g[c], "row {k} column {name} (resumed at {at_kill})");
-            }
-        }
-    }
+    assert_eq!(
+        metrics(&split).1.len(),
+        60,
+        "one row per episode, none repeated"
+    );
+    assert_same_metrics(&whole, &split, &format!("resumed at {at_kill}"));
     let (a, b) = (
         json(&whole.join("summary.json")),
         json(&split.join("summary.json")),

@@ -809,8 +809,10 @@ mod tests {
                 x
             };
             let all: Vec<usize> = (0..units).collect();
-            let (a_all, b_all): (Vec<usize>, Vec<usize>) =
-                ((0..first_units).collect(), (0..units - first_units).collect());
+            let (a_all, b_all): (Vec<usize>, Vec<usize>) = (
+                (0..first_units).collect(),
+                (0..units - first_units).collect(),
+            );
             assert_eq!(
                 drawn(&whole.measurements(&all)),
                 joined(
@@ -839,7 +841,11 @@ mod tests {
                 let shifted = b.reset_cells.iter().map(|u| u + first_units);
                 assert_eq!(
                     w.reset_cells,
-                    a.reset_cells.iter().copied().chain(shifted).collect::<Vec<_>>()
+                    a.reset_cells
+                        .iter()
+                        .copied()
+                        .chain(shifted)
+                        .collect::<Vec<_>>()
                 );
                 assert_eq!(w.rewards, [a.rewards, b.rewards].concat());
                 assert_eq!(

@@ -30,6 +30,12 @@ pub enum StringObservation {
 /// Length of the BMS view of a string.
 pub const BMS_VIEW_SIZE: usize = 4;
 
+/// Largest thermal conductance between neighbouring cells, W/K: far beyond any physical
+/// link between two cells (a copper bar 1 cm square and 1 cm long conducts 4 W/K), and
+/// small enough that the implicit exchange stays finite (1e300 overflowed it to infinite
+/// temperatures).
+pub const MAX_COUPLING_W_PER_K: f64 = 1e4;
+
 /// Cells in series strings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SeriesStrings {
@@ -64,9 +70,9 @@ impl SeriesStrings {
             ));
         }
         let g = self.coupling_w_per_k;
-        if !(g.is_finite() && g >= 0.0) {
+        if !(0.0..=MAX_COUPLING_W_PER_K).contains(&g) {
             return Err(format!(
-                "topology.coupling_conductance_w_per_k must be a finite number >= 0 W/K, got {g}"
+                "topology.coupling_conductance_w_per_k must lie in [0, {MAX_COUPLING_W_PER_K:e}] W/K, got {g}"
             ));
         }
         Ok(())
@@ -170,10 +176,14 @@ mod tests {
             assert!(e.contains("topology.cells_per_string"), "{e}");
         }
         let mut bad = SeriesStrings::of(2);
-        bad.coupling_w_per_k = f64::NAN;
-        assert!(bad
-            .validate(4)
-            .unwrap_err()
-            .contains("coupling_conductance_w_per_k"));
+        for g in [f64::NAN, -1.0, 1e300, f64::INFINITY] {
+            bad.coupling_w_per_k = g;
+            assert!(bad
+                .validate(4)
+                .unwrap_err()
+                .contains("coupling_conductance_w_per_k"));
+        }
+        bad.coupling_w_per_k = MAX_COUPLING_W_PER_K;
+        assert!(bad.validate(4).is_ok());
     }
 }

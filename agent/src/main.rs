@@ -35,15 +35,16 @@ struct Cli {
 struct TrainFlags {
     /// Plant server: http://HOST:PORT, https://HOST:PORT or unix:PATH. `train` takes it
     /// more than once: its training cells (strings) are split contiguously across the
-    /// servers, as evenly as possible (the first servers one more when it does not divide),
-    /// one pack and one stream each, stepped at once; the evaluation pack and the baselines
-    /// run on the first. Several endpoints turn on --cell-streams, so that the run is the
+    /// servers, as evenly as possible (the first servers take one more when it does not
+    /// divide), one pack and one stream each, stepped at once; the evaluation pack and the
+    /// baselines run on the first. Several endpoints turn on --cell-streams, so that the run is the
     /// one a single server gives with --cell-streams. Other commands take one.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     endpoint: Vec<String>,
     /// Per-cell random streams for the training cells: each draws its starts, ambients and
     /// spread from its own stream, so that the run does not depend on how its cells are
-    /// split across servers. Off (one server): the pack's single stream, as runs before.
+    /// split across servers. Off (one server): the pack's single stream, as runs drew
+    /// before it existed.
     #[arg(long)]
     cell_streams: bool,
     /// The server's CA and the agent's token.

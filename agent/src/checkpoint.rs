@@ -96,6 +96,9 @@ pub struct Saved {
     pub restarts: u64,
     /// Length of `metrics.csv`, bytes: rows after it were written after the checkpoint.
     pub metrics_bytes: u64,
+    /// Length of `evaluations.csv`, bytes, likewise (0 in checkpoints written before it).
+    #[serde(default)]
+    pub evaluations_bytes: u64,
 }
 
 /// `resume.json`.

@@ -5,9 +5,11 @@
 
 use crate::ddpg::learner::Learner;
 use crate::env::{self, is_plant_lost, Observer, PackEnv, PlantLost, Server};
-use crate::train::{evaluate, Evaluation};
+use crate::train::{evaluate_packs, Evaluation};
 use anyhow::{bail, Result};
 use battery_proto::v1 as pb;
+use battery_sim::transport::PlantChannel;
+use pb::plant_service_client::PlantServiceClient;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -76,9 +78,9 @@ pub struct Plant {
     server: Server,
     retry: RetryPolicy,
     train_request: pb::CreatePackRequest,
-    eval_request: pb::CreatePackRequest,
+    eval_requests: Vec<pb::CreatePackRequest>,
     train: PackEnv,
-    eval: PackEnv,
+    evals: Vec<PackEnv>,
     history: PackHistory,
     /// First observations of a training pack created again during an evaluation, for the
     /// next step to hand over.
@@ -89,14 +91,14 @@ pub struct Plant {
 
 impl Plant {
     /// Connects to `server`, creates the training pack as `history` records it (its seed
-    /// replaces the request's; its currents are stepped again) and the evaluation pack;
+    /// replaces the request's; its currents are stepped again) and the evaluation packs;
     /// returns the plant and the training pack's current observations. `restarts` counts
     /// the losses before (it seeds the packs created after the next one).
     pub async fn open(
         server: &Server,
         retry: RetryPolicy,
         train_request: pb::CreatePackRequest,
-        eval_request: pb::CreatePackRequest,
+        eval_requests: Vec<pb::CreatePackRequest>,
         history: PackHistory,
         restarts: u64,
     ) -> Result<(Self, Vec<f64>)> {
@@ -113,14 +115,14 @@ impl Plant {
         for currents in history.currents_a.chunks(units) {
             raw = train.step(currents.to_vec()).await?.observations;
         }
-        let (eval, _) = PackEnv::create(client, eval_request.clone()).await?;
+        let evals = create_all(&client, &eval_requests).await?;
         let plant = Self {
             server: server.clone(),
             retry,
             train_request,
-            eval_request,
+            eval_requests,
             train,
-            eval,
+            evals,
             history,
             replaced: None,
             restarts,
@@ -163,11 +165,11 @@ impl Plant {
         }
     }
 
-    /// Evaluates `learner` on the evaluation pack (see [`evaluate`]); if the server is
-    /// lost, waits for it, creates the packs again and evaluates from the start.
+    /// Evaluates `learner` on the evaluation packs (see [`evaluate_packs`]); if the server
+    /// is lost, waits for it, creates the packs again and evaluates from the start.
     pub async fn evaluate(&mut self, learner: &Learner, observer: &Observer) -> Result<Evaluation> {
         loop {
-            match evaluate(learner, &mut self.eval, observer).await {
+            match evaluate_packs(learner, &mut self.evals, observer).await {
                 Ok(ev) => return Ok(ev),
                 Err(e) if is_plant_lost(&e) => self.replaced = Some(self.recover(&e).await?),
                 Err(e) => return Err(e),
@@ -175,13 +177,16 @@ impl Plant {
         }
     }
 
-    /// Deletes both packs.
+    /// Deletes every pack.
     pub async fn close(self) -> Result<()> {
         self.train.close().await?;
-        self.eval.close().await
+        for eval in self.evals {
+            eval.close().await?;
+        }
+        Ok(())
     }
 
-    /// After `lost`: tries to connect and create both packs until it works or the retry
+    /// After `lost`: tries to connect and create every pack until it works or the retry
     /// budget is spent; returns the new training pack's first observations.
     async fn recover(&mut self, lost: &anyhow::Error) -> Result<Vec<f64>> {
         self.restarts += 1;
@@ -220,7 +225,7 @@ impl Plant {
         )
     }
 
-    /// Connects anew and creates both packs, the training one with `seed`.
+    /// Connects anew and creates every pack, the training one with `seed`.
     async fn create_packs(&mut self, seed: u64) -> Result<Vec<f64>> {
         let client = env::connect(&self.server)
             .await
@@ -230,13 +235,24 @@ impl Plant {
             ..self.train_request.clone()
         };
         let (train, raw) = PackEnv::create(client.clone(), request).await?;
-        let (eval, _) = PackEnv::create(client, self.eval_request.clone()).await?;
+        self.evals = create_all(&client, &self.eval_requests).await?;
         self.train = train;
-        self.eval = eval;
         self.history = PackHistory {
             seed,
             currents_a: Vec::new(),
         };
         Ok(raw)
     }
+}
+
+/// Creates one pack per request, in order.
+async fn create_all(
+    client: &PlantServiceClient<PlantChannel>,
+    requests: &[pb::CreatePackRequest],
+) -> Result<Vec<PackEnv>> {
+    let mut packs = Vec::with_capacity(requests.len());
+    for request in requests {
+        packs.push(PackEnv::create(client.clone(), request.clone()).await?.0);
+    }
+    Ok(packs)
 }

@@ -101,7 +101,7 @@ impl Scenario {
     fn describe(self) -> &'static str {
         match self {
             Scenario::Plating => "The plating overpotential must stay at or above 0 V (reward -100 per V below it), besides 4.2 V and 47 °C; from the validation start at the plant's ambient (25 °C)",
-            Scenario::Ambient => "Plating as above, and each training episode at an ambient drawn from 10-40 °C, where the cell starts; the policy observes the ambient. Evaluated from SOC 0.3 at 10, 25, 35 and 40 °C",
+            Scenario::Ambient => "Plating as above, and each training episode at an ambient drawn from 10-40 °C, where the cell starts; the policy observes the ambient. Each run's policy is selected on its 4 held-out starts at 13.75, 21.25, 28.75 and 36.25 °C (the midpoints of four equal parts of the range, each cell at its ambient; `evaluations.csv` in each run holds their scores), and then evaluated from SOC 0.3 at 10, 25, 35 and 40 °C, ambients the selection never sees",
         }
     }
 }
@@ -297,4 +297,36 @@ fn ambient_table(
         seeds.len()
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::{evaluation_starts, Ambient};
+
+    #[test]
+    fn the_ambient_runs_select_over_their_range_but_never_at_the_report_ambients() {
+        let cfg = Scenario::Ambient.config(&TrainConfig::default(), 0);
+        let [lo, hi] = cfg.ambient_k_range.unwrap();
+        let held_out: Vec<f64> = evaluation_starts(&cfg)[1..]
+            .iter()
+            .map(|c| c.ambient.temp_k())
+            .collect();
+        assert_eq!(held_out.len(), cfg.eval_random_cells);
+        assert!(held_out.iter().all(|&k| lo < k && k < hi), "{held_out:?}");
+        assert!(
+            held_out
+                .iter()
+                .all(|k| EVAL_AMBIENTS_K.iter().all(|r| (k - r).abs() > 1.0)),
+            "the report's ambients stay a test: {held_out:?}"
+        );
+        // Both the cold side (plating) and the hot side (temperature) are seen.
+        assert!(held_out.iter().any(|&k| k < EVAL_AMBIENTS_K[1]));
+        assert!(held_out.iter().any(|&k| k > EVAL_AMBIENTS_K[2]));
+        // The plating scenario, without a range, evaluates at the plant's ambient only.
+        let plating = Scenario::Plating.config(&TrainConfig::default(), 0);
+        assert!(evaluation_starts(&plating)
+            .iter()
+            .all(|c| c.ambient == Ambient::Default));
+    }
 }

@@ -79,6 +79,45 @@ fn nan() -> f64 {
     f64::NAN
 }
 
+/// One row of `evaluations.csv`: how one start of the evaluation set did at one evaluation,
+/// the scores a policy is selected on, start by start.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct StartRow {
+    /// Training episodes completed when the policy was evaluated.
+    pub episode: usize,
+    /// The start's place in the evaluation set (0: the validation start).
+    pub start: usize,
+    /// Its ambient, K.
+    pub ambient_k: f64,
+    /// Its open-circuit voltage, V.
+    pub ocv_v: f64,
+    /// Its noise-free return.
+    #[serde(rename = "return")]
+    pub episode_return: f64,
+    /// Whether it exceeded a limit (voltage, temperature or plating).
+    pub violated: bool,
+}
+
+impl StartRow {
+    /// The rows of evaluation `ev` of the evaluation set `starts`, after `episode` episodes.
+    pub fn of(ev: &Evaluation, starts: &[EvalCell], episode: usize) -> Vec<StartRow> {
+        starts
+            .iter()
+            .zip(&ev.returns)
+            .zip(&ev.violated)
+            .enumerate()
+            .map(|(start, ((cell, &episode_return), &violated))| StartRow {
+                episode,
+                start,
+                ambient_k: cell.ambient.temp_k(),
+                ocv_v: cell.ocv_v,
+                episode_return,
+                violated,
+            })
+            .collect()
+    }
+}
+
 /// The outcome of one noise-free evaluation.
 #[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct Evaluation {
@@ -101,6 +140,10 @@ pub struct Evaluation {
     pub held_out_return: f64,
     /// Whether any held-out start exceeded a limit (voltage, temperature or plating).
     pub held_out_violated: bool,
+    /// Whether each evaluation cell exceeded a limit, in the order of `returns` (empty in
+    /// evaluations written before it was recorded).
+    #[serde(default)]
+    pub violated: Vec<bool>,
 }
 
 /// Observations per probe of the networks at each evaluation.
@@ -118,6 +161,36 @@ impl Evaluation {
             held_out_return: f64::NAN,
             ..Default::default()
         }
+    }
+
+    /// Fills the statistics over the cells (mean and held-out return, held-out violation)
+    /// from `returns` and `violated`.
+    fn summarise(&mut self) {
+        let n = self.returns.len();
+        self.mean_return = self.returns.iter().sum::<f64>() / n as f64;
+        let held_out = if n > 1 { 1..n } else { 0..1 };
+        self.held_out_return =
+            self.returns[held_out.clone()].iter().sum::<f64>() / held_out.len() as f64;
+        self.held_out_violated = self.violated[held_out].iter().any(|&v| v);
+    }
+
+    /// One evaluation of the starts of `parts`, in their order: the validation charge
+    /// (time and trajectory) is the first part's, the largest excesses are over every part,
+    /// and the statistics are taken over every cell as if they were one pack.
+    pub fn join(parts: Vec<Evaluation>) -> Result<Evaluation> {
+        let mut parts = parts.into_iter();
+        let mut ev = parts.next().context("no evaluation pack")?;
+        for part in parts {
+            ev.returns.extend(part.returns);
+            ev.violated.extend(part.violated);
+            ev.max_voltage_violation_v =
+                ev.max_voltage_violation_v.max(part.max_voltage_violation_v);
+            ev.max_temp_violation_k = ev.max_temp_violation_k.max(part.max_temp_violation_k);
+            ev.max_plating_violation_v =
+                ev.max_plating_violation_v.max(part.max_plating_violation_v);
+        }
+        ev.summarise();
+        Ok(ev)
     }
 }
 
@@ -217,19 +290,91 @@ pub enum Ambient {
     Random([f64; 2]),
 }
 
-/// The fixed evaluation set: the validation start, then `n` starts drawn once from the seed.
-pub fn evaluation_starts(cfg: &TrainConfig) -> Vec<(f64, f64)> {
+impl Ambient {
+    /// The ambient, K (the range's midpoint for a random one).
+    pub fn temp_k(self) -> f64 {
+        match self {
+            Ambient::Default => battery_sim::plant::config::DEFAULT_AMBIENT_K,
+            Ambient::Fixed(k) => k,
+            Ambient::Random([min, max]) => 0.5 * (min + max),
+        }
+    }
+}
+
+/// One start of the evaluation set: a relaxed cell at `ocv_v` and `temp_k`, under `ambient`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalCell {
+    /// Open-circuit voltage, V.
+    pub ocv_v: f64,
+    /// Initial temperature, K.
+    pub temp_k: f64,
+    /// The cell's ambient.
+    pub ambient: Ambient,
+}
+
+/// The fixed evaluation set: the validation start at the plant's ambient, then
+/// `eval_random_cells` held-out starts drawn once from the seed (OCV in 3.5-3.7 V). Without
+/// an ambient range they start at 298-305 K under the plant's ambient, as in training; over
+/// an ambient range the k-th of n starts at, and under, the midpoint of the k-th of n equal
+/// parts of the range (see [`held_out_ambients_k`]), so that the policy is selected over
+/// the ambients it trains at.
+pub fn evaluation_starts(cfg: &TrainConfig) -> Vec<EvalCell> {
     use rand::Rng;
     let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0xe7a1);
-    let mut starts = vec![(cfg.validation_ocv_v, cfg.validation_temp_k)];
-    starts.extend(
-        (0..cfg.eval_random_cells)
-            .map(|_| (rng.gen_range(3.5..=3.7), rng.gen_range(298.0..=305.0))),
-    );
+    let mut starts = vec![EvalCell {
+        ocv_v: cfg.validation_ocv_v,
+        temp_k: cfg.validation_temp_k,
+        ambient: Ambient::Default,
+    }];
+    let ambients_k = cfg
+        .ambient_k_range
+        .map(|range| held_out_ambients_k(range, cfg.eval_random_cells));
+    starts.extend((0..cfg.eval_random_cells).map(|k| {
+        let (ocv_v, temp_k) = (rng.gen_range(3.5..=3.7), rng.gen_range(298.0..=305.0));
+        match &ambients_k {
+            None => EvalCell {
+                ocv_v,
+                temp_k,
+                ambient: Ambient::Default,
+            },
+            Some(ambients_k) => EvalCell {
+                ocv_v,
+                temp_k: ambients_k[k],
+                ambient: Ambient::Fixed(ambients_k[k]),
+            },
+        }
+    }));
     starts
 }
 
-/// Runs the policy without noise from every evaluation start until each episode ends.
+/// `n` ambients spread over `[min, max]`, K: the midpoints of its `n` equal parts (for
+/// 10-40 °C and 4 starts: 13.75, 21.25, 28.75 and 36.25 °C).
+pub fn held_out_ambients_k([min, max]: [f64; 2], n: usize) -> Vec<f64> {
+    let width = (max - min) / n as f64;
+    (0..n).map(|k| min + (k as f64 + 0.5) * width).collect()
+}
+
+/// The evaluation packs of a run: one per run of consecutive evaluation starts that share
+/// an ambient (a pack has one fixed ambient), in the order of the starts. Without an
+/// ambient range that is one pack of every start.
+pub fn evaluation_packs(cfg: &TrainConfig) -> Vec<pb::CreatePackRequest> {
+    evaluation_starts(cfg)
+        .chunk_by(|a, b| a.ambient == b.ambient)
+        .map(|cells| {
+            let starts: Vec<(f64, f64)> = cells.iter().map(|c| (c.ocv_v, c.temp_k)).collect();
+            pack_request(
+                cfg,
+                cells.len() as u32,
+                env::fixed_initial(&starts),
+                false,
+                cfg.seed,
+                cells[0].ambient,
+            )
+        })
+        .collect()
+}
+
+/// Runs the policy without noise from every start of one pack until each episode ends.
 pub async fn evaluate(
     learner: &Learner,
     env: &mut PackEnv,
@@ -243,9 +388,9 @@ pub async fn evaluate(
     );
     let mut raw = reset.observations;
     let mut done = vec![false; n];
-    let mut violated = vec![false; n];
     let mut ev = Evaluation {
         returns: vec![0.0; n],
+        violated: vec![false; n],
         charge_time_s: f64::NAN,
         ..Default::default()
     };
@@ -284,7 +429,7 @@ pub async fn evaluate(
             ev.max_temp_violation_k = ev.max_temp_violation_k.max(m.temp_violation_k[i]);
             let plating_v = m.plating_violation_v.get(i).copied().unwrap_or(0.0);
             ev.max_plating_violation_v = ev.max_plating_violation_v.max(plating_v);
-            violated[i] |=
+            ev.violated[i] |=
                 m.voltage_violation_v[i] > 0.0 || m.temp_violation_k[i] > 0.0 || plating_v > 0.0;
             if i == 0 {
                 ev.trajectory.push([
@@ -305,11 +450,22 @@ pub async fn evaluate(
         raw = r.observations;
         debug_assert_eq!(raw.len(), n * obs_size);
     }
-    ev.mean_return = ev.returns.iter().sum::<f64>() / n as f64;
-    let held_out = if n > 1 { 1..n } else { 0..1 };
-    ev.held_out_return = ev.returns[held_out.clone()].iter().sum::<f64>() / held_out.len() as f64;
-    ev.held_out_violated = violated[held_out].iter().any(|&v| v);
+    ev.summarise();
     Ok(ev)
+}
+
+/// Runs the policy on each evaluation pack (see [`evaluation_packs`]) and joins the
+/// outcomes into one evaluation of all their starts, in order.
+pub async fn evaluate_packs(
+    learner: &Learner,
+    envs: &mut [PackEnv],
+    observer: &Observer,
+) -> Result<Evaluation> {
+    let mut parts = Vec::with_capacity(envs.len());
+    for env in envs {
+        parts.push(evaluate(learner, env, observer).await?);
+    }
+    Evaluation::join(parts)
 }
 
 /// Each unit's worst cell, quantity by quantity, as measurements of one entry per unit: the
@@ -390,14 +546,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         ),
     };
     let train_req = pack_request(cfg, cfg.cells, initial, true, cfg.seed, ambient);
-    let eval_req = pack_request(
-        cfg,
-        evaluation_starts(cfg).len() as u32,
-        env::fixed_initial(&evaluation_starts(cfg)),
-        false,
-        cfg.seed,
-        Ambient::Default,
-    );
+    let eval_reqs = evaluation_packs(cfg);
     let (history, restarts) = resumed.as_ref().map_or_else(
         || {
             (
@@ -414,7 +563,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         &paths.server,
         paths.retry,
         train_req,
-        eval_req,
+        eval_reqs,
         history,
         restarts,
     )
@@ -444,11 +593,18 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 resuming.elapsed().as_secs_f64()
             );
             checkpoint::truncate_metrics(&paths.out.join("metrics.csv"), saved.metrics_bytes)?;
+            if saved.evaluations_bytes > 0 {
+                checkpoint::truncate_metrics(
+                    &paths.out.join(EVALUATIONS_FILE),
+                    saved.evaluations_bytes,
+                )?;
+            }
             (Some(saved), buffer)
         }
         None => (None, ReplayBuffer::new(cfg.replay_capacity, obs_dim)),
     };
     let appending = saved.as_ref().is_some_and(|s| s.metrics_bytes > 0);
+    let appending_evaluations = saved.as_ref().is_some_and(|s| s.evaluations_bytes > 0);
     let LoopState {
         mut episodes,
         mut updates,
@@ -467,16 +623,10 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let mut batch = Batch::default();
 
     let metrics_path = paths.out.join("metrics.csv");
-    let mut metrics = csv::WriterBuilder::new()
-        .has_headers(!appending)
-        .from_writer(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(appending)
-                .write(true)
-                .truncate(!appending)
-                .open(&metrics_path)?,
-        );
+    let mut metrics = csv_writer(&metrics_path, appending)?;
+    let evaluations_path = paths.out.join(EVALUATIONS_FILE);
+    let mut evaluations = csv_writer(&evaluations_path, appending_evaluations)?;
+    let starts = evaluation_starts(cfg);
     let mut probe_batch = Batch::default();
 
     let started = Instant::now();
@@ -547,6 +697,9 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     buffer.sample(PROBE_BATCH, &mut probe_rng, &mut probe_batch);
                     last_probe = learner.probe(&probe_batch.obs);
                     selection.offer(&learner, &last_eval, episodes)?;
+                    for row in StartRow::of(&last_eval, &starts, episodes) {
+                        evaluations.serialize(row)?;
+                    }
                     if critic_losses > 0 {
                         last_critic_loss = critic_loss_sum / critic_losses as f64;
                     }
@@ -598,6 +751,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         if checkpoint_due && !plant.restart_pending() {
             let t0 = Instant::now();
             metrics.flush()?;
+            evaluations.flush()?;
             let saved = Saved {
                 format: checkpoint::FORMAT,
                 config: cfg.clone(),
@@ -620,6 +774,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 history: plant.history().clone(),
                 restarts: plant.restarts(),
                 metrics_bytes: metrics_path.metadata()?.len(),
+                evaluations_bytes: evaluations_path.metadata()?.len(),
             };
             checkpoint::write(&paths.out, &learner, &buffer, &saved)?;
             checkpoint_due = false;
@@ -628,6 +783,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     }
     progress.finish();
     metrics.flush()?;
+    evaluations.flush()?;
     let last_eval = plant.evaluate(&learner, &observer).await?;
     selection.offer(&learner, &last_eval, episodes)?;
     learner.save(&paths.out)?;
@@ -669,6 +825,23 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     };
     write_json(&paths.out.join("summary.json"), &summary)?;
     Ok((summary, final_eval))
+}
+
+/// The file of a run with every evaluation's outcome start by start (see [`StartRow`]).
+pub const EVALUATIONS_FILE: &str = "evaluations.csv";
+
+/// A CSV file of a run, new (with its header) or, when `appending`, continued.
+fn csv_writer(path: &Path, appending: bool) -> Result<csv::Writer<std::fs::File>> {
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(appending)
+        .write(true)
+        .truncate(!appending)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    Ok(csv::WriterBuilder::new()
+        .has_headers(!appending)
+        .from_writer(file))
 }
 
 /// Writes JSON atomically (write, then rename); NaN becomes null.
@@ -730,5 +903,152 @@ impl Progress {
         if self.enabled {
             eprintln!();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    fn cfg(ambient_k_range: Option<[f64; 2]>) -> TrainConfig {
+        TrainConfig {
+            seed: 3,
+            ambient_k_range,
+            plating_limit_v: ambient_k_range.map(|_| 0.0),
+            ..TrainConfig::default()
+        }
+    }
+
+    #[test]
+    fn without_an_ambient_range_the_evaluation_set_is_the_one_pack_it_always_was() {
+        let cfg = cfg(None);
+        // The set as it was built before ambients were spread: (OCV, T) drawn in this order.
+        let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0xe7a1);
+        let mut before = vec![(cfg.validation_ocv_v, cfg.validation_temp_k)];
+        before.extend(
+            (0..cfg.eval_random_cells)
+                .map(|_| (rng.gen_range(3.5..=3.7), rng.gen_range(298.0..=305.0))),
+        );
+        let starts = evaluation_starts(&cfg);
+        assert_eq!(starts.len(), 1 + cfg.eval_random_cells);
+        for (cell, &(ocv_v, temp_k)) in starts.iter().zip(&before) {
+            assert_eq!((cell.ocv_v, cell.temp_k), (ocv_v, temp_k));
+            assert_eq!(cell.ambient, Ambient::Default);
+        }
+        let expected = pack_request(
+            &cfg,
+            before.len() as u32,
+            env::fixed_initial(&before),
+            false,
+            cfg.seed,
+            Ambient::Default,
+        );
+        assert_eq!(evaluation_packs(&cfg), vec![expected]);
+    }
+
+    #[test]
+    fn over_an_ambient_range_the_held_out_starts_spread_over_it() {
+        let range = [283.15, 313.15];
+        let (plain, spread) = (
+            evaluation_starts(&cfg(None)),
+            evaluation_starts(&cfg(Some(range))),
+        );
+        let ambients_k = held_out_ambients_k(range, 4);
+        let expected_c = [13.75, 21.25, 28.75, 36.25];
+        for (k, c) in ambients_k.iter().zip(expected_c) {
+            assert!((k - 273.15 - c).abs() < 1e-9, "{ambients_k:?}");
+        }
+        // The validation start stays where it was; each held-out start keeps its OCV and
+        // starts at, and under, its own part of the range.
+        assert_eq!(spread[0], plain[0]);
+        for ((cell, before), &k) in spread[1..].iter().zip(&plain[1..]).zip(&ambients_k) {
+            assert_eq!(cell.ocv_v, before.ocv_v);
+            assert_eq!((cell.temp_k, cell.ambient), (k, Ambient::Fixed(k)));
+        }
+        // One pack per ambient, in order: the validation's at the plant's, then one per start.
+        let packs = evaluation_packs(&cfg(Some(range)));
+        assert_eq!(packs.len(), 5);
+        assert_eq!(packs[0].ambient_temp_k, None);
+        for (pack, &k) in packs[1..].iter().zip(&ambients_k) {
+            assert_eq!((pack.num_cells, pack.ambient_temp_k), (1, Some(k)));
+            assert!(pack.ambient_temp_k_range.is_none() && pack.observe_ambient);
+            assert!(
+                pack.constraints.is_some(),
+                "the plating limit holds in every pack"
+            );
+        }
+    }
+
+    fn part(returns: &[f64], violated: &[bool], plating_v: f64) -> Evaluation {
+        let mut ev = Evaluation {
+            returns: returns.to_vec(),
+            violated: violated.to_vec(),
+            max_voltage_violation_v: 0.0,
+            max_plating_violation_v: plating_v,
+            charge_time_s: 1200.0 + returns.len() as f64,
+            trajectory: vec![[0.0, 0.0, 3.6, 300.0, 0.3]; returns.len()],
+            ..Default::default()
+        };
+        ev.summarise();
+        ev
+    }
+
+    #[test]
+    fn joined_packs_are_one_evaluation_of_every_start_in_order() {
+        let joined = Evaluation::join(vec![
+            part(&[-2.0], &[false], 0.0),
+            part(&[-3.0], &[true], 0.005),
+            part(&[-4.0, -5.0], &[false, false], 0.0),
+        ])
+        .unwrap();
+        assert_eq!(joined.returns, vec![-2.0, -3.0, -4.0, -5.0]);
+        assert_eq!(joined.mean_return, -3.5);
+        assert_eq!(joined.held_out_return, -4.0);
+        assert!(
+            joined.held_out_violated,
+            "a violation in a later pack counts"
+        );
+        assert_eq!(joined.max_plating_violation_v, 0.005);
+        // The validation charge is the first pack's.
+        assert_eq!((joined.charge_time_s, joined.trajectory.len()), (1201.0, 1));
+        // A violation of the validation start alone is no held-out violation.
+        let validation_only = Evaluation::join(vec![
+            part(&[-2.0], &[true], 0.01),
+            part(&[-3.0], &[false], 0.0),
+        ])
+        .unwrap();
+        assert!(!validation_only.held_out_violated);
+        assert!(Evaluation::join(vec![]).is_err());
+    }
+
+    #[test]
+    fn one_pack_joined_is_that_pack_bit_for_bit() {
+        let one = part(&[-2.0, -3.1, -0.7], &[false, true, false], 0.002);
+        let joined = Evaluation::join(vec![one.clone()]).unwrap();
+        assert_eq!(
+            serde_json::to_string(&joined).unwrap(),
+            serde_json::to_string(&one).unwrap()
+        );
+    }
+
+    #[test]
+    fn start_rows_name_each_starts_ambient_and_score() {
+        let cfg = cfg(Some([283.15, 313.15]));
+        let starts = evaluation_starts(&cfg);
+        let ev = part(
+            &[-2.0, -3.0, -2.5, -2.2, -2.4],
+            &[false, true, false, false, false],
+            0.0,
+        );
+        let rows = StartRow::of(&ev, &starts, 40);
+        assert_eq!(rows.len(), 5);
+        assert_eq!(rows[0].ambient_k, 298.15);
+        assert!((rows[1].ambient_k - 286.9).abs() < 1e-9);
+        assert!(rows[1].violated && !rows[2].violated);
+        assert_eq!(
+            (rows[4].episode, rows[4].start, rows[4].episode_return),
+            (40, 4, -2.4)
+        );
     }
 }

@@ -162,6 +162,30 @@ fn plating_and_ambient_flags_reach_the_plant_and_the_records() {
         "{config}"
     );
 
+    // Each evaluation scores the validation start at the plant's 25 °C and the 4 held-out
+    // starts at the midpoints of four equal parts of 10-40 °C, each in a pack of its own
+    // ambient: the selection sees the range the policy trains over.
+    let mut evaluations = csv::Reader::from_path(dir.join("evaluations.csv")).unwrap();
+    let ambient = evaluations
+        .headers()
+        .unwrap()
+        .iter()
+        .position(|h| h == "ambient_k")
+        .unwrap();
+    let rows: Vec<csv::StringRecord> = evaluations.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), 2 * 5, "20 episodes: 2 evaluations of 5 starts");
+    let ambients_k: Vec<f64> = rows[..5]
+        .iter()
+        .map(|r| r[ambient].parse().unwrap())
+        .collect();
+    for (k, c) in ambients_k.iter().zip([25.0, 13.75, 21.25, 28.75, 36.25]) {
+        assert!((k - 273.15 - c).abs() < 1e-9, "{ambients_k:?}");
+    }
+    let validation: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("validation.json")).unwrap())
+            .unwrap();
+    assert_eq!(validation["returns"].as_array().unwrap().len(), 5);
+
     // eval takes the run's config (ambient observed, plating limit) from beside the checkpoint.
     let checkpoint = dir.join("actor.ot");
     let eval = eval(&server.endpoint, &checkpoint, &["--ambient-k", "308.15"]);

@@ -138,6 +138,14 @@ fn a_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() 
             }
         }
     }
+    // The per-start scores of every evaluation likewise: none repeated, none lost.
+    let evaluations = |d: &Path| std::fs::read_to_string(d.join("evaluations.csv")).unwrap();
+    assert_eq!(
+        evaluations(&split),
+        evaluations(&whole),
+        "evaluations.csv (resumed at {at_kill})"
+    );
+    assert_eq!(evaluations(&whole).lines().count(), 1 + 6 * 5);
     let (a, b) = (
         json(&whole.join("summary.json")),
         json(&split.join("summary.json")),

@@ -349,13 +349,16 @@ pub fn random_ocv_initial(temp_k: Option<(f64, f64)>) -> pb::InitialConditions {
     pb::InitialConditions {
         kind: Some(pb::initial_conditions::Kind::Random(pb::RandomInitial {
             start: Some(pb::random_initial::Start::OcvV(pb::Range {
-                min: 3.5,
-                max: 3.7,
+                min: AUTHORS_OCV_V.0,
+                max: AUTHORS_OCV_V.1,
             })),
             temp_k: temp_k.map(|(min, max)| pb::Range { min, max }),
         })),
     }
 }
+
+/// The authors' start open-circuit voltages, V.
+pub const AUTHORS_OCV_V: (f64, f64) = (3.5, 3.7);
 
 /// The authors' start temperatures, K.
 pub const AUTHORS_T0_K: (f64, f64) = (298.0, 305.0);

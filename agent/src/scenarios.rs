@@ -101,7 +101,7 @@ impl Scenario {
     fn describe(self) -> &'static str {
         match self {
             Scenario::Plating => "The plating overpotential must stay at or above 0 V (reward -100 per V below it), besides 4.2 V and 47 °C; from the validation start at the plant's ambient (25 °C)",
-            Scenario::Ambient => "Plating as above, and each training episode at an ambient drawn from 10-40 °C, where the cell starts; the policy observes the ambient. Each run's policy is selected on its 4 held-out starts at 13.75, 21.25, 28.75 and 36.25 °C (the midpoints of four equal parts of the range, each cell at its ambient; `evaluations.csv` in each run holds their scores), and then evaluated from SOC 0.3 at 10, 25, 35 and 40 °C, ambients the selection never sees",
+            Scenario::Ambient => "Plating as above, and each training episode at an ambient drawn from 10-40 °C, where the cell starts; the policy observes the ambient. Each run's policy is selected on a grid of 16 held-out starts: 13.75, 21.25, 28.75 and 36.25 °C by OCV 3.525, 3.575, 3.625 and 3.675 V (the midpoints of four equal parts of the training ranges, each cell at its ambient; `evaluations.csv` in each run holds their scores), and then evaluated from SOC 0.3 at 10, 25, 35 and 40 °C, ambients the selection never sees",
         }
     }
 }
@@ -312,7 +312,7 @@ mod tests {
             .iter()
             .map(|c| c.ambient.temp_k())
             .collect();
-        assert_eq!(held_out.len(), cfg.eval_random_cells);
+        assert_eq!(held_out.len(), cfg.eval_random_cells.pow(2));
         assert!(held_out.iter().all(|&k| lo < k && k < hi), "{held_out:?}");
         assert!(
             held_out

@@ -312,44 +312,49 @@ pub struct EvalCell {
     pub ambient: Ambient,
 }
 
-/// The fixed evaluation set: the validation start at the plant's ambient, then
-/// `eval_random_cells` held-out starts drawn once from the seed (OCV in 3.5-3.7 V). Without
-/// an ambient range they start at 298-305 K under the plant's ambient, as in training; over
-/// an ambient range the k-th of n starts at, and under, the midpoint of the k-th of n equal
-/// parts of the range (see [`held_out_ambients_k`]), so that the policy is selected over
-/// the ambients it trains at.
+/// The fixed evaluation set: the validation start at the plant's ambient, then the held-out
+/// starts. Without an ambient range: `eval_random_cells` starts drawn once from the seed, as
+/// in training (OCV and temperature uniform in the authors' ranges), under the plant's
+/// ambient. Over an ambient range, so that the policy is selected over the starts it trains
+/// on: the grid of `eval_random_cells` ambients by as many OCVs, the midpoints of that many
+/// equal parts of the ambient range and of the authors' OCV range (see [`midpoints`]), each
+/// cell at its ambient as in training; ambient by ambient, OCV by OCV.
 pub fn evaluation_starts(cfg: &TrainConfig) -> Vec<EvalCell> {
     use rand::Rng;
-    let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0xe7a1);
+    let n = cfg.eval_random_cells;
+    let (ocv_lo, ocv_hi) = env::AUTHORS_OCV_V;
     let mut starts = vec![EvalCell {
         ocv_v: cfg.validation_ocv_v,
         temp_k: cfg.validation_temp_k,
         ambient: Ambient::Default,
     }];
-    let ambients_k = cfg
-        .ambient_k_range
-        .map(|range| held_out_ambients_k(range, cfg.eval_random_cells));
-    starts.extend((0..cfg.eval_random_cells).map(|k| {
-        let (ocv_v, temp_k) = (rng.gen_range(3.5..=3.7), rng.gen_range(298.0..=305.0));
-        match &ambients_k {
-            None => EvalCell {
-                ocv_v,
-                temp_k,
+    match cfg.ambient_k_range {
+        None => {
+            let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0xe7a1);
+            let (t_lo, t_hi) = env::AUTHORS_T0_K;
+            starts.extend((0..n).map(|_| EvalCell {
+                ocv_v: rng.gen_range(ocv_lo..=ocv_hi),
+                temp_k: rng.gen_range(t_lo..=t_hi),
                 ambient: Ambient::Default,
-            },
-            Some(ambients_k) => EvalCell {
-                ocv_v,
-                temp_k: ambients_k[k],
-                ambient: Ambient::Fixed(ambients_k[k]),
-            },
+            }));
         }
-    }));
+        Some(range) => {
+            let ocvs_v = midpoints([ocv_lo, ocv_hi], n);
+            for ambient_k in midpoints(range, n) {
+                starts.extend(ocvs_v.iter().map(|&ocv_v| EvalCell {
+                    ocv_v,
+                    temp_k: ambient_k,
+                    ambient: Ambient::Fixed(ambient_k),
+                }));
+            }
+        }
+    }
     starts
 }
 
-/// `n` ambients spread over `[min, max]`, K: the midpoints of its `n` equal parts (for
-/// 10-40 °C and 4 starts: 13.75, 21.25, 28.75 and 36.25 °C).
-pub fn held_out_ambients_k([min, max]: [f64; 2], n: usize) -> Vec<f64> {
+/// The midpoints of `n` equal parts of `[min, max]` (for 10-40 °C and 4 parts: 13.75,
+/// 21.25, 28.75 and 36.25 °C; for 3.5-3.7 V: 3.525, 3.575, 3.625 and 3.675 V).
+pub fn midpoints([min, max]: [f64; 2], n: usize) -> Vec<f64> {
     let width = (max - min) / n as f64;
     (0..n).map(|k| min + (k as f64 + 0.5) * width).collect()
 }
@@ -948,30 +953,41 @@ mod tests {
     }
 
     #[test]
-    fn over_an_ambient_range_the_held_out_starts_spread_over_it() {
+    fn over_an_ambient_range_the_held_out_starts_are_a_grid_over_the_training_starts() {
         let range = [283.15, 313.15];
-        let (plain, spread) = (
+        let ambients_k = midpoints(range, 4);
+        for (k, c) in ambients_k.iter().zip([13.75, 21.25, 28.75, 36.25]) {
+            assert!((k - 273.15 - c).abs() < 1e-9, "{ambients_k:?}");
+        }
+        let ocvs_v = midpoints([3.5, 3.7], 4);
+        for (v, expected) in ocvs_v.iter().zip([3.525, 3.575, 3.625, 3.675]) {
+            assert!((v - expected).abs() < 1e-12, "{ocvs_v:?}");
+        }
+        let (plain, grid) = (
             evaluation_starts(&cfg(None)),
             evaluation_starts(&cfg(Some(range))),
         );
-        let ambients_k = held_out_ambients_k(range, 4);
-        let expected_c = [13.75, 21.25, 28.75, 36.25];
-        for (k, c) in ambients_k.iter().zip(expected_c) {
-            assert!((k - 273.15 - c).abs() < 1e-9, "{ambients_k:?}");
+        // The validation start stays where it was; then every OCV at every ambient, each
+        // cell starting at its ambient as in training.
+        assert_eq!(grid[0], plain[0]);
+        assert_eq!(grid.len(), 1 + 16);
+        for (j, cell) in grid[1..].iter().enumerate() {
+            let (k, v) = (ambients_k[j / 4], ocvs_v[j % 4]);
+            assert_eq!(
+                *cell,
+                EvalCell {
+                    ocv_v: v,
+                    temp_k: k,
+                    ambient: Ambient::Fixed(k)
+                }
+            );
         }
-        // The validation start stays where it was; each held-out start keeps its OCV and
-        // starts at, and under, its own part of the range.
-        assert_eq!(spread[0], plain[0]);
-        for ((cell, before), &k) in spread[1..].iter().zip(&plain[1..]).zip(&ambients_k) {
-            assert_eq!(cell.ocv_v, before.ocv_v);
-            assert_eq!((cell.temp_k, cell.ambient), (k, Ambient::Fixed(k)));
-        }
-        // One pack per ambient, in order: the validation's at the plant's, then one per start.
+        // One pack per ambient, in order: the validation's at the plant's, then 4 cells each.
         let packs = evaluation_packs(&cfg(Some(range)));
         assert_eq!(packs.len(), 5);
-        assert_eq!(packs[0].ambient_temp_k, None);
+        assert_eq!((packs[0].num_cells, packs[0].ambient_temp_k), (1, None));
         for (pack, &k) in packs[1..].iter().zip(&ambients_k) {
-            assert_eq!((pack.num_cells, pack.ambient_temp_k), (1, Some(k)));
+            assert_eq!((pack.num_cells, pack.ambient_temp_k), (4, Some(k)));
             assert!(pack.ambient_temp_k_range.is_none() && pack.observe_ambient);
             assert!(
                 pack.constraints.is_some(),
@@ -1036,19 +1052,17 @@ mod tests {
     fn start_rows_name_each_starts_ambient_and_score() {
         let cfg = cfg(Some([283.15, 313.15]));
         let starts = evaluation_starts(&cfg);
-        let ev = part(
-            &[-2.0, -3.0, -2.5, -2.2, -2.4],
-            &[false, true, false, false, false],
-            0.0,
-        );
-        let rows = StartRow::of(&ev, &starts, 40);
-        assert_eq!(rows.len(), 5);
-        assert_eq!(rows[0].ambient_k, 298.15);
-        assert!((rows[1].ambient_k - 286.9).abs() < 1e-9);
+        let returns: Vec<f64> = (0..starts.len()).map(|j| -2.0 - j as f64).collect();
+        let violated: Vec<bool> = (0..starts.len()).map(|j| j == 1).collect();
+        let rows = StartRow::of(&part(&returns, &violated, 0.0), &starts, 40);
+        assert_eq!(rows.len(), 17);
+        assert_eq!((rows[0].ambient_k, rows[0].ocv_v), (298.15, 3.6));
+        assert!((rows[1].ambient_k - 286.9).abs() < 1e-9 && rows[1].ocv_v == 3.525);
+        assert!((rows[16].ambient_k - 309.4).abs() < 1e-9);
         assert!(rows[1].violated && !rows[2].violated);
         assert_eq!(
             (rows[4].episode, rows[4].start, rows[4].episode_return),
-            (40, 4, -2.4)
+            (40, 4, -6.0)
         );
     }
 }

@@ -162,9 +162,9 @@ fn plating_and_ambient_flags_reach_the_plant_and_the_records() {
         "{config}"
     );
 
-    // Each evaluation scores the validation start at the plant's 25 °C and the 4 held-out
-    // starts at the midpoints of four equal parts of 10-40 °C, each in a pack of its own
-    // ambient: the selection sees the range the policy trains over.
+    // Each evaluation scores the validation start at the plant's 25 °C and 16 held-out
+    // starts, 4 OCVs at each of the midpoints of four equal parts of 10-40 °C, in a pack of
+    // each ambient: the selection sees the range the policy trains over.
     let mut evaluations = csv::Reader::from_path(dir.join("evaluations.csv")).unwrap();
     let ambient = evaluations
         .headers()
@@ -173,18 +173,27 @@ fn plating_and_ambient_flags_reach_the_plant_and_the_records() {
         .position(|h| h == "ambient_k")
         .unwrap();
     let rows: Vec<csv::StringRecord> = evaluations.records().map(|r| r.unwrap()).collect();
-    assert_eq!(rows.len(), 2 * 5, "20 episodes: 2 evaluations of 5 starts");
-    let ambients_k: Vec<f64> = rows[..5]
+    assert_eq!(
+        rows.len(),
+        2 * 17,
+        "20 episodes: 2 evaluations of 17 starts"
+    );
+    let ambients_c: Vec<f64> = rows[..17]
         .iter()
-        .map(|r| r[ambient].parse().unwrap())
+        .map(|r| r[ambient].parse::<f64>().unwrap() - 273.15)
         .collect();
-    for (k, c) in ambients_k.iter().zip([25.0, 13.75, 21.25, 28.75, 36.25]) {
-        assert!((k - 273.15 - c).abs() < 1e-9, "{ambients_k:?}");
+    let expected_c = [25.0].into_iter().chain(
+        [13.75, 21.25, 28.75, 36.25]
+            .into_iter()
+            .flat_map(|c| [c; 4]),
+    );
+    for (k, c) in ambients_c.iter().zip(expected_c) {
+        assert!((k - c).abs() < 1e-9, "{ambients_c:?}");
     }
     let validation: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("validation.json")).unwrap())
             .unwrap();
-    assert_eq!(validation["returns"].as_array().unwrap().len(), 5);
+    assert_eq!(validation["returns"].as_array().unwrap().len(), 17);
 
     // eval takes the run's config (ambient observed, plating limit) from beside the checkpoint.
     let checkpoint = dir.join("actor.ot");

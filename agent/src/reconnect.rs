@@ -1,13 +1,13 @@
 //! The plant as the training loop sees it: the training units split contiguously across
 //! one or more servers (one pack and one stream per server, stepped at once, their answers
-//! joined in unit order) and an evaluation pack on the first server; every pack created
+//! joined in unit order) and the evaluation packs on the first server; every pack created
 //! again on new connections when a server goes away (bounded exponential backoff, each
 //! attempt logged on stderr); and the training packs' history since they were created, from
 //! which a checkpoint restores them exactly.
 
 use crate::ddpg::learner::Learner;
 use crate::env::{self, is_plant_lost, Observer, PackEnv, PlantLost, Server};
-use crate::train::{evaluate, Evaluation};
+use crate::train::{evaluate_packs, Evaluation};
 use anyhow::{bail, Context, Result};
 use battery_proto::v1 as pb;
 use serde::{Deserialize, Serialize};
@@ -82,7 +82,7 @@ const CLOSE_TIMEOUT_S: f64 = 2.0;
 struct Layout {
     servers: Vec<Server>,
     train_request: pb::CreatePackRequest,
-    eval_request: pb::CreatePackRequest,
+    eval_requests: Vec<pb::CreatePackRequest>,
     /// The units of each server's training pack, contiguous and in server order.
     shares: Vec<Range<usize>>,
 }
@@ -93,7 +93,7 @@ impl Layout {
     fn new(
         servers: &[Server],
         train_request: pb::CreatePackRequest,
-        eval_request: pb::CreatePackRequest,
+        eval_requests: Vec<pb::CreatePackRequest>,
     ) -> Result<Self> {
         anyhow::ensure!(!servers.is_empty(), "no plant server given");
         let units = (train_request.num_cells / cells_per_unit(&train_request)) as usize;
@@ -112,7 +112,7 @@ impl Layout {
         Ok(Self {
             servers: servers.to_vec(),
             train_request,
-            eval_request,
+            eval_requests,
             shares: shares(units, servers.len()),
         })
     }
@@ -137,10 +137,10 @@ impl Layout {
     }
 
     /// Connects to every server and creates the training packs with `seed` and the
-    /// evaluation pack on the first server; returns them and the training packs' first
+    /// evaluation packs on the first server; returns them and the training packs' first
     /// observations, joined. On failure deletes the packs it made.
-    async fn create(&self, seed: u64) -> Result<(Vec<PackEnv>, PackEnv, Vec<f64>)> {
-        let (mut train, mut eval, mut raw) = (Vec::new(), None, Vec::new());
+    async fn create(&self, seed: u64) -> Result<(Vec<PackEnv>, Vec<PackEnv>, Vec<f64>)> {
+        let (mut train, mut evals, mut raw) = (Vec::new(), Vec::new(), Vec::new());
         for (k, server) in self.servers.iter().enumerate() {
             let made = async {
                 let client = env::connect(server)
@@ -151,18 +151,20 @@ impl Layout {
                 train.push(pack);
                 raw.extend(first);
                 if k == 0 {
-                    eval = Some(PackEnv::create(client, self.eval_request.clone()).await?.0);
+                    for request in &self.eval_requests {
+                        evals.push(PackEnv::create(client.clone(), request.clone()).await?.0);
+                    }
                 }
                 anyhow::Ok(())
             }
             .await;
             if let Err(e) = made {
-                close_all(train.into_iter().chain(eval)).await;
+                close_all(train.into_iter().chain(evals)).await;
                 return Err(e.context(format!("the plant server at {}", server.endpoint)));
             }
         }
-        let eval = eval.context("no evaluation pack")?;
-        Ok((train, eval, raw))
+        anyhow::ensure!(!evals.is_empty(), "no evaluation pack");
+        Ok((train, evals, raw))
     }
 
     /// Sends each training pack its share of `charge_current_a`, then collects the answers
@@ -309,7 +311,7 @@ pub struct Plant {
     layout: Layout,
     retry: RetryPolicy,
     train: Vec<PackEnv>,
-    eval: PackEnv,
+    evals: Vec<PackEnv>,
     history: PackHistory,
     /// First observations of training packs created again during an evaluation, for the
     /// next step to hand over.
@@ -321,19 +323,19 @@ pub struct Plant {
 impl Plant {
     /// Connects to `servers`, creates the training packs (the units of `train_request`
     /// split across the servers) as `history` records them (its seed replaces the
-    /// request's; its currents are stepped again) and the evaluation pack on the first
+    /// request's; its currents are stepped again) and the evaluation packs on the first
     /// server; returns the plant and the training packs' current observations, joined.
     /// `restarts` counts the losses before (it seeds the packs created after the next one).
     pub async fn open(
         servers: &[Server],
         retry: RetryPolicy,
         train_request: pb::CreatePackRequest,
-        eval_request: pb::CreatePackRequest,
+        eval_requests: Vec<pb::CreatePackRequest>,
         history: PackHistory,
         restarts: u64,
     ) -> Result<(Self, Vec<f64>)> {
-        let layout = Layout::new(servers, train_request, eval_request)?;
-        let (mut train, eval, mut raw) = layout.create(history.seed).await?;
+        let layout = Layout::new(servers, train_request, eval_requests)?;
+        let (mut train, evals, mut raw) = layout.create(history.seed).await?;
         for currents in history.currents_a.chunks(layout.units()) {
             raw = layout.step(&mut train, currents).await?.observations;
         }
@@ -341,7 +343,7 @@ impl Plant {
             layout,
             retry,
             train,
-            eval,
+            evals,
             history,
             replaced: None,
             restarts,
@@ -394,11 +396,11 @@ impl Plant {
         }
     }
 
-    /// Evaluates `learner` on the evaluation pack (see [`evaluate`]); if its server is
-    /// lost, waits for it, creates the packs again and evaluates from the start.
+    /// Evaluates `learner` on the evaluation packs (see [`evaluate_packs`]); if their server
+    /// is lost, waits for it, creates the packs again and evaluates from the start.
     pub async fn evaluate(&mut self, learner: &Learner, observer: &Observer) -> Result<Evaluation> {
         loop {
-            match evaluate(learner, &mut self.eval, observer).await {
+            match evaluate_packs(learner, &mut self.evals, observer).await {
                 Ok(ev) => return Ok(ev),
                 Err(e) if is_plant_lost(&e) => {
                     let e = e.context(format!(
@@ -414,10 +416,10 @@ impl Plant {
 
     /// Deletes every pack.
     pub async fn close(self) -> Result<()> {
-        for pack in self.train {
+        for pack in self.train.into_iter().chain(self.evals) {
             pack.close().await?;
         }
-        self.eval.close().await
+        Ok(())
     }
 
     /// After `lost`: tries to connect and create every pack until it works or the retry
@@ -438,14 +440,14 @@ impl Plant {
             tokio::time::sleep(Duration::from_secs_f64(delay_s)).await;
             attempt += 1;
             match self.layout.create(seed).await {
-                Ok((train, eval, raw)) => {
+                Ok((train, evals, raw)) => {
                     eprintln!(
                         "ddpg-agent: attempt {attempt}: reconnected after {:.1} s; packs created again",
                         started.elapsed().as_secs_f64()
                     );
                     let old = std::mem::replace(&mut self.train, train);
-                    let old_eval = std::mem::replace(&mut self.eval, eval);
-                    close_all(old.into_iter().chain([old_eval])).await;
+                    let old_evals = std::mem::replace(&mut self.evals, evals);
+                    close_all(old.into_iter().chain(old_evals)).await;
                     self.history = PackHistory {
                         seed,
                         currents_a: Vec::new(),

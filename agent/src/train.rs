@@ -87,6 +87,45 @@ fn nan() -> f64 {
     f64::NAN
 }
 
+/// One row of `evaluations.csv`: how one start of the evaluation set did at one evaluation,
+/// the scores a policy is selected on, start by start.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct StartRow {
+    /// Training episodes completed when the policy was evaluated.
+    pub episode: usize,
+    /// The start's place in the evaluation set (0: the validation start).
+    pub start: usize,
+    /// Its ambient, K.
+    pub ambient_k: f64,
+    /// Its open-circuit voltage, V.
+    pub ocv_v: f64,
+    /// Its noise-free return.
+    #[serde(rename = "return")]
+    pub episode_return: f64,
+    /// Whether it exceeded a limit (voltage, temperature or plating).
+    pub violated: bool,
+}
+
+impl StartRow {
+    /// The rows of evaluation `ev` of the evaluation set `starts`, after `episode` episodes.
+    pub fn of(ev: &Evaluation, starts: &[EvalCell], episode: usize) -> Vec<StartRow> {
+        starts
+            .iter()
+            .zip(&ev.returns)
+            .zip(&ev.violated)
+            .enumerate()
+            .map(|(start, ((cell, &episode_return), &violated))| StartRow {
+                episode,
+                start,
+                ambient_k: cell.ambient.temp_k(),
+                ocv_v: cell.ocv_v,
+                episode_return,
+                violated,
+            })
+            .collect()
+    }
+}
+
 /// The outcome of one noise-free evaluation.
 #[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct Evaluation {
@@ -109,6 +148,10 @@ pub struct Evaluation {
     pub held_out_return: f64,
     /// Whether any held-out start exceeded a limit (voltage, temperature or plating).
     pub held_out_violated: bool,
+    /// Whether each evaluation cell exceeded a limit, in the order of `returns` (empty in
+    /// evaluations written before it was recorded).
+    #[serde(default)]
+    pub violated: Vec<bool>,
 }
 
 /// Observations per probe of the networks at each evaluation.
@@ -126,6 +169,36 @@ impl Evaluation {
             held_out_return: f64::NAN,
             ..Default::default()
         }
+    }
+
+    /// Fills the statistics over the cells (mean and held-out return, held-out violation)
+    /// from `returns` and `violated`.
+    fn summarise(&mut self) {
+        let n = self.returns.len();
+        self.mean_return = self.returns.iter().sum::<f64>() / n as f64;
+        let held_out = if n > 1 { 1..n } else { 0..1 };
+        self.held_out_return =
+            self.returns[held_out.clone()].iter().sum::<f64>() / held_out.len() as f64;
+        self.held_out_violated = self.violated[held_out].iter().any(|&v| v);
+    }
+
+    /// One evaluation of the starts of `parts`, in their order: the validation charge
+    /// (time and trajectory) is the first part's, the largest excesses are over every part,
+    /// and the statistics are taken over every cell as if they were one pack.
+    pub fn join(parts: Vec<Evaluation>) -> Result<Evaluation> {
+        let mut parts = parts.into_iter();
+        let mut ev = parts.next().context("no evaluation pack")?;
+        for part in parts {
+            ev.returns.extend(part.returns);
+            ev.violated.extend(part.violated);
+            ev.max_voltage_violation_v =
+                ev.max_voltage_violation_v.max(part.max_voltage_violation_v);
+            ev.max_temp_violation_k = ev.max_temp_violation_k.max(part.max_temp_violation_k);
+            ev.max_plating_violation_v =
+                ev.max_plating_violation_v.max(part.max_plating_violation_v);
+        }
+        ev.summarise();
+        Ok(ev)
     }
 }
 
@@ -225,19 +298,96 @@ pub enum Ambient {
     Random([f64; 2]),
 }
 
-/// The fixed evaluation set: the validation start, then `n` starts drawn once from the seed.
-pub fn evaluation_starts(cfg: &TrainConfig) -> Vec<(f64, f64)> {
+impl Ambient {
+    /// The ambient, K (the range's midpoint for a random one).
+    pub fn temp_k(self) -> f64 {
+        match self {
+            Ambient::Default => battery_sim::plant::config::DEFAULT_AMBIENT_K,
+            Ambient::Fixed(k) => k,
+            Ambient::Random([min, max]) => 0.5 * (min + max),
+        }
+    }
+}
+
+/// One start of the evaluation set: a relaxed cell at `ocv_v` and `temp_k`, under `ambient`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalCell {
+    /// Open-circuit voltage, V.
+    pub ocv_v: f64,
+    /// Initial temperature, K.
+    pub temp_k: f64,
+    /// The cell's ambient.
+    pub ambient: Ambient,
+}
+
+/// The fixed evaluation set: the validation start at the plant's ambient, then the held-out
+/// starts. Without an ambient range: `eval_random_cells` starts drawn once from the seed, as
+/// in training (OCV and temperature uniform in the authors' ranges), under the plant's
+/// ambient. Over an ambient range, so that the policy is selected over the starts it trains
+/// on: the grid of `eval_random_cells` ambients by as many OCVs, the midpoints of that many
+/// equal parts of the ambient range and of the authors' OCV range (see [`midpoints`]), each
+/// cell at its ambient as in training; ambient by ambient, OCV by OCV.
+pub fn evaluation_starts(cfg: &TrainConfig) -> Vec<EvalCell> {
     use rand::Rng;
-    let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0xe7a1);
-    let mut starts = vec![(cfg.validation_ocv_v, cfg.validation_temp_k)];
-    starts.extend(
-        (0..cfg.eval_random_cells)
-            .map(|_| (rng.gen_range(3.5..=3.7), rng.gen_range(298.0..=305.0))),
-    );
+    let n = cfg.eval_random_cells;
+    let (ocv_lo, ocv_hi) = env::AUTHORS_OCV_V;
+    let mut starts = vec![EvalCell {
+        ocv_v: cfg.validation_ocv_v,
+        temp_k: cfg.validation_temp_k,
+        ambient: Ambient::Default,
+    }];
+    match cfg.ambient_k_range {
+        None => {
+            let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0xe7a1);
+            let (t_lo, t_hi) = env::AUTHORS_T0_K;
+            starts.extend((0..n).map(|_| EvalCell {
+                ocv_v: rng.gen_range(ocv_lo..=ocv_hi),
+                temp_k: rng.gen_range(t_lo..=t_hi),
+                ambient: Ambient::Default,
+            }));
+        }
+        Some(range) => {
+            let ocvs_v = midpoints([ocv_lo, ocv_hi], n);
+            for ambient_k in midpoints(range, n) {
+                starts.extend(ocvs_v.iter().map(|&ocv_v| EvalCell {
+                    ocv_v,
+                    temp_k: ambient_k,
+                    ambient: Ambient::Fixed(ambient_k),
+                }));
+            }
+        }
+    }
     starts
 }
 
-/// Runs the policy without noise from every evaluation start until each episode ends.
+/// The midpoints of `n` equal parts of `[min, max]` (for 10-40 °C and 4 parts: 13.75,
+/// 21.25, 28.75 and 36.25 °C; for 3.5-3.7 V: 3.525, 3.575, 3.625 and 3.675 V).
+pub fn midpoints([min, max]: [f64; 2], n: usize) -> Vec<f64> {
+    let width = (max - min) / n as f64;
+    (0..n).map(|k| min + (k as f64 + 0.5) * width).collect()
+}
+
+/// The evaluation packs of a run: one per run of consecutive evaluation starts that share
+/// an ambient (a pack has one fixed ambient), in the order of the starts. Without an
+/// ambient range that is one pack of every start.
+pub fn evaluation_packs(cfg: &TrainConfig) -> Vec<pb::CreatePackRequest> {
+    evaluation_starts(cfg)
+        .chunk_by(|a, b| a.ambient == b.ambient)
+        .map(|cells| {
+            let starts: Vec<(f64, f64)> = cells.iter().map(|c| (c.ocv_v, c.temp_k)).collect();
+            pack_request(
+                cfg,
+                cells.len() as u32,
+                env::fixed_initial(&starts),
+                false,
+                cfg.seed,
+                cells[0].ambient,
+            )
+        })
+        .collect()
+}
+
+/// Runs the policy without noise from every start of one pack until each episode ends.
 pub async fn evaluate(
     learner: &Learner,
     env: &mut PackEnv,
@@ -251,9 +401,9 @@ pub async fn evaluate(
     );
     let mut raw = reset.observations;
     let mut done = vec![false; n];
-    let mut violated = vec![false; n];
     let mut ev = Evaluation {
         returns: vec![0.0; n],
+        violated: vec![false; n],
         charge_time_s: f64::NAN,
         ..Default::default()
     };
@@ -292,7 +442,7 @@ pub async fn evaluate(
             ev.max_temp_violation_k = ev.max_temp_violation_k.max(m.temp_violation_k[i]);
             let plating_v = m.plating_violation_v.get(i).copied().unwrap_or(0.0);
             ev.max_plating_violation_v = ev.max_plating_violation_v.max(plating_v);
-            violated[i] |=
+            ev.violated[i] |=
                 m.voltage_violation_v[i] > 0.0 || m.temp_violation_k[i] > 0.0 || plating_v > 0.0;
             if i == 0 {
                 ev.trajectory.push([
@@ -313,11 +463,22 @@ pub async fn evaluate(
         raw = r.observations;
         debug_assert_eq!(raw.len(), n * obs_size);
     }
-    ev.mean_return = ev.returns.iter().sum::<f64>() / n as f64;
-    let held_out = if n > 1 { 1..n } else { 0..1 };
-    ev.held_out_return = ev.returns[held_out.clone()].iter().sum::<f64>() / held_out.len() as f64;
-    ev.held_out_violated = violated[held_out].iter().any(|&v| v);
+    ev.summarise();
     Ok(ev)
+}
+
+/// Runs the policy on each evaluation pack (see [`evaluation_packs`]) and joins the
+/// outcomes into one evaluation of all their starts, in order.
+pub async fn evaluate_packs(
+    learner: &Learner,
+    envs: &mut [PackEnv],
+    observer: &Observer,
+) -> Result<Evaluation> {
+    let mut parts = Vec::with_capacity(envs.len());
+    for env in envs {
+        parts.push(evaluate(learner, env, observer).await?);
+    }
+    Evaluation::join(parts)
 }
 
 /// Each unit's worst cell, quantity by quantity, as measurements of one entry per unit: the
@@ -401,14 +562,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         first_cell_index: cfg.cell_streams.then_some(0),
         ..pack_request(cfg, cfg.cells, initial, true, cfg.seed, ambient)
     };
-    let eval_req = pack_request(
-        cfg,
-        evaluation_starts(cfg).len() as u32,
-        env::fixed_initial(&evaluation_starts(cfg)),
-        false,
-        cfg.seed,
-        Ambient::Default,
-    );
+    let eval_reqs = evaluation_packs(cfg);
     let (history, restarts) = resumed.as_ref().map_or_else(
         || {
             (
@@ -425,7 +579,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         &paths.servers,
         paths.retry,
         train_req,
-        eval_req,
+        eval_reqs,
         history,
         restarts,
     )
@@ -453,11 +607,18 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 resuming.elapsed().as_secs_f64()
             );
             checkpoint::truncate_metrics(&paths.out.join("metrics.csv"), saved.metrics_bytes)?;
+            if saved.evaluations_bytes > 0 {
+                checkpoint::truncate_metrics(
+                    &paths.out.join(EVALUATIONS_FILE),
+                    saved.evaluations_bytes,
+                )?;
+            }
             (Some(saved), buffer)
         }
         None => (None, ReplayBuffer::new(cfg.replay_capacity, obs_dim)),
     };
     let appending = saved.as_ref().is_some_and(|s| s.metrics_bytes > 0);
+    let appending_evaluations = saved.as_ref().is_some_and(|s| s.evaluations_bytes > 0);
     let LoopState {
         mut episodes,
         mut updates,
@@ -476,16 +637,10 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let mut batch = Batch::default();
 
     let metrics_path = paths.out.join("metrics.csv");
-    let mut metrics = csv::WriterBuilder::new()
-        .has_headers(!appending)
-        .from_writer(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(appending)
-                .write(true)
-                .truncate(!appending)
-                .open(&metrics_path)?,
-        );
+    let mut metrics = csv_writer(&metrics_path, appending)?;
+    let evaluations_path = paths.out.join(EVALUATIONS_FILE);
+    let mut evaluations = csv_writer(&evaluations_path, appending_evaluations)?;
+    let starts = evaluation_starts(cfg);
     let mut probe_batch = Batch::default();
 
     let started = Instant::now();
@@ -555,6 +710,9 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                     buffer.sample(PROBE_BATCH, &mut probe_rng, &mut probe_batch);
                     last_probe = learner.probe(&probe_batch.obs);
                     selection.offer(&learner, &last_eval, episodes)?;
+                    for row in StartRow::of(&last_eval, &starts, episodes) {
+                        evaluations.serialize(row)?;
+                    }
                     if critic_losses > 0 {
                         last_critic_loss = critic_loss_sum / critic_losses as f64;
                     }
@@ -606,6 +764,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         if checkpoint_due && !plant.restart_pending() {
             let t0 = Instant::now();
             metrics.flush()?;
+            evaluations.flush()?;
             let saved = Saved {
                 format: checkpoint::FORMAT,
                 config: cfg.clone(),
@@ -628,6 +787,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 history: plant.history().clone(),
                 restarts: plant.restarts(),
                 metrics_bytes: metrics_path.metadata()?.len(),
+                evaluations_bytes: evaluations_path.metadata()?.len(),
             };
             checkpoint::write(&paths.out, &learner, &buffer, &saved)?;
             checkpoint_due = false;
@@ -636,6 +796,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     }
     progress.finish();
     metrics.flush()?;
+    evaluations.flush()?;
     let last_eval = plant.evaluate(&learner, &observer).await?;
     selection.offer(&learner, &last_eval, episodes)?;
     learner.save(&paths.out)?;
@@ -677,6 +838,23 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     };
     write_json(&paths.out.join("summary.json"), &summary)?;
     Ok((summary, final_eval))
+}
+
+/// The file of a run with every evaluation's outcome start by start (see [`StartRow`]).
+pub const EVALUATIONS_FILE: &str = "evaluations.csv";
+
+/// A CSV file of a run, new (with its header) or, when `appending`, continued.
+fn csv_writer(path: &Path, appending: bool) -> Result<csv::Writer<std::fs::File>> {
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(appending)
+        .write(true)
+        .truncate(!appending)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    Ok(csv::WriterBuilder::new()
+        .has_headers(!appending)
+        .from_writer(file))
 }
 
 /// Writes JSON atomically (write, then rename); NaN becomes null.
@@ -738,5 +916,161 @@ impl Progress {
         if self.enabled {
             eprintln!();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    fn cfg(ambient_k_range: Option<[f64; 2]>) -> TrainConfig {
+        TrainConfig {
+            seed: 3,
+            ambient_k_range,
+            plating_limit_v: ambient_k_range.map(|_| 0.0),
+            ..TrainConfig::default()
+        }
+    }
+
+    #[test]
+    fn without_an_ambient_range_the_evaluation_set_is_the_one_pack_it_always_was() {
+        let cfg = cfg(None);
+        // The set as it was built before ambients were spread: (OCV, T) drawn in this order.
+        let mut rng = StdRng::seed_from_u64(cfg.seed ^ 0xe7a1);
+        let mut before = vec![(cfg.validation_ocv_v, cfg.validation_temp_k)];
+        before.extend(
+            (0..cfg.eval_random_cells)
+                .map(|_| (rng.gen_range(3.5..=3.7), rng.gen_range(298.0..=305.0))),
+        );
+        let starts = evaluation_starts(&cfg);
+        assert_eq!(starts.len(), 1 + cfg.eval_random_cells);
+        for (cell, &(ocv_v, temp_k)) in starts.iter().zip(&before) {
+            assert_eq!((cell.ocv_v, cell.temp_k), (ocv_v, temp_k));
+            assert_eq!(cell.ambient, Ambient::Default);
+        }
+        let expected = pack_request(
+            &cfg,
+            before.len() as u32,
+            env::fixed_initial(&before),
+            false,
+            cfg.seed,
+            Ambient::Default,
+        );
+        assert_eq!(evaluation_packs(&cfg), vec![expected]);
+    }
+
+    #[test]
+    fn over_an_ambient_range_the_held_out_starts_are_a_grid_over_the_training_starts() {
+        let range = [283.15, 313.15];
+        let ambients_k = midpoints(range, 4);
+        for (k, c) in ambients_k.iter().zip([13.75, 21.25, 28.75, 36.25]) {
+            assert!((k - 273.15 - c).abs() < 1e-9, "{ambients_k:?}");
+        }
+        let ocvs_v = midpoints([3.5, 3.7], 4);
+        for (v, expected) in ocvs_v.iter().zip([3.525, 3.575, 3.625, 3.675]) {
+            assert!((v - expected).abs() < 1e-12, "{ocvs_v:?}");
+        }
+        let (plain, grid) = (
+            evaluation_starts(&cfg(None)),
+            evaluation_starts(&cfg(Some(range))),
+        );
+        // The validation start stays where it was; then every OCV at every ambient, each
+        // cell starting at its ambient as in training.
+        assert_eq!(grid[0], plain[0]);
+        assert_eq!(grid.len(), 1 + 16);
+        for (j, cell) in grid[1..].iter().enumerate() {
+            let (k, v) = (ambients_k[j / 4], ocvs_v[j % 4]);
+            assert_eq!(
+                *cell,
+                EvalCell {
+                    ocv_v: v,
+                    temp_k: k,
+                    ambient: Ambient::Fixed(k)
+                }
+            );
+        }
+        // One pack per ambient, in order: the validation's at the plant's, then 4 cells each.
+        let packs = evaluation_packs(&cfg(Some(range)));
+        assert_eq!(packs.len(), 5);
+        assert_eq!((packs[0].num_cells, packs[0].ambient_temp_k), (1, None));
+        for (pack, &k) in packs[1..].iter().zip(&ambients_k) {
+            assert_eq!((pack.num_cells, pack.ambient_temp_k), (4, Some(k)));
+            assert!(pack.ambient_temp_k_range.is_none() && pack.observe_ambient);
+            assert!(
+                pack.constraints.is_some(),
+                "the plating limit holds in every pack"
+            );
+        }
+    }
+
+    fn part(returns: &[f64], violated: &[bool], plating_v: f64) -> Evaluation {
+        let mut ev = Evaluation {
+            returns: returns.to_vec(),
+            violated: violated.to_vec(),
+            max_voltage_violation_v: 0.0,
+            max_plating_violation_v: plating_v,
+            charge_time_s: 1200.0 + returns.len() as f64,
+            trajectory: vec![[0.0, 0.0, 3.6, 300.0, 0.3]; returns.len()],
+            ..Default::default()
+        };
+        ev.summarise();
+        ev
+    }
+
+    #[test]
+    fn joined_packs_are_one_evaluation_of_every_start_in_order() {
+        let joined = Evaluation::join(vec![
+            part(&[-2.0], &[false], 0.0),
+            part(&[-3.0], &[true], 0.005),
+            part(&[-4.0, -5.0], &[false, false], 0.0),
+        ])
+        .unwrap();
+        assert_eq!(joined.returns, vec![-2.0, -3.0, -4.0, -5.0]);
+        assert_eq!(joined.mean_return, -3.5);
+        assert_eq!(joined.held_out_return, -4.0);
+        assert!(
+            joined.held_out_violated,
+            "a violation in a later pack counts"
+        );
+        assert_eq!(joined.max_plating_violation_v, 0.005);
+        // The validation charge is the first pack's.
+        assert_eq!((joined.charge_time_s, joined.trajectory.len()), (1201.0, 1));
+        // A violation of the validation start alone is no held-out violation.
+        let validation_only = Evaluation::join(vec![
+            part(&[-2.0], &[true], 0.01),
+            part(&[-3.0], &[false], 0.0),
+        ])
+        .unwrap();
+        assert!(!validation_only.held_out_violated);
+        assert!(Evaluation::join(vec![]).is_err());
+    }
+
+    #[test]
+    fn one_pack_joined_is_that_pack_bit_for_bit() {
+        let one = part(&[-2.0, -3.1, -0.7], &[false, true, false], 0.002);
+        let joined = Evaluation::join(vec![one.clone()]).unwrap();
+        assert_eq!(
+            serde_json::to_string(&joined).unwrap(),
+            serde_json::to_string(&one).unwrap()
+        );
+    }
+
+    #[test]
+    fn start_rows_name_each_starts_ambient_and_score() {
+        let cfg = cfg(Some([283.15, 313.15]));
+        let starts = evaluation_starts(&cfg);
+        let returns: Vec<f64> = (0..starts.len()).map(|j| -2.0 - j as f64).collect();
+        let violated: Vec<bool> = (0..starts.len()).map(|j| j == 1).collect();
+        let rows = StartRow::of(&part(&returns, &violated, 0.0), &starts, 40);
+        assert_eq!(rows.len(), 17);
+        assert_eq!((rows[0].ambient_k, rows[0].ocv_v), (298.15, 3.6));
+        assert!((rows[1].ambient_k - 286.9).abs() < 1e-9 && rows[1].ocv_v == 3.525);
+        assert!((rows[16].ambient_k - 309.4).abs() < 1e-9);
+        assert!(rows[1].violated && !rows[2].violated);
+        assert_eq!(
+            (rows[4].episode, rows[4].start, rows[4].episode_return),
+            (40, 4, -6.0)
+        );
     }
 }

@@ -97,9 +97,13 @@ class ChargingEnv(gym.Env):
         control_step_s: float = 60.0,
         random_ocv_v: tuple = AUTHORS_OCV_V,
         random_temp_k: tuple = AUTHORS_TEMP_K,
+        *,
+        tls_ca: Optional[str] = None,
+        token: Optional[str] = None,
+        token_file: Optional[str] = None,
         **pack_options: Any,
     ):
-        self._client = PlantClient(address)
+        self._client = PlantClient(address, tls_ca=tls_ca, token=token, token_file=token_file)
         self._options = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
         self._cells = max(1, self._options.get("cells_per_string", 0))
         self._pack = self._client.create_pack(self._cells, **self._options)
@@ -161,10 +165,14 @@ class VectorChargingEnv(VectorEnv):
         control_step_s: float = 60.0,
         random_ocv_v: tuple = AUTHORS_OCV_V,
         random_temp_k: tuple = AUTHORS_TEMP_K,
+        *,
+        tls_ca: Optional[str] = None,
+        token: Optional[str] = None,
+        token_file: Optional[str] = None,
         **pack_options: Any,
     ):
         self.num_envs = num_envs
-        self._client = PlantClient(address)
+        self._client = PlantClient(address, tls_ca=tls_ca, token=token, token_file=token_file)
         self._options = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
         self._options["auto_reset"] = True
         self._open(self._options.get("seed", 0))

@@ -27,7 +27,8 @@ from battery_sim.scaling import authors_scaling
 
 
 class PackVecEnv(VecEnv):
-    """`num_envs` cells of one pack as an SB3 vectorised environment."""
+    """`num_envs` cells of one pack as an SB3 vectorised environment; `tls_ca`, `token` and
+    `token_file` reach its `PlantClient` as in `battery_sim.envs`."""
 
     def __init__(
         self,
@@ -38,11 +39,15 @@ class PackVecEnv(VecEnv):
         random_ocv_v: tuple = AUTHORS_OCV_V,
         random_temp_k: tuple = AUTHORS_TEMP_K,
         seed: int = 0,
+        *,
+        tls_ca: Optional[str] = None,
+        token: Optional[str] = None,
+        token_file: Optional[str] = None,
         **pack_options: Any,
     ):
         if pack_options.get("cells_per_string"):
             raise ValueError("PackVecEnv steps independent cells; VectorChargingEnv takes strings")
-        self._client = PlantClient(address)
+        self._client = PlantClient(address, tls_ca=tls_ca, token=token, token_file=token_file)
         self._pack_opts = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
         self._pack_opts["auto_reset"] = True
         self._seed = seed

@@ -133,3 +133,52 @@ def test_without_the_ca_the_handshake_fails(tls_server):
 def test_a_ca_without_https_is_refused():
     with pytest.raises(ValueError, match="https://"):
         PlantClient("127.0.0.1:1", tls_ca="ca.pem")
+
+
+def test_the_environments_reach_a_tls_server_with_a_token(tls_server, monkeypatch):
+    """ChargingEnv and VectorChargingEnv pass tls_ca, token and token_file to their client,
+    and without a token take BATTERY_SIM_TOKEN as PlantClient does."""
+    from battery_sim.envs import ChargingEnv, VectorChargingEnv
+
+    address, d = tls_server
+    ca = str(d / "ca.pem")
+    monkeypatch.delenv("BATTERY_SIM_TOKEN", raising=False)
+    env = ChargingEnv(address, tls_ca=ca, token=TOKEN, control_step_s=120.0)
+    obs, _ = env.reset(seed=3)
+    _, reward, *_ = env.step([30.0])
+    assert obs.shape == (2,) and reward < 0
+    env.close()
+    (d / "env.token").write_text(TOKEN + "\n")
+    vec = VectorChargingEnv(2, address, tls_ca=ca, token_file=str(d / "env.token"))
+    vec.reset(seed=1)
+    obs, rewards, *_ = vec.step([[30.0], [30.0]])
+    assert obs.shape == (2, 2) and rewards.shape == (2,)
+    vec.close()
+    monkeypatch.setenv("BATTERY_SIM_TOKEN", TOKEN)
+    env = ChargingEnv(address, tls_ca=ca)
+    env.step([30.0])
+    env.close()
+
+
+def test_an_environment_without_the_token_is_unauthenticated(tls_server, monkeypatch):
+    from battery_sim.envs import ChargingEnv
+
+    address, d = tls_server
+    monkeypatch.delenv("BATTERY_SIM_TOKEN", raising=False)
+    with pytest.raises(BatterySimError) as e:
+        ChargingEnv(address, tls_ca=str(d / "ca.pem"))
+    assert e.value.code == grpc.StatusCode.UNAUTHENTICATED
+
+
+def test_the_sb3_vec_env_reaches_a_tls_server_with_a_token(tls_server, monkeypatch):
+    pytest.importorskip("stable_baselines3")
+    from battery_sim.sb3 import PackVecEnv
+
+    address, d = tls_server
+    monkeypatch.delenv("BATTERY_SIM_TOKEN", raising=False)
+    env = PackVecEnv(2, address, tls_ca=str(d / "ca.pem"), token=TOKEN)
+    obs = env.reset()
+    env.step_async([[0.5], [0.5]])
+    next_obs, rewards, _, _ = env.step_wait()
+    assert obs.shape == next_obs.shape == (2, 2) and rewards.shape == (2,)
+    env.close()

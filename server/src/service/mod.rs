@@ -221,10 +221,12 @@ impl PlantService for PlantServer {
         self.registry.admit_quota(&caller, req.num_cells as usize)?;
         let cfg = convert::pack_config(&req, &self.registry)?;
         let num_cells = cfg.num_cells;
-        // Building thousands of cells (OCV inversion per cell) is real work: not on the reactor.
-        let mut pack = tokio::task::spawn_blocking(move || Pack::new(cfg))
-            .await
-            .map_err(|e| status::internal(format!("create task failed: {e}")))?
+        // Building thousands of cells (OCV inversion per cell) is real work: not on the
+        // reactor, but on rayon's pool like a step, rather than on a blocking thread of its
+        // own: a burst of creations started one thread each, and glibc one allocator arena
+        // for each of them, which kept its memory after the packs were gone (docs/faults.md).
+        let mut pack = on_rayon(move || Pack::new(cfg))
+            .await?
             .map_err(|e| status::invalid_argument(e.0))?;
         let all: Vec<usize> = (0..pack.num_units()).collect();
         let observations = pack.observations(&all);

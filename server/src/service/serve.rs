@@ -130,9 +130,26 @@ async fn reap_idle(registry: Arc<Registry>, shutdown: watch::Receiver<bool>) {
                 for id in registry.reap_idle() {
                     tracing::info!(pack = %id, "pack deleted: idle for longer than {:?}", registry.limits.idle_timeout);
                 }
+                if registry.is_empty() {
+                    release_free_memory();
+                }
             }
             _ = &mut stop => return,
         }
+    }
+}
+
+/// Hands the memory the allocator holds free back to the OS; called at each reaper tick
+/// while the server holds no pack. glibc keeps freed memory in its arenas (up to 8 per
+/// core, one per thread that allocated under contention) for reuse, and returns only the
+/// top of each when it is large: after a burst of packs and connections the process stays
+/// some 4-9 MiB above its idle size until this is called (measured in docs/faults.md). A
+/// walk of the free lists: microseconds when there is nothing to give back.
+fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim takes no pointer; it walks glibc's own free lists under their locks.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }
 

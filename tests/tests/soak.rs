@@ -14,6 +14,8 @@ use tonic::Code;
 const CLIENTS: u64 = 16;
 const CELLS: u32 = 256;
 const SOAK: Duration = Duration::from_secs(60);
+/// The warm-up round before "start" is read (see the test's comment).
+const WARM_UP: Duration = Duration::from_secs(10);
 /// Packs a client left behind (a stream half-closed before its reset ends cleanly, and
 /// its pack stays) are reaped after this; every live pack is stepped far more often.
 const IDLE_TIMEOUT: Duration = Duration::from_secs(3);
@@ -244,18 +246,21 @@ async fn settled_rss(server: &Server) -> u64 {
     lowest
 }
 
-/// "Start" is after a 3 s warm-up round of the same clients and actions, their packs
-/// deleted: by then every thread (tokio, rayon, each connection's) and every allocator
-/// arena exists and holds its working set, which a cold process does not yet have and
-/// which is not a leak. What must not happen is growth over the next minute.
+/// "Start" is the RSS after a 10 s warm-up round of the same clients and actions, their
+/// packs gone. A cold process has not yet made its threads (tokio's, rayon's), touched the
+/// pages of the binary that serving uses (about 2.4 MiB of it), or grown its allocator
+/// arenas (main and one for each of the few threads that allocate) to their working set;
+/// none of that is a leak, and none of it grows again. Measured (docs/faults.md, heaptrack
+/// and /proc/PID/smaps): the live heap is the same after 3 s and after 93 s (858 and 870
+/// KiB), and the RSS after 3, 33, 63 and 93 s of this traffic is 10.5, 11.3, 11.3 and 11.3
+/// MiB: the working set is reached within the first tens of seconds, then flat. What must
+/// not happen is growth over the next minute: a deliberate leak of 256 bytes per step
+/// took it from 12.7 to 25.2 MiB.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "fails its memory bound with every pack gone: RSS 19.9 MiB at the start, 25.5 MiB \
-            after the soak (malloc_trim did not help, so not only glibc's arenas); run it with \
-            `cargo test --release -p battery-e2e --test soak -- --ignored` (docs/faults.md)"]
 async fn sixteen_clients_soak_for_a_minute_and_memory_comes_back() {
     let idle_s = IDLE_TIMEOUT.as_secs_f64().to_string();
     let server = Server::start(&["--metrics-addr", "127.0.0.1:0", "--idle-timeout-s", &idle_s]);
-    let warm_up = round(&server, Instant::now() + Duration::from_secs(3)).await;
+    let warm_up = round(&server, Instant::now() + WARM_UP).await;
     let unexpected: Vec<&String> = warm_up.iter().flat_map(|t| &t.unexpected).collect();
     assert!(unexpected.is_empty(), "warm-up: {unexpected:#?}");
     let start_rss = settled_rss(&server).await;

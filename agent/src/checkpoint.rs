@@ -30,9 +30,9 @@ pub const FORMAT: u32 = 1;
 pub struct LoopState {
     /// Training episodes completed.
     pub episodes: usize,
-    /// Gradient updates made.
+    /// Gradient updates made (the learner's count: it decides which move the actor).
     pub updates: u64,
-    /// Exploration noise and replay sampling.
+    /// Exploration noise, replay sampling and target smoothing noise.
     pub rng: ChaCha12Rng,
     /// Minibatches of the network probes.
     pub probe_rng: ChaCha12Rng,
@@ -196,6 +196,7 @@ pub fn restore(
     );
     learner.load(&dir)?;
     learner.load_optimisers(&dir.join(OPTIMISERS))?;
+    learner.resume_at(saved.state.updates);
     let replay = std::fs::File::open(dir.join(REPLAY))
         .with_context(|| format!("cannot open {}", dir.join(REPLAY).display()))?;
     let buffer = ReplayBuffer::load(&mut BufReader::new(replay), cfg.replay_capacity, obs_dim)?;

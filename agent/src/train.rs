@@ -451,7 +451,8 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let appending = saved.as_ref().is_some_and(|s| s.metrics_bytes > 0);
     let LoopState {
         mut episodes,
-        mut updates,
+        // Counted by the learner, which the checkpoint's restore set to it.
+        updates: _,
         mut rng,
         mut probe_rng,
         mut noise,
@@ -585,11 +586,10 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             if buffer.len() > cfg.batch_size {
                 buffer.sample(cfg.batch_size, &mut rng, &mut batch);
                 let t0 = Instant::now();
-                let losses = learner.update(&batch);
+                let losses = learner.update(&batch, &mut rng);
                 update_s += t0.elapsed().as_secs_f64();
                 critic_loss_sum += losses.critic;
                 critic_losses += 1;
-                updates += 1;
             }
         }
         raw = r.observations;
@@ -603,7 +603,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
                 config: cfg.clone(),
                 state: LoopState {
                     episodes,
-                    updates,
+                    updates: learner.updates(),
                     rng: rng.clone(),
                     probe_rng: probe_rng.clone(),
                     noise: noise.clone(),
@@ -643,6 +643,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     };
     write_json(&paths.out.join("validation.json"), &final_eval)?;
     plant.close().await?;
+    let updates = learner.updates();
     let summary = Summary {
         charge_time_s: final_eval.charge_time_s,
         test_return: final_eval.returns.first().copied().unwrap_or(f64::NAN),

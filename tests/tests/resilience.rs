@@ -71,12 +71,14 @@ fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-#[test]
-fn a_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() {
+/// Runs `config` (TOML) on `cells` cells for 60 episodes whole, and again killed once it
+/// has checkpointed at 30 episodes or more and resumed; the two must write the same
+/// metrics and summary.
+fn killed_and_resumed_matches_the_whole_run(name: &str, config_toml: &str, cells: &str) {
     let server = Server::start(&[]);
-    let dir = scratch_dir("resume");
+    let dir = scratch_dir(name);
     let config = dir.join("run.toml");
-    std::fs::write(&config, "checkpoint_every = 10\n").unwrap();
+    std::fs::write(&config, config_toml).unwrap();
     let args = [
         "--endpoint",
         &server.endpoint,
@@ -85,7 +87,7 @@ fn a_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() 
         "--episodes",
         "60",
         "--cells",
-        "4",
+        cells,
         "--dt",
         "120",
         "--seed",
@@ -152,6 +154,26 @@ fn a_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() 
         assert_eq!(a[key], b[key], "summary {key}");
     }
     let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() {
+    killed_and_resumed_matches_the_whole_run("resume", "checkpoint_every = 10\n", "4");
+}
+
+/// TD3's delayed policy updates and target smoothing: the update count that decides which
+/// updates move the actor, and the generator of the smoothing noise, are in the checkpoint
+/// too. With the count lost, a run resumed at an odd count moves the actor on the other
+/// updates: 3 cells make 3 updates a step, so the count at a checkpoint can be odd (with 4
+/// it never is). With the noise from libtorch's unsaved RNG every target after resume
+/// differs.
+#[test]
+fn a_td3_run_killed_and_resumed_writes_the_uninterrupted_runs_metrics_bit_for_bit() {
+    killed_and_resumed_matches_the_whole_run(
+        "resume-td3",
+        "checkpoint_every = 10\n[learner]\npolicy_delay = 2\ntarget_noise_std = 0.2\n",
+        "3",
+    );
 }
 
 #[test]

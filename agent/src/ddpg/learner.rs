@@ -4,6 +4,8 @@ use super::networks::{Actor, Critic};
 use super::optim::{Adam, FlatParams};
 use super::replay::Batch;
 use anyhow::{Context, Result};
+use rand::Rng;
+use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use tch::nn::{self, Module};
@@ -45,7 +47,8 @@ pub struct LearnerConfig {
     pub policy_delay: u32,
     /// Standard deviation of the clipped Gaussian noise added to the target actor's action
     /// in the TD targets (TD3's target policy smoothing: 0.2), so that the critic cannot be
-    /// exploited at a narrow peak. 0: none (DDPG).
+    /// exploited at a narrow peak; drawn from the training loop's generator, which the
+    /// checkpoint holds (not libtorch's). 0: none (DDPG), and nothing is drawn.
     pub target_noise_std: f64,
     /// That noise is clipped to +-this (TD3: 0.5).
     pub target_noise_clip: f64,
@@ -91,7 +94,8 @@ pub struct Learner {
     target_critic_params: FlatParams,
     actor_opt: Adam,
     critic_opt: Adam,
-    /// Updates made (they decide which ones move the actor, see `policy_delay`).
+    /// Updates made (they decide which ones move the actor, see `policy_delay`); a resumed
+    /// run sets it from its checkpoint ([`Learner::resume_at`]).
     updates: u64,
 }
 
@@ -195,15 +199,27 @@ impl Learner {
         })
     }
 
-    /// One DDPG update on a minibatch; then the targets move by tau.
-    pub fn update(&mut self, b: &Batch) -> Losses {
+    /// Updates made so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Continues the count of updates of a checkpointed run at `updates`, so that the same
+    /// updates as in the uninterrupted run move the actor (see `policy_delay`).
+    pub fn resume_at(&mut self, updates: u64) {
+        self.updates = updates;
+    }
+
+    /// One DDPG update on a minibatch, target smoothing noise (if any) drawn from `rng`;
+    /// then the targets move by tau.
+    pub fn update(&mut self, b: &Batch, rng: &mut impl Rng) -> Losses {
         let n = b.rewards.len() as i64;
         let obs = Tensor::of_slice(&b.obs).view([n, self.obs_dim]);
         let next_obs = Tensor::of_slice(&b.next_obs).view([n, self.obs_dim]);
         let actions = Tensor::of_slice(&b.actions).view([n, 1]);
         let rewards = Tensor::of_slice(&b.rewards).view([n, 1]);
         let not_done = Tensor::of_slice(&b.not_done).view([n, 1]);
-        let target = self.td_targets(&rewards, &next_obs, &not_done);
+        let target = self.td_targets(&rewards, &next_obs, &not_done, rng);
         let mut critic_loss = self.regression_loss(&self.critic.q(&obs, &actions), &target);
         if let Some((c2, _)) = &self.twin {
             critic_loss += self.regression_loss(&c2.q(&obs, &actions), &target);
@@ -244,12 +260,22 @@ impl Learner {
 
     /// y = r + gamma (1 - terminated) Q'(s', mu'(s')), Q' the smaller of the two target
     /// critics with twin critics: a truncated step still bootstraps.
-    fn td_targets(&self, rewards: &Tensor, next_obs: &Tensor, not_done: &Tensor) -> Tensor {
+    fn td_targets(
+        &self,
+        rewards: &Tensor,
+        next_obs: &Tensor,
+        not_done: &Tensor,
+        rng: &mut impl Rng,
+    ) -> Tensor {
         tch::no_grad(|| {
             let mut next_a = self.target_actor.forward(next_obs);
             let (std, clip) = (self.config.target_noise_std, self.config.target_noise_clip);
             if std > 0.0 {
-                let noise = (next_a.randn_like() * std).clamp(-clip, clip);
+                let unit: Vec<f32> = (0..next_a.numel())
+                    .map(|_| rng.sample(StandardNormal))
+                    .collect();
+                let unit = Tensor::of_slice(&unit).view_as(&next_a);
+                let noise = (unit * std).clamp(-clip, clip);
                 next_a = (next_a + noise).clamp(-1.0, 1.0);
             }
             let mut next_q = self.target_critic.q(next_obs, &next_a);
@@ -353,6 +379,12 @@ impl Learner {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{rngs::StdRng, SeedableRng};
+
+    /// The generator of the target smoothing noise in these tests.
+    fn rng() -> StdRng {
+        StdRng::seed_from_u64(7)
+    }
 
     fn batch(n: usize, terminal: bool) -> Batch {
         Batch {
@@ -369,7 +401,7 @@ mod tests {
         tch::manual_seed(0);
         let mut l = Learner::new(LearnerConfig::default(), 2).unwrap();
         let before: Vec<f32> = Vec::from(&l.target_actor_vs.variables()["out.weight"].view([-1]));
-        l.update(&batch(64, false));
+        l.update(&batch(64, false), &mut rng());
         let online: Vec<f32> = Vec::from(&l.actor_vs.variables()["out.weight"].view([-1]));
         let after: Vec<f32> = Vec::from(&l.target_actor_vs.variables()["out.weight"].view([-1]));
         for ((b, o), a) in before.iter().zip(&online).zip(&after) {
@@ -392,9 +424,9 @@ mod tests {
                 2,
             )
             .unwrap();
-            let b = batch(64, terminal);
+            let (b, mut draws) = (batch(64, terminal), rng());
             for _ in 0..1500 {
-                l.update(&b);
+                l.update(&b, &mut draws);
             }
             let obs = Tensor::of_slice(&b.obs[..2]).view([1, 2]);
             let act = Tensor::of_slice(&b.actions[..1]).view([1, 1]);
@@ -416,10 +448,10 @@ mod tests {
         let mut l = Learner::new(config, 2).unwrap();
         let weights =
             |vs: &nn::VarStore| Vec::<f32>::from(&vs.variables()["out.weight"].view([-1]));
-        let b = batch(64, false);
+        let (b, mut draws) = (batch(64, false), rng());
         let (actor0, target0) = (weights(&l.actor_vs), weights(&l.target_actor_vs));
         let critic0 = weights(&l.critic_vs);
-        let first = l.update(&b);
+        let first = l.update(&b, &mut draws);
         assert!(
             first.actor.is_nan(),
             "the first update reports no actor loss"
@@ -431,7 +463,7 @@ mod tests {
             critic0,
             "the critic moves every update"
         );
-        let second = l.update(&b);
+        let second = l.update(&b, &mut draws);
         assert!(second.actor.is_finite());
         assert_ne!(
             weights(&l.actor_vs),
@@ -462,7 +494,7 @@ mod tests {
             tch::no_grad(|| &r + l.target_critic.q(&obs, &(&a + d).clamp(-1.0, 1.0)) * 0.99)
         };
         let (lo, hi) = (shifted(-0.5), shifted(0.5));
-        let got = l.td_targets(&r, &obs, &nd);
+        let got = l.td_targets(&r, &obs, &nd, &mut rng());
         let dist = (&got - &lo).abs().minimum(&(&got - &hi).abs());
         let far = dist.max().double_value(&[]);
         // About 4 % of N(0, 10) draws fall inside +-0.5: allow them, no more.
@@ -482,6 +514,28 @@ mod tests {
             .sum(Kind::Int64)
             .int64_value(&[]);
         assert!(at_hi > 50 && at_lo > 50, "shifts: {at_lo} down, {at_hi} up");
+    }
+
+    #[test]
+    fn target_smoothing_draws_from_the_given_generator_only() {
+        // The same generator state gives the same targets whatever libtorch's RNG did in
+        // between; another state gives others. So a checkpoint that holds the generator
+        // resumes the smoothing exactly.
+        tch::manual_seed(8);
+        let config = LearnerConfig {
+            target_noise_std: 0.2,
+            ..LearnerConfig::default()
+        };
+        let l = Learner::new(config, 2).unwrap();
+        let b = batch(32, false);
+        let t = |x: &[f32]| Tensor::of_slice(x).view([32, -1]);
+        let (obs, r, nd) = (t(&b.next_obs), t(&b.rewards), t(&b.not_done));
+        let first = l.td_targets(&r, &obs, &nd, &mut rng());
+        let _ = Tensor::randn(&[1000], (Kind::Float, Device::Cpu));
+        let again = l.td_targets(&r, &obs, &nd, &mut rng());
+        let other = l.td_targets(&r, &obs, &nd, &mut StdRng::seed_from_u64(8));
+        assert_eq!(Vec::<f32>::from(&first), Vec::<f32>::from(&again));
+        assert_ne!(Vec::<f32>::from(&first), Vec::<f32>::from(&other));
     }
 
     #[test]
@@ -505,7 +559,7 @@ mod tests {
             let (q1, q2) = twin_q(&l);
             let smaller = if shift < 0.0 { &q2 } else { &q1 };
             let expected = &r + smaller * 0.99;
-            let got = l.td_targets(&r, &obs, &nd);
+            let got = l.td_targets(&r, &obs, &nd, &mut rng());
             let err = (got - expected).abs().max().double_value(&[]);
             assert!(err < 1e-6, "shift {shift}: target off by {err}");
         }
@@ -532,8 +586,9 @@ mod tests {
                 actions,
                 ..batch(64, true)
             };
+            let mut draws = rng();
             for _ in 0..3000 {
-                l.update(&b);
+                l.update(&b, &mut draws);
             }
             let obs = Tensor::of_slice(&b.obs[..2]).view([1, 2]);
             tch::no_grad(|| l.actor.pre_tanh(&obs).double_value(&[0, 0]))

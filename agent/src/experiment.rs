@@ -138,7 +138,7 @@ pub async fn eval_checkpoint(
     start: &EvalStart,
 ) -> Result<Evaluation> {
     let observer = env::Observer::for_run(cfg);
-    let mut learner = Learner::new(cfg.learner, observer.dim())?;
+    let mut learner = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
     learner.load_actor(checkpoint)?;
     let mut pack = validation_pack(cfg, server, start).await?;
     let ev = evaluate(&learner, &mut pack, &observer).await?;

@@ -360,10 +360,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         .with_context(|| format!("cannot create {}", paths.out.display()))?;
     let _subnormals = FlushSubnormals::on_this_thread();
     let observer = Observer::for_run(cfg);
-    let mut learner = {
-        tch::manual_seed(cfg.seed as i64);
-        Learner::new(cfg.learner, observer.dim())?
-    };
+    let mut learner = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
     let resuming = Instant::now();
     let resumed = if paths.resume {
         Some(checkpoint::restore(
@@ -637,7 +634,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let final_eval = if policy.episode == episodes {
         last_eval.clone()
     } else {
-        let mut selected = Learner::new(cfg.learner, observer.dim())?;
+        let mut selected = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
         selected.load_actor(&selection.actor_path())?;
         plant.evaluate(&selected, &observer).await?
     };

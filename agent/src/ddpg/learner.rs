@@ -131,8 +131,14 @@ impl Probe {
 }
 
 impl Learner {
-    /// Fresh networks (libtorch's RNG must be seeded before, with `tch::manual_seed`).
-    pub fn new(config: LearnerConfig, obs_dim: usize) -> Result<Self> {
+    /// Fresh networks drawn from libtorch's RNG seeded with `seed`. That RNG is one for the
+    /// whole process, so seeding and drawing hold a process-wide lock: a study's trials
+    /// create learners on threads of their own, and two that start together would
+    /// otherwise interleave their draws and start from networks no single run gives.
+    pub fn new(config: LearnerConfig, obs_dim: usize, seed: u64) -> Result<Self> {
+        static TORCH_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _drawing = TORCH_RNG.lock().unwrap_or_else(|e| e.into_inner());
+        tch::manual_seed(seed as i64);
         let obs_dim = obs_dim as i64;
         let actor_vs = nn::VarStore::new(Device::Cpu);
         let critic_vs = nn::VarStore::new(Device::Cpu);
@@ -366,8 +372,7 @@ mod tests {
 
     #[test]
     fn targets_move_by_tau_towards_the_online_networks() {
-        tch::manual_seed(0);
-        let mut l = Learner::new(LearnerConfig::default(), 2).unwrap();
+        let mut l = Learner::new(LearnerConfig::default(), 2, 0).unwrap();
         let before: Vec<f32> = Vec::from(&l.target_actor_vs.variables()["out.weight"].view([-1]));
         l.update(&batch(64, false));
         let online: Vec<f32> = Vec::from(&l.actor_vs.variables()["out.weight"].view([-1]));
@@ -383,13 +388,13 @@ mod tests {
         // With the same single transition repeated, the critic regresses to r when terminal
         // and towards r + gamma Q' otherwise; Q' > 0 here once the critic has learnt r > 0.
         let fit = |terminal: bool| {
-            tch::manual_seed(1);
             let mut l = Learner::new(
                 LearnerConfig {
                     critic_lr: 1e-2,
                     ..LearnerConfig::default()
                 },
                 2,
+                1,
             )
             .unwrap();
             let b = batch(64, terminal);
@@ -408,12 +413,11 @@ mod tests {
 
     #[test]
     fn with_a_policy_delay_of_two_the_actor_and_targets_move_on_every_second_update() {
-        tch::manual_seed(3);
         let config = LearnerConfig {
             policy_delay: 2,
             ..LearnerConfig::default()
         };
-        let mut l = Learner::new(config, 2).unwrap();
+        let mut l = Learner::new(config, 2, 3).unwrap();
         let weights =
             |vs: &nn::VarStore| Vec::<f32>::from(&vs.variables()["out.weight"].view([-1]));
         let b = batch(64, false);
@@ -446,14 +450,13 @@ mod tests {
         // With noise of std 10 clipped at 0.5, almost every draw is clipped: each target
         // action is the target actor's shifted by exactly -0.5 or +0.5 (then clamped to
         // [-1, 1]), so each TD target equals one of the two shifted actions' targets.
-        tch::manual_seed(5);
         let config = LearnerConfig {
             target_noise_std: 10.0,
             target_noise_clip: 0.5,
             twin_critics: false,
             ..LearnerConfig::default()
         };
-        let l = Learner::new(config, 2).unwrap();
+        let l = Learner::new(config, 2, 5).unwrap();
         let b = batch(256, false);
         let t = |x: &[f32]| Tensor::of_slice(x).view([256, -1]);
         let (obs, r, nd) = (t(&b.next_obs), t(&b.rewards), t(&b.not_done));
@@ -486,8 +489,7 @@ mod tests {
 
     #[test]
     fn twin_targets_bootstrap_from_the_smaller_target_critic() {
-        tch::manual_seed(4);
-        let l = Learner::new(LearnerConfig::default(), 2).unwrap();
+        let l = Learner::new(LearnerConfig::default(), 2, 4).unwrap();
         let b = batch(8, false);
         let t = |x: &[f32]| Tensor::of_slice(x).view([8, -1]);
         let (obs, r, nd) = (t(&b.next_obs), t(&b.rewards), t(&b.not_done));
@@ -518,14 +520,13 @@ mod tests {
         // outwards; with it the output settles where the pull of the vanishing Q gradient
         // (10 tanh'(z) ~ 0.1 at z = 3) meets the penalty's 2 (z - 3), i.e. near 3.05.
         let drift = |bound: f64| {
-            tch::manual_seed(6);
             let config = LearnerConfig {
                 actor_lr: 1e-2,
                 critic_lr: 1e-2,
                 pre_tanh_bound: bound,
                 ..LearnerConfig::default()
             };
-            let mut l = Learner::new(config, 2).unwrap();
+            let mut l = Learner::new(config, 2, 6).unwrap();
             let actions: Vec<f32> = (0..64).map(|i| i as f32 / 31.5 - 1.0).collect();
             let b = Batch {
                 rewards: actions.iter().map(|a| 10.0 * a).collect(),
@@ -549,12 +550,51 @@ mod tests {
 
     #[test]
     fn final_layers_start_small_and_actions_stay_in_range() {
-        tch::manual_seed(2);
-        let l = Learner::new(LearnerConfig::default(), 3).unwrap();
+        let l = Learner::new(LearnerConfig::default(), 3, 2).unwrap();
         let w: Vec<f32> = Vec::from(&l.actor_vs.variables()["out.weight"].view([-1]));
         assert!(w.iter().all(|x| x.abs() <= 3e-3));
         let a = l.act(&[100.0, -50.0, 3.0, 0.0, 0.0, 0.0]);
         assert_eq!(a.len(), 2);
         assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)));
+    }
+
+    #[test]
+    fn learners_created_together_on_many_threads_start_as_one_created_alone() {
+        // A study's trials create learners on threads of their own at the same moment;
+        // libtorch's RNG is one per process, so without the lock in `new` one thread's
+        // seeding lands between another's draws and both start from other networks.
+        let weights = |l: &Learner| {
+            let mut named: Vec<_> = l.critic_vs.variables().into_iter().collect();
+            named.sort_by(|a, b| a.0.cmp(&b.0));
+            named
+                .iter()
+                .flat_map(|(_, t)| Vec::<f32>::from(&t.view([-1])))
+                .collect::<Vec<f32>>()
+        };
+        let alone = weights(&Learner::new(LearnerConfig::default(), 61, 9).unwrap());
+        let threads = 4;
+        let start = std::sync::Barrier::new(threads);
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|_| {
+                    scope.spawn(|| {
+                        (0..300)
+                            .map(|_| {
+                                start.wait();
+                                weights(&Learner::new(LearnerConfig::default(), 61, 9).unwrap())
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            for h in handles {
+                for w in h.join().unwrap() {
+                    assert!(
+                        w == alone,
+                        "a learner created beside others started elsewhere"
+                    );
+                }
+            }
+        });
     }
 }

@@ -149,15 +149,8 @@ pub fn write(out: &Path, learner: &Learner, buffer: &ReplayBuffer, saved: &Saved
     Ok(())
 }
 
-/// Reads the current checkpoint of run directory `out` for configuration `cfg` (which may
-/// differ from the checkpoint's only in `episodes`): loads the networks and optimisers into
-/// `learner`; returns the rest and the replay buffer for observations of `obs_dim`.
-pub fn restore(
-    out: &Path,
-    cfg: &TrainConfig,
-    learner: &mut Learner,
-    obs_dim: usize,
-) -> Result<(Saved, ReplayBuffer)> {
+/// The current checkpoint directory of run directory `out` and its episodes.
+fn current_dir(out: &Path) -> Result<(PathBuf, usize)> {
     let pointer_path = out.join(POINTER);
     let pointer: Pointer = match std::fs::read_to_string(&pointer_path) {
         Ok(text) => serde_json::from_str(&text)
@@ -174,13 +167,34 @@ pub fn restore(
         "checkpoint format {}, this ddpg-agent reads {FORMAT}",
         pointer.format
     );
-    let dir = out.join(&pointer.dir);
+    Ok((out.join(&pointer.dir), pointer.episodes))
+}
+
+/// The replay memory of run directory `run`'s current checkpoint, for a run that starts
+/// from that run's networks and keeps its transitions (`TrainConfig::init_replay`).
+pub fn inherited_replay(run: &Path, cfg: &TrainConfig, obs_dim: usize) -> Result<ReplayBuffer> {
+    let (dir, _) = current_dir(run)?;
+    let replay = std::fs::File::open(dir.join(REPLAY))
+        .with_context(|| format!("cannot open {}", dir.join(REPLAY).display()))?;
+    ReplayBuffer::load(&mut BufReader::new(replay), cfg.replay_capacity, obs_dim)
+}
+
+/// Reads the current checkpoint of run directory `out` for configuration `cfg` (which may
+/// differ from the checkpoint's only in `episodes`): loads the networks and optimisers into
+/// `learner`; returns the rest and the replay buffer for observations of `obs_dim`.
+pub fn restore(
+    out: &Path,
+    cfg: &TrainConfig,
+    learner: &mut Learner,
+    obs_dim: usize,
+) -> Result<(Saved, ReplayBuffer)> {
+    let (dir, episodes) = current_dir(out)?;
     let state = std::fs::File::open(dir.join(STATE))
         .with_context(|| format!("cannot open {}", dir.join(STATE).display()))?;
     let saved: Saved = ciborium::from_reader(BufReader::new(state))
         .with_context(|| format!("cannot decode {}", dir.join(STATE).display()))?;
     ensure!(
-        saved.format == FORMAT && saved.state.episodes == pointer.episodes,
+        saved.format == FORMAT && saved.state.episodes == episodes,
         "{} does not match {POINTER}",
         dir.join(STATE).display()
     );

@@ -83,6 +83,11 @@ pub struct TrainConfig {
     pub heat_spread: f64,
     /// Half-width of the cells' film-resistance spread (both electrodes), Ohm m^2.
     pub film_resistance_spread_ohm_m2: f64,
+    /// With `--init-from`: the replay memory starts with that run's transitions (from its
+    /// last resume checkpoint) instead of empty. Off: the study's adaptation runs start
+    /// empty; keeping the fresh cell's transitions was measured (docs/adaptation-variants.md)
+    /// and gave voltage violations on the aged cell.
+    pub init_replay: bool,
 }
 
 impl TrainConfig {
@@ -170,6 +175,8 @@ impl Default for TrainConfig {
             diffusivity_spread: 0.0,
             heat_spread: 0.0,
             film_resistance_spread_ohm_m2: 0.0,
+            init_replay: false,
         }
     }
 }
+

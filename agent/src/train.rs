@@ -375,6 +375,12 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         }
         None
     };
+    let inherited_replay = match (&paths.init_from, paths.resume) {
+        (Some(dir), false) if cfg.init_replay => {
+            Some(checkpoint::inherited_replay(dir, cfg, observer.dim())?)
+        }
+        _ => None,
+    };
     let mut selection = Selection::open(&paths.out, paths.resume)?;
     std::fs::write(paths.out.join("config.toml"), toml::to_string_pretty(cfg)?)?;
 
@@ -443,7 +449,10 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             checkpoint::truncate_metrics(&paths.out.join("metrics.csv"), saved.metrics_bytes)?;
             (Some(saved), buffer)
         }
-        None => (None, ReplayBuffer::new(cfg.replay_capacity, obs_dim)),
+        None => (
+            None,
+            inherited_replay.unwrap_or_else(|| ReplayBuffer::new(cfg.replay_capacity, obs_dim)),
+        ),
     };
     let appending = saved.as_ref().is_some_and(|s| s.metrics_bytes > 0);
     let LoopState {

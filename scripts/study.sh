@@ -3,7 +3,8 @@
 # episodes on the fresh cell and 1500 on the aged one from each fresh checkpoint, two
 # trials at a time against one plant server on loopback; then the limits scenarios
 # (plating, ambient) with SCENARIO_SEEDS seeds (default 3). Runs go to runs/study/; the
-# report, its figures and the timing are copied to docs/study/.
+# report, its figures and the timing are copied to docs/study/. STUDY_CONFIG names a TOML
+# file of TrainConfig fields for every run (e.g. scripts/adaptation-upt2.toml).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -11,7 +12,7 @@ cargo build --release -p battery-sim -p ddpg-agent
 export OPENBLAS_NUM_THREADS=1   # one BLAS thread per learner: more only contend
 out=${1:-runs/study}
 source scripts/serve-loopback.sh "$out"
-target/release/ddpg-agent experiment --endpoint "$endpoint" --seeds "${SEEDS:-5}" --jobs "${JOBS:-2}" \
+target/release/ddpg-agent experiment --endpoint "$endpoint" ${STUDY_CONFIG:+--config "$STUDY_CONFIG"} --seeds "${SEEDS:-5}" --jobs "${JOBS:-2}" \
   --scenarios plating,ambient --scenario-seeds "${SCENARIO_SEEDS:-3}" --out "$out"
 mkdir -p docs/study
 cp "$out"/report.md "$out"/*.png "$out"/timing.json "$out"/config.toml docs/study/

@@ -88,6 +88,27 @@ pub struct TrainConfig {
     /// empty; keeping the fresh cell's transitions was measured (docs/adaptation-variants.md)
     /// and gave voltage violations on the aged cell.
     pub init_replay: bool,
+    /// How the study's adaptation runs (the aged cell, trained on from each fresh policy)
+    /// differ from the fresh run they start from.
+    pub adaptation: Adaptation,
+}
+
+/// The settings of the study's adaptation runs that may differ from the fresh runs'. The
+/// defaults are the fresh runs' (the paper's); see docs/adaptation-variants.md.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Adaptation {
+    /// Gradient updates per transition collected on the aged cell (the paper's 1). At 2 the
+    /// two seeds that missed 1.25x the governor in 1500 episodes met it.
+    pub updates_per_transition: usize,
+}
+
+impl Default for Adaptation {
+    fn default() -> Self {
+        Self {
+            updates_per_transition: 1,
+        }
+    }
 }
 
 impl TrainConfig {
@@ -138,6 +159,17 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// The study's adaptation run of this fresh-cell run: `episodes` on the aged cell with
+    /// the `adaptation` settings, everything else as here.
+    pub fn adaptation_run(&self, episodes: usize) -> Self {
+        Self {
+            cell: CellPreset::Aged,
+            episodes,
+            updates_per_transition: self.adaptation.updates_per_transition,
+            ..self.clone()
+        }
+    }
+
     /// Cells per unit the policy drives: the string length, or 1.
     pub fn cells_per_unit(&self) -> u32 {
         self.series.max(1)
@@ -176,7 +208,43 @@ impl Default for TrainConfig {
             heat_spread: 0.0,
             film_resistance_spread_ohm_m2: 0.0,
             init_replay: false,
+            adaptation: Adaptation::default(),
         }
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_adaptation_run_takes_the_adaptation_settings_and_nothing_else_changes() {
+        let fresh = TrainConfig {
+            adaptation: Adaptation {
+                updates_per_transition: 2,
+            },
+            ..TrainConfig::default()
+        };
+        assert_eq!(fresh.updates_per_transition, 1, "the paper's fresh run");
+        let aged = fresh.adaptation_run(1500);
+        assert_eq!(
+            (aged.cell, aged.episodes, aged.updates_per_transition),
+            (CellPreset::Aged, 1500, 2)
+        );
+        assert_eq!(
+            TrainConfig {
+                cell: CellPreset::Fresh,
+                episodes: fresh.episodes,
+                updates_per_transition: 1,
+                ..aged
+            },
+            fresh,
+            "nothing else differs"
+        );
+        let by_default = TrainConfig::default().adaptation_run(1500);
+        assert_eq!(
+            by_default.updates_per_transition, 1,
+            "the paper's by default"
+        );
+    }
+}

@@ -93,11 +93,7 @@ async fn paper_trial(
     let dir = out.join(run_name(obs, seed));
     let paths = |out: PathBuf, init_from| run_paths(plan, server, out, init_from);
     train_and_report(&cfg, &paths(dir.clone(), None)).await?;
-    let aged_cfg = TrainConfig {
-        cell: CellPreset::Aged,
-        episodes: plan.aged_episodes,
-        ..cfg.clone()
-    };
+    let aged_cfg = cfg.adaptation_run(plan.aged_episodes);
     let before = eval_checkpoint(
         &aged_cfg,
         server,
@@ -828,7 +824,7 @@ pub fn write_report(out: &Path) -> Result<()> {
         }
     }
     writeln!(md, "\nBands in the figures are clipped to each quantity's range (returns <= 0, violations and times >= 0): a t-interval over a few seeds of a bounded quantity can otherwise cross its bound. Charge-time points average the seeds that reached the target at that evaluation. No point is drawn before a run's first evaluation.\n")?;
-    writeln!(md, "## Configuration (every fresh-cell run; the aged runs differ in `cell` and `episodes`)\n\n```toml\n{}```", toml::to_string_pretty(&base)?)?;
+    writeln!(md, "## Configuration (every fresh-cell run; the aged runs differ in `cell`, `episodes` and what `[adaptation]` sets)\n\n```toml\n{}```", toml::to_string_pretty(&base)?)?;
     std::fs::write(out.join("report.md"), md).context("cannot write report.md")?;
     eprintln!("report: {}", out.join("report.md").display());
     Ok(())

@@ -544,7 +544,9 @@ pub fn write_report(out: &Path) -> Result<()> {
         md,
         "{n} seeds per variant ({}); {} episodes on the fresh cell, {} on the aged cell \
          (`aged` preset: film resistance 0.02 Ohm m^2 per electrode, heat generation x2.5), \
-         starting from each fresh run's policy. Means with 95 % Student-t intervals over seeds.",
+         starting from each fresh run's policy, with {} gradient updates per transition \
+         collected there ({} on the fresh cell, the paper's; see docs/adaptation-variants.md). \
+         Means with 95 % Student-t intervals over seeds.",
         seeds
             .iter()
             .map(u64::to_string)
@@ -552,6 +554,8 @@ pub fn write_report(out: &Path) -> Result<()> {
             .join(", "),
         base.episodes,
         aged[0][0].rows.last().map_or(0, |r| r.episode),
+        base.adaptation.updates_per_transition,
+        base.updates_per_transition,
     )?;
     writeln!(
         md,

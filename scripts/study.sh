@@ -4,7 +4,7 @@
 # trials at a time against one plant server on loopback; then the limits scenarios
 # (plating, ambient) with SCENARIO_SEEDS seeds (default 3). Runs go to runs/study/; the
 # report, its figures and the timing are copied to docs/study/. STUDY_CONFIG names a TOML
-# file of TrainConfig fields for every run (e.g. scripts/adaptation-upt2.toml).
+# file of TrainConfig fields for every run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

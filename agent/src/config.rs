@@ -93,20 +93,22 @@ pub struct TrainConfig {
     pub adaptation: Adaptation,
 }
 
-/// The settings of the study's adaptation runs that may differ from the fresh runs'. The
-/// defaults are the fresh runs' (the paper's); see docs/adaptation-variants.md.
+/// The settings of the study's adaptation runs that differ from the fresh runs' (which
+/// keep the paper's); measured in docs/adaptation-variants.md.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Adaptation {
-    /// Gradient updates per transition collected on the aged cell (the paper's 1). At 2 the
-    /// two seeds that missed 1.25x the governor in 1500 episodes met it.
+    /// Gradient updates per transition collected on the aged cell: 2, not the paper's 1.
+    /// With 1, 2 of 10 seeds were still improving at the end of the 1500 episodes and
+    /// missed 1.25x the aged governor; with 2 all 10 met it. The replay memory never wraps
+    /// in that budget, so the aged cell's transitions are learnt from twice as often.
     pub updates_per_transition: usize,
 }
 
 impl Default for Adaptation {
     fn default() -> Self {
         Self {
-            updates_per_transition: 1,
+            updates_per_transition: 2,
         }
     }
 }
@@ -218,13 +220,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_adaptation_run_takes_the_adaptation_settings_and_nothing_else_changes() {
-        let fresh = TrainConfig {
-            adaptation: Adaptation {
-                updates_per_transition: 2,
-            },
-            ..TrainConfig::default()
-        };
+    fn the_adaptation_run_learns_twice_per_transition_and_the_fresh_run_keeps_the_papers_one() {
+        let fresh = TrainConfig::default();
         assert_eq!(fresh.updates_per_transition, 1, "the paper's fresh run");
         let aged = fresh.adaptation_run(1500);
         assert_eq!(
@@ -240,11 +237,6 @@ mod tests {
             },
             fresh,
             "nothing else differs"
-        );
-        let by_default = TrainConfig::default().adaptation_run(1500);
-        assert_eq!(
-            by_default.updates_per_transition, 1,
-            "the paper's by default"
         );
     }
 }

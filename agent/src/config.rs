@@ -88,6 +88,34 @@ pub struct TrainConfig {
     /// the run is the same on one server or with its cells split across several (which
     /// turns this on). Off: one stream for the pack, the draws of runs before it existed.
     pub cell_streams: bool,
+    /// With `--init-from`: the replay memory starts with that run's transitions (from its
+    /// last resume checkpoint) instead of empty. Off: the study's adaptation runs start
+    /// empty; keeping the fresh cell's transitions was measured (docs/adaptation-variants.md)
+    /// and gave voltage violations on the aged cell.
+    pub init_replay: bool,
+    /// How the study's adaptation runs (the aged cell, trained on from each fresh policy)
+    /// differ from the fresh run they start from.
+    pub adaptation: Adaptation,
+}
+
+/// The settings of the study's adaptation runs that differ from the fresh runs' (which
+/// keep the paper's); measured in docs/adaptation-variants.md.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Adaptation {
+    /// Gradient updates per transition collected on the aged cell: 2, not the paper's 1.
+    /// With 1, 2 of 10 seeds were still improving at the end of the 1500 episodes and
+    /// missed 1.25x the aged governor; with 2 all 10 met it. The replay memory never wraps
+    /// in that budget, so the aged cell's transitions are learnt from twice as often.
+    pub updates_per_transition: usize,
+}
+
+impl Default for Adaptation {
+    fn default() -> Self {
+        Self {
+            updates_per_transition: 2,
+        }
+    }
 }
 
 impl TrainConfig {
@@ -138,6 +166,17 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// The study's adaptation run of this fresh-cell run: `episodes` on the aged cell with
+    /// the `adaptation` settings, everything else as here.
+    pub fn adaptation_run(&self, episodes: usize) -> Self {
+        Self {
+            cell: CellPreset::Aged,
+            episodes,
+            updates_per_transition: self.adaptation.updates_per_transition,
+            ..self.clone()
+        }
+    }
+
     /// Cells per unit the policy drives: the string length, or 1.
     pub fn cells_per_unit(&self) -> u32 {
         self.series.max(1)
@@ -176,6 +215,34 @@ impl Default for TrainConfig {
             heat_spread: 0.0,
             film_resistance_spread_ohm_m2: 0.0,
             cell_streams: false,
+            init_replay: false,
+            adaptation: Adaptation::default(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_adaptation_run_learns_twice_per_transition_and_the_fresh_run_keeps_the_papers_one() {
+        let fresh = TrainConfig::default();
+        assert_eq!(fresh.updates_per_transition, 1, "the paper's fresh run");
+        let aged = fresh.adaptation_run(1500);
+        assert_eq!(
+            (aged.cell, aged.episodes, aged.updates_per_transition),
+            (CellPreset::Aged, 1500, 2)
+        );
+        assert_eq!(
+            TrainConfig {
+                cell: CellPreset::Fresh,
+                episodes: fresh.episodes,
+                updates_per_transition: 1,
+                ..aged
+            },
+            fresh,
+            "nothing else differs"
+        );
     }
 }

@@ -93,11 +93,7 @@ async fn paper_trial(
     let dir = out.join(run_name(obs, seed));
     let paths = |out: PathBuf, init_from| run_paths(plan, server, out, init_from);
     train_and_report(&cfg, &paths(dir.clone(), None)).await?;
-    let aged_cfg = TrainConfig {
-        cell: CellPreset::Aged,
-        episodes: plan.aged_episodes,
-        ..cfg.clone()
-    };
+    let aged_cfg = cfg.adaptation_run(plan.aged_episodes);
     let before = eval_checkpoint(
         &aged_cfg,
         server,
@@ -548,7 +544,9 @@ pub fn write_report(out: &Path) -> Result<()> {
         md,
         "{n} seeds per variant ({}); {} episodes on the fresh cell, {} on the aged cell \
          (`aged` preset: film resistance 0.02 Ohm m^2 per electrode, heat generation x2.5), \
-         starting from each fresh run's policy. Means with 95 % Student-t intervals over seeds.",
+         starting from each fresh run's policy, with {} gradient updates per transition \
+         collected there ({} on the fresh cell, the paper's; see docs/adaptation-variants.md). \
+         Means with 95 % Student-t intervals over seeds.",
         seeds
             .iter()
             .map(u64::to_string)
@@ -556,6 +554,8 @@ pub fn write_report(out: &Path) -> Result<()> {
             .join(", "),
         base.episodes,
         aged[0][0].rows.last().map_or(0, |r| r.episode),
+        base.adaptation.updates_per_transition,
+        base.updates_per_transition,
     )?;
     writeln!(
         md,
@@ -828,7 +828,7 @@ pub fn write_report(out: &Path) -> Result<()> {
         }
     }
     writeln!(md, "\nBands in the figures are clipped to each quantity's range (returns <= 0, violations and times >= 0): a t-interval over a few seeds of a bounded quantity can otherwise cross its bound. Charge-time points average the seeds that reached the target at that evaluation. No point is drawn before a run's first evaluation.\n")?;
-    writeln!(md, "## Configuration (every fresh-cell run; the aged runs differ in `cell` and `episodes`)\n\n```toml\n{}```", toml::to_string_pretty(&base)?)?;
+    writeln!(md, "## Configuration (every fresh-cell run; the aged runs differ in `cell`, `episodes` and what `[adaptation]` sets)\n\n```toml\n{}```", toml::to_string_pretty(&base)?)?;
     std::fs::write(out.join("report.md"), md).context("cannot write report.md")?;
     eprintln!("report: {}", out.join("report.md").display());
     Ok(())

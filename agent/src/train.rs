@@ -529,10 +529,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
         .with_context(|| format!("cannot create {}", paths.out.display()))?;
     let _subnormals = FlushSubnormals::on_this_thread();
     let observer = Observer::for_run(cfg);
-    let mut learner = {
-        tch::manual_seed(cfg.seed as i64);
-        Learner::new(cfg.learner, observer.dim())?
-    };
+    let mut learner = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
     let resuming = Instant::now();
     let resumed = if paths.resume {
         Some(checkpoint::restore(
@@ -546,6 +543,12 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             learner.load(&policy_dir(dir))?;
         }
         None
+    };
+    let inherited_replay = match (&paths.init_from, paths.resume) {
+        (Some(dir), false) if cfg.init_replay => {
+            Some(checkpoint::inherited_replay(dir, cfg, observer.dim())?)
+        }
+        _ => None,
     };
     let mut selection = Selection::open(&paths.out, paths.resume)?;
     std::fs::write(paths.out.join("config.toml"), toml::to_string_pretty(cfg)?)?;
@@ -615,7 +618,10 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
             }
             (Some(saved), buffer)
         }
-        None => (None, ReplayBuffer::new(cfg.replay_capacity, obs_dim)),
+        None => (
+            None,
+            inherited_replay.unwrap_or_else(|| ReplayBuffer::new(cfg.replay_capacity, obs_dim)),
+        ),
     };
     let appending = saved.as_ref().is_some_and(|s| s.metrics_bytes > 0);
     let appending_evaluations = saved.as_ref().is_some_and(|s| s.evaluations_bytes > 0);
@@ -806,7 +812,7 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
     let final_eval = if policy.episode == episodes {
         last_eval.clone()
     } else {
-        let mut selected = Learner::new(cfg.learner, observer.dim())?;
+        let mut selected = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
         selected.load_actor(&selection.actor_path())?;
         plant.evaluate(&selected, &observer).await?
     };

@@ -291,6 +291,32 @@ pub fn wait_until(timeout: Duration, mut ready: impl FnMut() -> bool) -> bool {
     false
 }
 
+/// Starts `ddpg-agent train` with `args` into `out`, SIGKILLs it once its checkpoint
+/// (`resume.json`) is at `episodes` or more (it may have written rows and checkpoints past
+/// that, which resume must neither repeat nor trust), and returns the checkpoint's episode.
+/// Panics if no such checkpoint comes within `timeout` or the run ends first.
+pub fn kill_after_checkpoint(args: &[&str], out: &Path, episodes: u64, timeout: Duration) -> u64 {
+    let mut child = spawn_train(args, out);
+    let checkpointed = || {
+        std::fs::read_to_string(out.join("resume.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|p| p["episodes"].as_u64())
+            .is_some_and(|e| e >= episodes)
+    };
+    assert!(
+        wait_until(timeout, checkpointed),
+        "no checkpoint at {episodes} episodes"
+    );
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run ended before it could be killed"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    json(&out.join("resume.json"))["episodes"].as_u64().unwrap()
+}
+
 /// A run directory's metrics.csv as its header and rows of fields.
 pub fn metrics(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let mut reader = csv::Reader::from_path(dir.join("metrics.csv")).unwrap();

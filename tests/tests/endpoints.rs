@@ -4,8 +4,8 @@
 //! killed and started again.
 
 use battery_e2e::{
-    assert_same_metrics, finish, json, metrics, spawn_train, succeeded, wait_until, Scratch,
-    Server, WALL_TIME_COLUMNS,
+    assert_same_metrics, finish, json, kill_after_checkpoint, metrics, spawn_train, succeeded,
+    wait_until, Scratch, Server, WALL_TIME_COLUMNS,
 };
 use std::path::Path;
 use std::time::Duration;
@@ -89,27 +89,7 @@ fn two_servers_give_the_one_server_run_and_resume_exactly() {
     let mut args: Vec<&str> = vec!["--endpoint", &a.endpoint, "--endpoint", &b.endpoint];
     args.extend(RUN);
     args.extend(config);
-    let mut child = spawn_train(&args, &split);
-    let checkpointed = || {
-        std::fs::read_to_string(split.join("resume.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .and_then(|p| p["episodes"].as_u64())
-            .is_some_and(|e| e >= 20)
-    };
-    assert!(
-        wait_until(Duration::from_secs(120), checkpointed),
-        "no checkpoint at 20 episodes"
-    );
-    assert!(
-        child.try_wait().unwrap().is_none(),
-        "the run ended before it could be killed"
-    );
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let at_kill = json(&split.join("resume.json"))["episodes"]
-        .as_u64()
-        .unwrap();
+    let at_kill = kill_after_checkpoint(&args, &split, 20, Duration::from_secs(120));
     assert!(at_kill < 40, "killed after its last episode ({at_kill})");
     args.push("--resume");
     let stderr = succeeded(&finish(

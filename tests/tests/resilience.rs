@@ -3,8 +3,8 @@
 //! again mid-run, it reconnects, drops the cut episodes and completes.
 
 use battery_e2e::{
-    assert_same_metrics, finish, json, metrics, scratch_dir, spawn_train, succeeded, wait_until,
-    Server,
+    assert_same_metrics, finish, json, kill_after_checkpoint, metrics, scratch_dir, spawn_train,
+    succeeded, wait_until, Server,
 };
 use std::path::Path;
 use std::time::Duration;
@@ -34,30 +34,9 @@ fn killed_and_resumed_matches_the_whole_run(name: &str, config_toml: &str, cells
     let whole = dir.join("whole");
     succeeded(&finish(spawn_train(&args, &whole), Duration::from_secs(60)));
 
-    // SIGKILL the same run once it has checkpointed at 30 episodes or more: it may have
-    // written rows and checkpoints past that, which resume must not repeat or trust.
+    // The same run, killed once it has checkpointed at 30 episodes or more.
     let split = dir.join("split");
-    let mut child = spawn_train(&args, &split);
-    let checkpointed = || {
-        std::fs::read_to_string(split.join("resume.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .and_then(|p| p["episodes"].as_u64())
-            .is_some_and(|e| e >= 30)
-    };
-    assert!(
-        wait_until(Duration::from_secs(60), checkpointed),
-        "no checkpoint at 30 episodes"
-    );
-    assert!(
-        child.try_wait().unwrap().is_none(),
-        "the run ended before it could be killed"
-    );
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let at_kill = json(&split.join("resume.json"))["episodes"]
-        .as_u64()
-        .unwrap();
+    let at_kill = kill_after_checkpoint(&args, &split, 30, Duration::from_secs(60));
     assert!(at_kill < 60, "killed after its last episode ({at_kill})");
     let mut resume = args.to_vec();
     resume.push("--resume");

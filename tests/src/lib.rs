@@ -317,6 +317,49 @@ pub fn kill_after_checkpoint(args: &[&str], out: &Path, episodes: u64, timeout: 
     json(&out.join("resume.json"))["episodes"].as_u64().unwrap()
 }
 
+/// Episodes of the server-restart runs.
+pub const RESTART_EPISODES: usize = 100;
+
+/// Starts a 100-episode, 4-cell `ddpg-agent train` (seed 5, 30 s reconnection budget) over
+/// `endpoints` into `out` and returns it once it has written 30 episodes, so that a server
+/// can be killed mid-run.
+pub fn spawn_restart_run(endpoints: &[&str], out: &Path, timeout: Duration) -> Child {
+    let mut args: Vec<&str> = endpoints.iter().flat_map(|e| ["--endpoint", e]).collect();
+    args.extend([
+        "--episodes",
+        "100",
+        "--cells",
+        "4",
+        "--seed",
+        "5",
+        "--reconnect-budget-s",
+        "30",
+    ]);
+    let child = spawn_train(&args, out);
+    let rows = || std::fs::read_to_string(out.join("metrics.csv")).map_or(0, |t| t.lines().count());
+    assert!(
+        wait_until(timeout, || rows() > 30),
+        "30 episodes never written"
+    );
+    child
+}
+
+/// Checks a finished restart run's `metrics.csv`: one row per completed episode, numbered
+/// in order (cut episodes are not rows), and 1 to 4 episodes cut (every unit's open episode
+/// when its packs were created again; a unit reset on the step before has none open yet).
+pub fn assert_restart_run_complete(out: &Path) {
+    let (header, rows) = metrics(out);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    assert_eq!(rows.len(), RESTART_EPISODES, "cut episodes are not rows");
+    for (k, row) in rows.iter().enumerate() {
+        assert_eq!(row[col("episode")], (k + 1).to_string());
+    }
+    let cut: u64 = rows[RESTART_EPISODES - 1][col("cut_episodes")]
+        .parse()
+        .unwrap();
+    assert!((1..=4).contains(&cut), "{cut} episodes cut");
+}
+
 /// A run directory's metrics.csv as its header and rows of fields.
 pub fn metrics(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let mut reader = csv::Reader::from_path(dir.join("metrics.csv")).unwrap();
@@ -333,9 +376,23 @@ pub fn metrics(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 /// networks and the seeded random streams only.
 pub const WALL_TIME_COLUMNS: [&str; 1] = ["wall_s"];
 
-/// Asserts that run directory `got` wrote `expected`'s metrics.csv: the same header, rows
-/// and fields, text for text, except the [`WALL_TIME_COLUMNS`]; `what` names the case.
+/// Asserts that run directory `got` wrote `expected`'s metrics.csv (the same header, rows
+/// and fields, text for text, except the [`WALL_TIME_COLUMNS`]) and the same outcome in
+/// `summary.json` (charge time, returns, episodes, updates); `what` names the case.
 pub fn assert_same_metrics(expected: &Path, got: &Path, what: &str) {
+    let (a, b) = (
+        json(&expected.join("summary.json")),
+        json(&got.join("summary.json")),
+    );
+    for key in [
+        "charge_time_s",
+        "test_return",
+        "mean_test_return",
+        "episodes",
+        "updates",
+    ] {
+        assert_eq!(a[key], b[key], "{what}: summary {key}");
+    }
     let (header, want) = metrics(expected);
     let (got_header, have) = metrics(got);
     assert_eq!(header, got_header, "{what}: header");

@@ -4,8 +4,8 @@
 //! killed and started again.
 
 use battery_e2e::{
-    assert_same_metrics, finish, json, kill_after_checkpoint, metrics, spawn_train, succeeded,
-    wait_until, Scratch, Server, WALL_TIME_COLUMNS,
+    assert_restart_run_complete, assert_same_metrics, finish, kill_after_checkpoint, metrics,
+    spawn_restart_run, spawn_train, succeeded, Scratch, Server, WALL_TIME_COLUMNS,
 };
 use std::path::Path;
 use std::time::Duration;
@@ -70,19 +70,6 @@ fn two_servers_give_the_one_server_run_and_resume_exactly() {
     assert_eq!(b_cell_steps, 2 * b_steps, "2 cells per step on server b");
     assert_same_metrics(&one, &two, "one server against two");
     assert_eq!(metrics(&two).1.len(), 40);
-    let (x, y) = (
-        json(&one.join("summary.json")),
-        json(&two.join("summary.json")),
-    );
-    for key in [
-        "charge_time_s",
-        "test_return",
-        "mean_test_return",
-        "episodes",
-        "updates",
-    ] {
-        assert_eq!(x[key], y[key], "summary {key}");
-    }
 
     // The two-server run killed once it has checkpointed at 20 episodes, then resumed.
     let split = dir.path("split");
@@ -121,28 +108,7 @@ fn a_run_over_two_servers_survives_one_of_them_killed_and_started_again() {
     let b_addr = b.addr.clone();
     let dir = Scratch::new("endpoints-restart");
     let out = dir.path("run");
-    let child = spawn_train(
-        &[
-            "--endpoint",
-            &a.endpoint,
-            "--endpoint",
-            &b.endpoint,
-            "--episodes",
-            "100",
-            "--cells",
-            "4",
-            "--seed",
-            "5",
-            "--reconnect-budget-s",
-            "30",
-        ],
-        &out,
-    );
-    let rows = || std::fs::read_to_string(out.join("metrics.csv")).map_or(0, |t| t.lines().count());
-    assert!(
-        wait_until(Duration::from_secs(90), || rows() > 30),
-        "30 episodes never written"
-    );
+    let child = spawn_restart_run(&[&a.endpoint, &b.endpoint], &out, Duration::from_secs(90));
     let b_endpoint = b.endpoint.clone();
     drop(b); // SIGKILL: its stream breaks, its pack vanishes with the process
     std::thread::sleep(Duration::from_millis(500));
@@ -153,14 +119,6 @@ fn a_run_over_two_servers_survives_one_of_them_killed_and_started_again() {
             && stderr.contains("reconnected after"),
         "the loss of server b and the reconnection not logged:\n{stderr}"
     );
-    let (header, rows) = metrics(&out);
-    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
-    assert_eq!(rows.len(), 100, "cut episodes are not rows");
-    for (k, row) in rows.iter().enumerate() {
-        assert_eq!(row[col("episode")], (k + 1).to_string());
-    }
-    // Every pack is created again, on both servers: every unit's open episode is cut (a
-    // unit reset on the step before has none open yet).
-    let cut: u64 = rows[99][col("cut_episodes")].parse().unwrap();
-    assert!((1..=4).contains(&cut), "{cut} episodes cut");
+    // Every pack is created again, on both servers: every unit's open episode is cut.
+    assert_restart_run_complete(&out);
 }

@@ -3,8 +3,8 @@
 //! again mid-run, it reconnects, drops the cut episodes and completes.
 
 use battery_e2e::{
-    assert_same_metrics, finish, json, kill_after_checkpoint, metrics, scratch_dir, spawn_train,
-    succeeded, wait_until, Server,
+    assert_restart_run_complete, assert_same_metrics, finish, json, kill_after_checkpoint, metrics,
+    scratch_dir, spawn_restart_run, spawn_train, succeeded, Server,
 };
 use std::path::Path;
 use std::time::Duration;
@@ -59,19 +59,6 @@ fn killed_and_resumed_matches_the_whole_run(name: &str, config_toml: &str, cells
         "evaluations.csv (resumed at {at_kill})"
     );
     assert_eq!(evaluations(&whole).lines().count(), 1 + 6 * 5);
-    let (a, b) = (
-        json(&whole.join("summary.json")),
-        json(&split.join("summary.json")),
-    );
-    for key in [
-        "charge_time_s",
-        "test_return",
-        "mean_test_return",
-        "episodes",
-        "updates",
-    ] {
-        assert_eq!(a[key], b[key], "summary {key}");
-    }
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -101,26 +88,7 @@ fn a_run_survives_its_server_killed_and_started_again() {
     let addr = first.addr.clone();
     let dir = scratch_dir("restart");
     let out = dir.join("run");
-    let child = spawn_train(
-        &[
-            "--endpoint",
-            &first.endpoint,
-            "--episodes",
-            "100",
-            "--cells",
-            "4",
-            "--seed",
-            "5",
-            "--reconnect-budget-s",
-            "30",
-        ],
-        &out,
-    );
-    let rows = || std::fs::read_to_string(out.join("metrics.csv")).map_or(0, |t| t.lines().count());
-    assert!(
-        wait_until(Duration::from_secs(60), || rows() > 30),
-        "30 episodes never written"
-    );
+    let child = spawn_restart_run(&[&first.endpoint], &out, Duration::from_secs(60));
     drop(first); // SIGKILL: open streams break, packs vanish with the process
     std::thread::sleep(Duration::from_millis(500));
     let _second = Server::start_at(&addr, &[]);
@@ -130,15 +98,7 @@ fn a_run_survives_its_server_killed_and_started_again() {
         "reconnection not logged:\n{stderr}"
     );
 
-    let (header, rows) = metrics(&out);
-    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
-    assert_eq!(rows.len(), 100, "cut episodes are not rows");
-    for (k, row) in rows.iter().enumerate() {
-        assert_eq!(row[col("episode")], (k + 1).to_string());
-    }
-    // Every unit was mid-episode (a unit reset on the step before has none open yet).
-    let cut: u64 = rows[99][col("cut_episodes")].parse().unwrap();
-    assert!((1..=4).contains(&cut), "{cut} episodes cut");
+    assert_restart_run_complete(&out);
     // The policy after 100 episodes of this seed, uninterrupted, charges in 26 min without
     // exceeding a limit; the governor takes 20. A run whose replay buffer or learner were
     // damaged by the restart collapses to no current (the step cap, 240 min) or breaks

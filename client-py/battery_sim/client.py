@@ -346,6 +346,7 @@ class PlantClient:
         string_termination: str = "lowest_soc",
         string_observation: str = "bms",
         coupling_conductance_w_per_k: float = 0.0,
+        first_cell_index: Optional[int] = None,
     ) -> Pack:
         """Creates a pack; every option not given takes the server's default (the paper's).
 
@@ -358,6 +359,9 @@ class PlantClient:
         string, the worst cell decides; see the proto's `Topology`), ending on the lowest
         (`"lowest_soc"`) or mean (`"mean_soc"`) SOC and observed through a `"bms"` view or
         `"every_cell"`, with `coupling_conductance_w_per_k` (W/K) between neighbours.
+        `first_cell_index=k` makes this pack's cell i the global cell k + i with its own
+        random streams keyed by (seed, k + i), so that packs of one seed over consecutive
+        ranges (on one server or several) draw what one pack over the whole range draws.
         """
         if observation not in OBSERVATION_MODES:
             raise ValueError(f"observation must be one of {sorted(OBSERVATION_MODES)}, got {observation!r}")
@@ -392,6 +396,7 @@ class PlantClient:
             ("soc_target", soc_target),
             ("max_steps", max_steps),
             ("ambient_temp_k", ambient_temp_k),
+            ("first_cell_index", first_cell_index),
         ):
             if value is not None:
                 setattr(req, field, value)

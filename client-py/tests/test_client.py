@@ -218,3 +218,25 @@ def test_string_envs_take_one_current_per_string_and_follow_the_worst_cell(serve
         with pytest.raises(BatterySimError) as e:
             pack.step([1.0] * 8)
         assert "charge_current_a: expected 2 currents, one per string" in e.value.details
+
+
+def test_packs_over_consecutive_cell_ranges_draw_what_one_pack_draws(server):
+    start = dict(random_ocv_v=(3.5, 3.7), random_temp_k=(290.0, 305.0), seed=11, auto_reset=True, max_steps=2)
+    currents = np.linspace(20.0, 90.0, 6)
+    with PlantClient(server) as c:
+        whole = c.create_pack(6, first_cell_index=0, **start)
+        parts = [c.create_pack(2, first_cell_index=0, **start), c.create_pack(4, first_cell_index=2, **start)]
+        assert [p.info.first_cell_index for p in parts] == [0, 2]
+        np.testing.assert_array_equal(
+            whole.initial_observations, np.concatenate([p.initial_observations for p in parts])
+        )
+        # Steps and the auto-resets after the step cap draw the same too.
+        for _ in range(5):
+            w = whole.step(currents)
+            split = [parts[0].step(currents[:2]), parts[1].step(currents[2:])]
+            np.testing.assert_array_equal(w.observations, np.concatenate([r.observations for r in split]))
+        # Without the index each pack draws from one stream of its own: the second pack's
+        # cells start where the whole pack's first cells start, not its cells 2..6.
+        plain = c.create_pack(4, **start)
+        assert not plain.info.HasField("first_cell_index")
+        assert not np.array_equal(plain.initial_observations, whole.initial_observations[2:])

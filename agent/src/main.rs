@@ -19,6 +19,10 @@ use clap::{Parser, Subcommand};
 use config::{CellPreset, TrainConfig};
 use std::path::PathBuf;
 
+/// mimalloc for Rust's allocations; its "override" feature also takes libtorch's malloc.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// DDPG fast-charging agent (Park et al.) over the battery.v1 protocol.
 ///
 /// Observations are normalised as the authors' code does ([SOC - 0.5, (V - 3.5)/1.2,

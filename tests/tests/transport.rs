@@ -269,3 +269,43 @@ fn bad_addresses_and_endpoints_are_refused_with_what_is_expected() {
         );
     }
 }
+
+/// `serve --spin-us`: steps are answered as without it over both transports, the server
+/// spins only while steps come and sleeps again after the window, and a window out of
+/// range is refused with its flag named.
+#[test]
+fn the_spin_mode_serves_the_same_steps_and_goes_back_to_sleep() {
+    let dir = Scratch::new("spin");
+    for addr in [
+        "127.0.0.1:0".to_string(),
+        unix_addr(&dir.path("plant.sock")),
+    ] {
+        let server = Server::start_at(&addr, &["--spin-us", "100000"]);
+        let endpoint = if addr.starts_with("unix:") {
+            server.addr.clone()
+        } else {
+            format!("http://{}", server.addr)
+        };
+        for mode in [&["--stream"][..], &[]] {
+            let j = bench(&endpoint, mode);
+            assert_eq!(j["errors"], 0, "{j}");
+            assert!(j["cell_steps_per_s"].as_f64().unwrap() > 0.0, "{j}");
+        }
+        // The window is 100 ms: over a quiet second after it the server sleeps. A spinning
+        // server would take about a second of CPU; a sleeping one takes the idle reaper's
+        // ticks, a few ms (ticks of 10 ms, so allow a few of them on a loaded machine).
+        std::thread::sleep(Duration::from_millis(300));
+        let before = server.cpu_time();
+        std::thread::sleep(Duration::from_secs(1));
+        let quiet = server.cpu_time() - before;
+        assert!(
+            quiet < Duration::from_millis(300),
+            "{addr}: {quiet:?} of CPU while quiet"
+        );
+    }
+    let e = fails(
+        "battery-sim",
+        &["serve", "--addr", "127.0.0.1:0", "--spin-us", "2000000"],
+    );
+    assert!(e.contains("--spin-us") && e.contains("1000000"), "{e}");
+}

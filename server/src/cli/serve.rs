@@ -4,6 +4,7 @@ use anyhow::{bail, Context, Result};
 use battery_sim::service::auth::Auth;
 use battery_sim::service::registry::{Limits, Quota};
 use battery_sim::service::serve;
+use battery_sim::service::spin::Spin;
 use battery_sim::transport::{Address, Listener};
 use clap::Args;
 use std::io::Write;
@@ -65,6 +66,12 @@ pub struct ServeArgs {
     /// use the server).
     #[arg(long)]
     pub insecure: bool,
+    /// Latency mode: for this long after each step request, keep a network thread polling
+    /// the sockets instead of sleeping, so that the next step of a control loop does not
+    /// wait for a core to wake up; at most 1000000. It costs a busy core while steps come
+    /// faster than the window. 0: off.
+    #[arg(long, default_value_t = 0)]
+    pub spin_us: u64,
 }
 
 /// The token check and TLS identity that the flags ask for; refuses an open server off
@@ -126,6 +133,12 @@ pub fn run(a: ServeArgs) -> Result<()> {
         ..Limits::default()
     };
     let trust = trust(&a, &limits)?;
+    let spin = match a.spin_us {
+        0 => None,
+        us => Some(
+            Spin::new(Duration::from_micros(us)).map_err(|e| anyhow::anyhow!("--spin-us: {e}"))?,
+        ),
+    };
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -170,6 +183,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
             metrics,
             limits,
             trust,
+            spin,
             serve::termination_signal(),
         )
         .await

@@ -8,6 +8,7 @@ pub mod convert;
 pub mod metrics;
 pub mod registry;
 pub mod serve;
+pub mod spin;
 pub mod status;
 
 use crate::model::{Cancel, CancelOnDrop};
@@ -37,6 +38,8 @@ pub struct PlantServer {
     registry: Arc<Registry>,
     shutdown: watch::Receiver<bool>,
     metrics: Arc<Metrics>,
+    /// The latency mode, told of every step request (`serve --spin-us`).
+    spin: Option<Arc<spin::Spin>>,
 }
 
 impl PlantServer {
@@ -46,6 +49,15 @@ impl PlantServer {
             registry,
             shutdown,
             metrics: Arc::default(),
+            spin: None,
+        }
+    }
+
+    /// The same service, kicking `spin` at every step request.
+    pub fn with_spin(self, spin: Arc<spin::Spin>) -> Self {
+        Self {
+            spin: Some(spin),
+            ..self
         }
     }
 
@@ -68,6 +80,9 @@ impl PlantServer {
         req: pb::StepRequest,
     ) -> Result<pb::StepResponse, Status> {
         let started = Instant::now();
+        if let Some(spin) = &self.spin {
+            spin.kick();
+        }
         let slot = self.registry.get(owner, &req.pack_id)?;
         let guard = slot.pack.clone().lock_owned().await;
         if let Some(why) = guard.interrupted() {

@@ -3,6 +3,7 @@
 
 use super::auth::Auth;
 use super::registry::{Limits, Registry};
+use super::spin::Spin;
 use super::PlantServer;
 use crate::transport::{Listener, HTTP2_WINDOW_BYTES};
 use battery_proto::v1 as pb;
@@ -34,17 +35,24 @@ impl std::fmt::Debug for Trust {
 /// Serves `battery.v1` on `listener` until `stop` resolves, then drains and returns.
 ///
 /// Open streams are ended with UNAVAILABLE when `stop` fires, so that draining finishes.
-/// With `metrics`, serves the metrics endpoint there too (see [`super::metrics`]).
+/// With `metrics`, serves the metrics endpoint there too (see [`super::metrics`]); with
+/// `spin`, runs the latency mode's task beside it (see [`super::spin`]).
 pub async fn serve(
     listener: Listener,
     metrics: Option<tokio::net::TcpListener>,
     limits: Limits,
     trust: Trust,
+    spin: Option<Spin>,
     stop: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let registry = Arc::new(Registry::new(limits));
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
-    let service = PlantServer::new(registry.clone(), shutdown_rx.clone());
+    let mut service = PlantServer::new(registry.clone(), shutdown_rx.clone());
+    let spin = spin.map(Arc::new);
+    if let Some(spin) = &spin {
+        service = service.with_spin(spin.clone());
+    }
+    let spinner = spin.map(|spin| tokio::spawn(async move { spin.run().await }));
     let counters = service.metrics().clone();
     let scrapes = metrics.map(|l| {
         tokio::spawn(super::metrics::serve_metrics(
@@ -111,6 +119,7 @@ pub async fn serve(
     };
     reaper.abort();
     scrapes.inspect(|s| s.abort());
+    spinner.inspect(|s| s.abort());
     tracing::info!(packs = registry.len(), "server stopped");
     result
 }

@@ -177,6 +177,11 @@ fn current_dir(out: &Path) -> Result<(PathBuf, usize)> {
 /// from that run's networks and keeps its transitions (`TrainConfig::init_replay`).
 pub fn inherited_replay(run: &Path, cfg: &TrainConfig, obs_dim: usize) -> Result<ReplayBuffer> {
     let (dir, _) = current_dir(run)?;
+    load_replay(&dir, cfg, obs_dim)
+}
+
+/// The replay memory in checkpoint directory `dir`, for observations of `obs_dim`.
+fn load_replay(dir: &Path, cfg: &TrainConfig, obs_dim: usize) -> Result<ReplayBuffer> {
     let replay = std::fs::File::open(dir.join(REPLAY))
         .with_context(|| format!("cannot open {}", dir.join(REPLAY).display()))?;
     ReplayBuffer::load(&mut BufReader::new(replay), cfg.replay_capacity, obs_dim)
@@ -214,10 +219,7 @@ pub fn restore(
     learner.load(&dir)?;
     learner.load_optimisers(&dir.join(OPTIMISERS))?;
     learner.resume_at(saved.state.updates);
-    let replay = std::fs::File::open(dir.join(REPLAY))
-        .with_context(|| format!("cannot open {}", dir.join(REPLAY).display()))?;
-    let buffer = ReplayBuffer::load(&mut BufReader::new(replay), cfg.replay_capacity, obs_dim)?;
-    Ok((saved, buffer))
+    Ok((saved, load_replay(&dir, cfg, obs_dim)?))
 }
 
 /// Cuts `metrics.csv` back to its length at the checkpoint, `bytes`.

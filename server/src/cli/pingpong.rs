@@ -203,7 +203,10 @@ fn with_child<S>(
             Ok(None) => {}
             Err(e) => break Err(anyhow::Error::new(e).context("raw ping-pong: accept")),
         }
-        let exited = child.try_wait()?;
+        let exited = match child.try_wait() {
+            Ok(exited) => exited,
+            Err(e) => break Err(anyhow::Error::new(e).context("raw ping-pong: echo process")),
+        };
         if exited.is_some() || start.elapsed().as_secs_f64() > PEER_CONNECT_S {
             break Err(anyhow::anyhow!(
                 "raw ping-pong: the echo process did not connect ({exited:?})"

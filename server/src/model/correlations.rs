@@ -146,10 +146,13 @@ impl ElectrolyteProperty {
         let k = R::splat;
         match self {
             Self::DiffusivityValoenReimers => {
+                // log10(D / 1e-4 m^2/s) = d0 + d1 c with d0 = -2.4887 - 822.3727 / (T - Tg)
+                // and d1 = 1.0369 - 407.9648 / (T - Tg): one division, and the power of ten
+                // taken as e^(ln 10 log10 D).
                 let tg = c * 2.8023 + 0.0094;
-                let d0 = k(-2.4887) - k(822.3727) / (temp_k - tg);
-                let d1 = k(1.0369) - k(407.9648) / (temp_k - tg);
-                (d0 + d1 * c).exp10() * 1e-4
+                let log10_d =
+                    (c * 1.0369 - 2.4887 - (c * 407.9648 + 822.3727) / (temp_k - tg)) - 4.0;
+                (log10_d * std::f64::consts::LN_10).exp()
             }
             Self::ConductivityLgcFit => {
                 let dc = c - 1.0;

@@ -353,12 +353,16 @@ pub(crate) fn sum<R: Real>(terms: impl Iterator<Item = R>) -> R {
 }
 
 /// LU-factors a banded matrix in place (no pivoting: `I - d K` is diagonally dominant).
+///
+/// The diagonal keeps the reciprocal of each pivot, so that the factorisation divides once a
+/// row and [`solve_factored`] not at all.
 fn factor_banded<R: Real>(band: &mut [R], n: usize) {
     let a = |r: usize, c: usize| r * WIDTH + BAND + c - r;
     for k in 0..n {
-        let pivot = band[a(k, k)];
+        let inv_pivot = R::splat(1.0) / band[a(k, k)];
+        band[a(k, k)] = inv_pivot;
         for r in k + 1..(k + BAND + 1).min(n) {
-            let f = band[a(r, k)] / pivot;
+            let f = band[a(r, k)] * inv_pivot;
             band[a(r, k)] = f;
             for c in k + 1..(k + BAND + 1).min(n) {
                 let u = band[a(k, c)];
@@ -383,7 +387,7 @@ fn solve_factored<R: Real>(band: &[R], rhs: &mut [R], n: usize) {
         for c in k + 1..(k + BAND + 1).min(n) {
             s -= band[a(k, c)] * rhs[c];
         }
-        rhs[k] = s / band[a(k, k)];
+        rhs[k] = s * band[a(k, k)];
     }
 }
 

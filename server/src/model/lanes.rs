@@ -60,8 +60,6 @@ pub trait Real:
     fn exp(self) -> Self;
     /// e^x - 1, accurate also for small x.
     fn exp_m1(self) -> Self;
-    /// 10^x.
-    fn exp10(self) -> Self;
     /// Natural logarithm.
     fn ln(self) -> Self;
     /// Square root.
@@ -103,10 +101,6 @@ impl Real for f64 {
         f64::exp_m1(self)
     }
     #[inline]
-    fn exp10(self) -> Self {
-        10f64.powf(self)
-    }
-    #[inline]
     fn ln(self) -> Self {
         f64::ln(self)
     }
@@ -140,18 +134,23 @@ impl Real for f64 {
     }
 }
 
-/// 1/k! for k = 2..=17: the Taylor coefficients of e^x - 1 after the first.
-const INV_FACTORIALS: [f64; 16] = {
-    let mut c = [0.0; 16];
+/// 1/k! for k = 2..=13: the Taylor coefficients of e^y - 1 after the first.
+const INV_FACTORIALS: [f64; 12] = {
+    let mut c = [0.0; 12];
     let mut f = 1.0;
     let mut k = 0;
-    while k < 16 {
+    while k < 12 {
         f *= (k + 2) as f64;
         c[k] = 1.0 / f;
         k += 1;
     }
     c
 };
+
+/// ln 2 split so that `k * LN2_HI` is exact for |k| < 2^11: the high part has 11 zero
+/// trailing bits.
+const LN2_HI: f64 = 0.693_147_180_559_890_3;
+const LN2_LO: f64 = 5.497_923_018_708_371e-14;
 
 impl Real for Lanes {
     const LANES: usize = LANE_COUNT;
@@ -178,28 +177,33 @@ impl Real for Lanes {
     }
     #[inline]
     fn exp_m1(self) -> Self {
-        // Below |x| = 0.5, e^x - 1 loses up to log2(1 / |x|) bits to cancellation: sum the
-        // series instead. With 17 terms the truncation error is under 0.5^17 / 17! (2e-20)
-        // relative, so the result is as good as Horner's rounding (a few ulp). At |x| >= 0.5
-        // the subtraction costs at most a factor 1 / (1 - e^-0.5) = 2.5 in relative error.
-        let direct = Real::exp(self) - 1.0;
-        let small = self.abs().cmp_lt(Lanes::splat(0.5));
-        if small.none() {
-            // The fast particle modes: no lane needs the series.
-            return direct;
+        // x = k ln 2 + y with |y| <= ln 2 / 2, so e^x - 1 = 2^k (e^y - 1) + (2^k - 1). e^y - 1
+        // is its Taylor polynomial to y^13: the truncation is under 0.35^13 / 14! (1.2e-17)
+        // relative. 2^k - 1 is exact for the k that occur (below -40 the result is -1, as
+        // e^-40 is under half an ulp of 1), and for |x| < ln 2 / 2, k = 0 and nothing
+        // cancels: a few ulp everywhere, with one polynomial and no branch.
+        let k = (self * std::f64::consts::LOG2_E)
+            .round()
+            .max(Lanes::splat(-60.0))
+            .min(Lanes::splat(1023.0));
+        let y = k.mul_neg_add(Lanes::splat(LN2_HI), self);
+        let y = k.mul_neg_add(Lanes::splat(LN2_LO), y);
+        let mut poly = Lanes::splat(INV_FACTORIALS[11]);
+        for &c in INV_FACTORIALS[..11].iter().rev() {
+            poly = poly.mul_add(y, Lanes::splat(c));
         }
-        let mut poly = Lanes::splat(INV_FACTORIALS[15]);
-        for &c in INV_FACTORIALS[..15].iter().rev() {
-            poly = poly.mul_add(self, Lanes::splat(c));
-        }
-        let series = (poly * self).mul_add(self, self);
-        small.blend(series, direct)
-    }
-    #[inline]
-    fn exp10(self) -> Self {
-        // exp(x ln 10): the product's rounding adds |x ln 10| ulp, 3e-15 relative at the
-        // Valoen-Reimers exponents (|x| < 12), well inside the 1e-9 V agreement required.
-        Real::exp(self * std::f64::consts::LN_10)
+        let e_y_m1 = (poly * y).mul_add(y, y);
+        // 2^k from its exponent bits: k + 1023 + 2^52 holds k + 1023 in its low bits.
+        let biased = k + (1023.0 + 4_503_599_627_370_496.0);
+        let two_k: Lanes = bytemuck::cast(bytemuck::cast::<_, wide::u64x4>(biased) << 52);
+        let r = e_y_m1.mul_add(two_k, two_k - 1.0);
+        let r = self
+            .cmp_lt(Lanes::splat(-40.0))
+            .blend(Lanes::splat(-1.0), r);
+        let r = self
+            .cmp_gt(Lanes::splat(709.78))
+            .blend(Lanes::splat(f64::INFINITY), r);
+        self.is_nan().blend(self, r)
     }
     #[inline]
     fn ln(self) -> Self {
@@ -283,7 +287,7 @@ mod tests {
     }
 
     // Tolerances: a few ulp (2.2e-16) for the polynomial kernels; the bounds stated in the
-    // implementations for the compositions (exp10, asinh near 0, the series of exp_m1).
+    // implementations for the compositions (asinh near 0).
     #[test]
     fn vector_functions_agree_with_libm() {
         let wide_range = grid(-40.0, 40.0, 4001);
@@ -295,7 +299,8 @@ mod tests {
         let tiny: Vec<f64> = grid(-1.0, 1.0, 4001).iter().map(|x| x * 1e-6).collect();
         assert!(worst(&tiny, 0.0, Real::exp_m1, f64::exp_m1) < 1e-15);
         assert!(worst(&grid(-3.0, 3.0, 4001), 0.0, Real::exp_m1, f64::exp_m1) < 1e-15);
-        assert!(worst(&grid(-12.0, 0.0, 4001), 0.0, Real::exp10, |x| 10f64.powf(x)) < 5e-15);
+        // The particle modes' range (every mode, any step) and beyond the -40 cut.
+        assert!(worst(&grid(-60.0, 40.0, 4001), 0.0, Real::exp_m1, f64::exp_m1) < 1e-15);
         let pow = worst(&positive, 0.0, |x| Real::powf(x, 0.37), |x| x.powf(0.37));
         assert!(pow < 1e-15, "{pow:e}");
         let angles = grid(0.0, 6.0, 4001);
@@ -308,6 +313,10 @@ mod tests {
         let v = Real::exp(Lanes::from([800.0, -800.0, 0.0, f64::INFINITY]));
         assert_eq!(v.to_array(), [f64::INFINITY, 0.0, 1.0, f64::INFINITY]);
         assert!(Real::exp(Lanes::splat(f64::NAN)).lane(0).is_nan());
+        let m = Real::exp_m1(Lanes::from([800.0, -800.0, 0.0, 709.0]));
+        assert_eq!(m.to_array()[..3], [f64::INFINITY, -1.0, 0.0]);
+        assert!((m.lane(3) / 709f64.exp_m1() - 1.0).abs() < 1e-15);
+        assert!(Real::exp_m1(Lanes::splat(f64::NAN)).lane(0).is_nan());
         let logs = Real::ln(Lanes::from([0.0, f64::INFINITY, -1.0, 1.0]));
         assert_eq!(logs.to_array()[..2], [f64::NEG_INFINITY, f64::INFINITY]);
         assert!(logs.lane(2).is_nan() && logs.lane(3) == 0.0);

@@ -30,6 +30,8 @@ pub struct ParticleOperator {
     lambda: Vec<f64>,
     /// Modal forcing per unit pore-wall flux, (mol/m^3/s) / (mol/m^2/s).
     forcing: Vec<f64>,
+    /// `forcing / lambda` of modes 1.. (mode 0, whose eigenvalue is 0, has none), m^-1.
+    forcing_per_lambda: Vec<f64>,
     /// Row that maps modes to the surface concentration (flux term excluded).
     surface_row: Vec<f64>,
     /// Modes -> interior nodal concentrations.
@@ -105,7 +107,12 @@ impl ParticleOperator {
             .clone()
             .try_inverse()
             .expect("eigenvector basis is invertible");
-        let forcing = (&to_modes * DVector::from_vec(b)).iter().copied().collect();
+        let forcing: Vec<f64> = (&to_modes * DVector::from_vec(b)).iter().copied().collect();
+        let forcing_per_lambda = forcing[1..]
+            .iter()
+            .zip(&lambda[1..])
+            .map(|(g, l)| g / l)
+            .collect();
         let surface_row = (0..n)
             .map(|m| (4.0 * to_nodes[(n - 1, m)] - to_nodes[(n - 2, m)]) / 3.0)
             .collect();
@@ -113,6 +120,7 @@ impl ParticleOperator {
             spacing_m: h,
             lambda,
             forcing,
+            forcing_per_lambda,
             surface_row,
             to_nodes,
             to_modes,
@@ -136,18 +144,22 @@ impl ParticleOperator {
     }
 
     /// Advances the modes exactly over `dt_s` at diffusivity `d_m2_s` and flux `j_mol_m2_s`.
+    ///
+    /// Mode k (rate `mu = D lambda / h^2`) moves by `(e^(mu dt) - 1) (z + g j / mu)`: one
+    /// `exp_m1` and no division per mode, since `g / mu = (g / lambda) (h^2 / D)`.
     #[inline]
     pub fn advance<R: Real>(&self, modes: &mut [R], d_m2_s: R, j_mol_m2_s: R, dt_s: f64) {
-        let rate = d_m2_s / (self.spacing_m * self.spacing_m);
+        let h2 = self.spacing_m * self.spacing_m;
+        let rate_dt = d_m2_s * (dt_s / h2);
+        let j_per_rate = j_mol_m2_s * h2 / d_m2_s;
         modes[0] += j_mol_m2_s * self.forcing[0] * dt_s;
         let rest = modes[1..]
             .iter_mut()
             .zip(&self.lambda[1..])
-            .zip(&self.forcing[1..]);
-        for ((z, &lambda), &g) in rest {
-            let mu = rate * lambda;
-            let em1 = (mu * dt_s).exp_m1();
-            *z += em1 * *z + j_mol_m2_s * g * em1 / mu;
+            .zip(&self.forcing_per_lambda);
+        for ((z, &lambda), &g_per_lambda) in rest {
+            let em1 = (rate_dt * lambda).exp_m1();
+            *z += em1 * (*z + j_per_rate * g_per_lambda);
         }
     }
 
@@ -157,11 +169,17 @@ impl ParticleOperator {
         modes[0]
     }
 
-    /// Surface concentration at diffusivity `d_m2_s` and flux `j_mol_m2_s`, mol/m^3.
+    /// The surface concentration's share carried by the modes (the flux term excluded).
     #[inline]
-    pub fn surface<R: Real>(&self, modes: &[R], d_m2_s: R, j_mol_m2_s: R) -> R {
-        let s = sum(self.surface_row.iter().zip(modes).map(|(&a, &z)| z * a));
-        s - j_mol_m2_s * (2.0 * self.spacing_m) / (d_m2_s * 3.0)
+    pub fn surface_of_modes<R: Real>(&self, modes: &[R]) -> R {
+        sum(self.surface_row.iter().zip(modes).map(|(&a, &z)| z * a))
+    }
+
+    /// Surface concentration from [`Self::surface_of_modes`] at diffusivity `d_m2_s` and
+    /// flux `j_mol_m2_s`, mol/m^3.
+    #[inline]
+    pub fn surface<R: Real>(&self, of_modes: R, d_m2_s: R, j_mol_m2_s: R) -> R {
+        of_modes - j_mol_m2_s * (2.0 * self.spacing_m) / (d_m2_s * 3.0)
     }
 
     /// Interior nodal concentrations from modes, mol/m^3.

@@ -98,6 +98,25 @@ impl<R: Real> CellConstants<R> {
     }
 }
 
+/// What a cell's outputs take from its state alone, whatever its temperature. At the end of
+/// a step only the temperature moves, so the re-evaluation there reuses them.
+#[derive(Debug, Clone, Copy, Default)]
+struct StateTerms<R> {
+    /// The surface concentrations' modal shares (anode, cathode), mol/m^3.
+    surface_of_modes: [R; 2],
+    /// Bulk stoichiometries (anode, cathode), -.
+    theta_bulk: [R; 2],
+    /// Open-circuit voltage at the bulk stoichiometries, V.
+    ocv_v: R,
+    /// Region-average electrolyte concentrations, mol/m^3.
+    ce_avg: [R; 3],
+    /// Electrolyte concentrations at the collectors and interfaces, mol/m^3.
+    ce_bnd: [R; 4],
+    /// ln of the concentration ratios across anode, separator and cathode, and from the
+    /// anode's mean to its separator side.
+    ln_ratios: [R; 4],
+}
+
 /// An SPMeT model: a parameter set on a grid. Immutable; shared by every cell of a batch.
 #[derive(Debug, Clone)]
 pub struct Model {
@@ -395,9 +414,53 @@ impl Model {
         i_a: R,
         scratch: &mut Scratch<R>,
     ) -> Outputs<R> {
+        let temp_k = state[state.len() - 1];
+        let terms = self.state_terms(state, scratch);
+        self.outputs_at(&terms, k, i_a, temp_k, self.solid_diffusivities(k, temp_k))
+    }
+
+    /// What the outputs take from the state alone, whatever the temperature.
+    fn state_terms<R: Real>(&self, state: &[R], scratch: &mut Scratch<R>) -> StateTerms<R> {
+        let p = &self.params;
+        let (zn, zp, ce, _) = self.split(state);
+        let theta_bulk = [
+            self.anode.bulk(zn) / p.anode.max_concentration_mol_m3,
+            self.cathode.bulk(zp) / p.cathode.max_concentration_mol_m3,
+        ];
+        self.electrolyte.full_profile(ce, &mut scratch.full_ce);
+        let avg = self.electrolyte.region_averages(&scratch.full_ce);
+        let bnd = self.electrolyte.boundary_values(ce);
+        StateTerms {
+            surface_of_modes: [
+                self.anode.surface_of_modes(zn),
+                self.cathode.surface_of_modes(zp),
+            ],
+            theta_bulk,
+            ocv_v: p.cathode.ocp.potential_v(theta_bulk[1])
+                - p.anode.ocp.potential_v(theta_bulk[0]),
+            ce_avg: avg,
+            ce_bnd: bnd,
+            ln_ratios: [
+                (bnd[1] / bnd[0]).ln(),
+                (bnd[2] / bnd[1]).ln(),
+                (bnd[3] / bnd[2]).ln(),
+                (bnd[1] / avg[0]).ln(),
+            ],
+        }
+    }
+
+    /// The outputs from a state's [`StateTerms`] at `temp_k`, where the solid diffusivities
+    /// are `(dn, dp)` (the caller may have them already).
+    fn outputs_at<R: Real>(
+        &self,
+        terms: &StateTerms<R>,
+        k: &CellConstants<R>,
+        i_a: R,
+        temp_k: R,
+        (dn, dp): (R, R),
+    ) -> Outputs<R> {
         let p = &self.params;
         let c = R::splat;
-        let (zn, zp, ce, temp_k) = self.split(state);
         let area = p.cell.area_m2;
         let el = &p.electrolyte;
         let (ln, ls, lp) = (
@@ -405,20 +468,16 @@ impl Model {
             p.separator.thickness_m,
             p.cathode.thickness_m,
         );
-        let (dn, dp) = self.solid_diffusivities(k, temp_k);
         let (jn, jp) = self.fluxes(k, i_a);
         let (cmax_n, cmax_p) = (
             p.anode.max_concentration_mol_m3,
             p.cathode.max_concentration_mol_m3,
         );
-        let css_n = self.anode.surface(zn, dn, jn);
-        let css_p = self.cathode.surface(zp, dp, jp);
+        let css_n = self.anode.surface(terms.surface_of_modes[0], dn, jn);
+        let css_p = self.cathode.surface(terms.surface_of_modes[1], dp, jp);
         let (th_ss_n, th_ss_p) = (css_n / cmax_n, css_p / cmax_p);
-        let (th_b_n, th_b_p) = (self.anode.bulk(zn) / cmax_n, self.cathode.bulk(zp) / cmax_p);
-
-        self.electrolyte.full_profile(ce, &mut scratch.full_ce);
-        let avg = self.electrolyte.region_averages(&scratch.full_ce);
-        let bnd = self.electrolyte.boundary_values(ce);
+        let [th_b_n, th_b_p] = terms.theta_bulk;
+        let (avg, bnd, lr) = (terms.ce_avg, terms.ce_bnd, terms.ln_ratios);
 
         let alpha = p.cell.charge_transfer_coefficient;
         let rt_f = temp_k * R_GAS / F;
@@ -458,10 +517,7 @@ impl Model {
             c(ln) / (kappa_eff[0] * 2.0) + c(ls) / kappa_eff[1] + c(lp) / (kappa_eff[2] * 2.0);
         let tdf = [0, 1, 2].map(|r| el.thermodynamic_factor.eval(avg[r], temp_k, t_plus, t_ref));
         let conc_factor = rt_f * 2.0 * (1.0 - t_plus);
-        let conc = conc_factor
-            * (tdf[0] * (bnd[1] / bnd[0]).ln()
-                + tdf[1] * (bnd[2] / bnd[1]).ln()
-                + tdf[2] * (bnd[3] / bnd[2]).ln());
+        let conc = conc_factor * (tdf[0] * lr[0] + tdf[1] * lr[1] + tdf[2] * lr[2]);
 
         let u_n_ss = p.anode.ocp.potential_v(th_ss_n);
         let film_drop_n = k.film_n / (k.a_n * ln * area) * i_a;
@@ -471,15 +527,14 @@ impl Model {
             - film_drop
             - r_el * i_a / self.ohmic_divisor_m2
             + conc;
-        let ocv = p.cathode.ocp.potential_v(th_b_p) - p.anode.ocp.potential_v(th_b_n);
+        let ocv = terms.ocv_v;
         let heat = k.heat_factor * (i_a * (voltage - ocv)).abs();
 
         // phi_s - phi_e at the anode|separator side. The SPMeT reaction overpotential refers to
         // the anode's mean electrolyte potential; with a uniform reaction the ionic current
         // grows linearly across the anode, so phi_e(L_n) - mean = -I L_n / (3 A kappa_eff,n)
         // plus the diffusion potential between the anode's mean and its separator side.
-        let phi_e_rise = -i_a * ln / (kappa_eff[0] * (3.0 * area))
-            + conc_factor * tdf[0] * (bnd[1] / avg[0]).ln();
+        let phi_e_rise = -i_a * ln / (kappa_eff[0] * (3.0 * area)) + conc_factor * tdf[0] * lr[3];
         let plating = u_n_ss + eta_n + film_drop_n - phi_e_rise;
 
         let a = &p.anode;
@@ -577,6 +632,7 @@ impl Model {
         let t_ref = p.cell.reference_temp_k;
         let last = state.len() - 1;
         scratch.backup.copy_from_slice(state);
+        let mut terms = StateTerms::default();
         for _ in 0..substeps as usize {
             let temp_k = state[last];
             let (dn, dp) = self.solid_diffusivities(k, temp_k);
@@ -597,7 +653,8 @@ impl Model {
                     &mut scratch.band,
                 );
             }
-            let o = self.outputs(state, k, i_a, scratch);
+            terms = self.state_terms(state, scratch);
+            let o = self.outputs_at(&terms, k, i_a, temp_k, (dn, dp));
             state[last] = (temp_k + (o.heat_w + k.ambient_k / r_th) * (h / heat_capacity))
                 / (1.0 + h / (heat_capacity * r_th));
             if self.check(state, &o, faults) {
@@ -605,7 +662,9 @@ impl Model {
             }
         }
         // Re-evaluate at the final temperature: the loop's outputs used the sub-step's start.
-        let o = self.outputs(state, k, i_a, scratch);
+        // Only the temperature has moved since, so the state's terms stand.
+        let temp_k = state[last];
+        let o = self.outputs_at(&terms, k, i_a, temp_k, self.solid_diffusivities(k, temp_k));
         self.check(state, &o, faults);
         self.restore_faulted(state, &scratch.backup, faults, o)
     }

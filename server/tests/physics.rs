@@ -39,7 +39,7 @@ impl CellStepper {
                 let scratch = self.scalar.get_or_insert_with(|| m.scratch());
                 m.step(s, cfg, charge_current_a, dt_s, scratch)
             }
-            Stepper::Vector => {
+            Stepper::Vector | Stepper::VectorBaseline => {
                 let (scratch, soa) = self
                     .lanes
                     .get_or_insert_with(|| (m.lane_scratch(), Vec::new()));
@@ -47,7 +47,11 @@ impl CellStepper {
                 soa.extend(s.iter().map(|&x| Lanes::splat(x)));
                 let cfgs = [cfg; LANE_COUNT];
                 let currents = [charge_current_a; LANE_COUNT];
-                let (out, faults) = m.step_lanes(soa, cfgs, currents, dt_s, scratch);
+                let (out, faults) = if self.stepper == Stepper::Vector {
+                    m.step_lanes(soa, cfgs, currents, dt_s, scratch)
+                } else {
+                    m.step_lanes_baseline(soa, cfgs, currents, dt_s, scratch)
+                };
                 for (x, v) in s.iter_mut().zip(soa.iter()) {
                     assert!(v
                         .to_array()
@@ -849,9 +853,15 @@ fn a_string_of_identical_cells_is_governed_like_one_cell() {
         .all(|(c, s)| c.iter().all(|o| *o == s.outputs)));
 }
 
-/// The largest difference of each output between the vector and the scalar stepper over
-/// `seconds` of 1C and 1.8C charges and random currents, stepped by `dt_s`.
-fn stepper_disagreement(dt_s: f64, seconds: f64) -> Outputs {
+/// The largest difference of each output between steppers `a` and `b` over `seconds` of 1C
+/// and 1.8C charges and random currents, stepped by `dt_s`; asserts that the two fault
+/// alike, and that `a` and `b` hold the same states bit for bit when `same_states`.
+fn stepper_disagreement(
+    (a, b): (Stepper, Stepper),
+    dt_s: f64,
+    seconds: f64,
+    same_states: bool,
+) -> Outputs {
     use rand::{Rng, SeedableRng};
     let m = Arc::new(Model::nmc_pouch());
     let one_c = m.one_c_a();
@@ -875,7 +885,7 @@ fn stepper_disagreement(dt_s: f64, seconds: f64) -> Outputs {
         }
         b
     };
-    let (mut vector, mut scalar) = (batch(Stepper::Vector), batch(Stepper::Scalar));
+    let (mut vector, mut scalar) = (batch(a), batch(b));
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);
     let mut worst: Outputs = Outputs::default();
     for _ in 0..(seconds / dt_s) as usize {
@@ -901,6 +911,12 @@ fn stepper_disagreement(dt_s: f64, seconds: f64) -> Outputs {
         vector.step(&currents, dt_s);
         scalar.step(&currents, dt_s);
         assert_eq!(vector.faults(), scalar.faults());
+        if same_states {
+            for i in 0..cells.len() {
+                let bits = |b: &Batch| b.state(i).iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&vector), bits(&scalar), "cell {i}");
+            }
+        }
         for (v, s) in vector.outputs().iter().zip(scalar.outputs()) {
             let d = |f: fn(&Outputs) -> f64| (f(v) - f(s)).abs();
             macro_rules! track {
@@ -939,7 +955,7 @@ fn the_vector_stepper_agrees_with_the_scalar_one_on_every_output() {
     // ulp, see `lanes`), so after thousands of steps we expect 1e-12 or less: the bound
     // leaves room, yet a single wrong term in the vector path would show as millivolts.
     for (dt_s, seconds) in [(1.0, 3600.0), (30.0, 3600.0)] {
-        let w = stepper_disagreement(dt_s, seconds);
+        let w = stepper_disagreement((Stepper::Vector, Stepper::Scalar), dt_s, seconds, false);
         eprintln!("dt {dt_s} s: {w:?}");
         for (name, value, bound) in [
             ("voltage", w.voltage_v, 1e-9),
@@ -965,7 +981,23 @@ fn the_vector_stepper_agrees_with_the_scalar_one_on_every_output() {
     }
 }
 
-/// Every physics test that steps cells runs once per stepper. (The protocol tests above step
+#[test]
+fn the_avx2_and_baseline_vector_steppers_agree_bit_for_bit() {
+    // The two copies of the vector stepper compile one source for two instruction sets,
+    // neither with FMA: every operation is the same IEEE operation, so states and outputs
+    // must be equal to the bit. On a CPU without AVX2 both run the baseline copy, and the
+    // test can only pass; the CI machine has AVX2.
+    #[cfg(target_arch = "x86_64")]
+    eprintln!("avx2: {}", std::arch::is_x86_feature_detected!("avx2"));
+    for dt_s in [1.0, 30.0] {
+        let pair = (Stepper::Vector, Stepper::VectorBaseline);
+        let w = stepper_disagreement(pair, dt_s, 3600.0, true);
+        assert_eq!(w, Outputs::default(), "dt {dt_s} s");
+    }
+}
+
+/// Every physics test that steps cells runs once per stepper (the vector one in both its
+/// copies). (The protocol tests above step
 /// through `simulate::Runner`, which is scalar, as the offline commands are.)
 macro_rules! on_both_steppers {
     ($($name:ident),* $(,)?) => {
@@ -979,6 +1011,12 @@ macro_rules! on_both_steppers {
             $(#[test]
             fn $name() {
                 super::$name(super::Stepper::Vector)
+            })*
+        }
+        mod vector_baseline {
+            $(#[test]
+            fn $name() {
+                super::$name(super::Stepper::VectorBaseline)
             })*
         }
     };

@@ -26,9 +26,13 @@ pub enum Stepper {
     /// One cell at a time, with libm's functions.
     Scalar,
     /// [`LANE_COUNT`] cells at a time in the lanes of a SIMD vector (a batch of one cell
-    /// steps it with the scalar stepper, which is then cheaper).
+    /// steps it with the scalar stepper, which is then cheaper), with AVX2 where the CPU
+    /// has it.
     #[default]
     Vector,
+    /// [`Stepper::Vector`] with the baseline target's instructions only, as on a CPU
+    /// without AVX2: the same bits, for tests and benchmarks.
+    VectorBaseline,
 }
 
 /// A batch of cells sharing one model; each with its own state, configuration and status.
@@ -243,6 +247,16 @@ impl Batch {
     }
 }
 
+/// [`Model::step_lanes`] or [`Model::step_lanes_baseline`].
+type LaneStep = fn(
+    &Model,
+    &mut [Lanes],
+    [&CellConfig; LANE_COUNT],
+    [f64; LANE_COUNT],
+    f64,
+    &mut Scratch<Lanes>,
+) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]);
+
 /// One worker's memory for either stepper.
 #[derive(Debug, Clone)]
 struct WorkerScratch {
@@ -283,7 +297,10 @@ impl Chunk<'_> {
     ) {
         match stepper {
             Stepper::Scalar => self.step_scalar(model, &mut scratch.scalar, dt_s, cancel),
-            Stepper::Vector => self.step_vector(model, scratch, dt_s, cancel),
+            Stepper::Vector => self.step_vector(model, Model::step_lanes, scratch, dt_s, cancel),
+            Stepper::VectorBaseline => {
+                self.step_vector(model, Model::step_lanes_baseline, scratch, dt_s, cancel)
+            }
         }
     }
 
@@ -313,7 +330,14 @@ impl Chunk<'_> {
         }
     }
 
-    fn step_vector(self, model: &Model, scratch: &mut WorkerScratch, dt_s: f64, cancel: &Cancel) {
+    fn step_vector(
+        self,
+        model: &Model,
+        step_lanes: LaneStep,
+        scratch: &mut WorkerScratch,
+        dt_s: f64,
+        cancel: &Cancel,
+    ) {
         let n = model.state_len();
         let (moving, count) = self.moving();
         for group in moving[..count].chunks(LANE_COUNT) {
@@ -322,12 +346,13 @@ impl Chunk<'_> {
             }
             // A short last group repeats its last cell in the spare lanes; they are discarded.
             let cell = |lane: usize| group[lane.min(group.len() - 1)];
+            let rows: [&[f64]; LANE_COUNT] =
+                std::array::from_fn(|l| &self.states[cell(l) * n..(cell(l) + 1) * n]);
             for (s, v) in scratch.soa.iter_mut().enumerate() {
-                *v = Lanes::from(std::array::from_fn::<f64, LANE_COUNT, _>(|l| {
-                    self.states[cell(l) * n + s]
-                }));
+                *v = Lanes::from([rows[0][s], rows[1][s], rows[2][s], rows[3][s]]);
             }
-            let (out, faults) = model.step_lanes(
+            let (out, faults) = step_lanes(
+                model,
                 &mut scratch.soa,
                 std::array::from_fn(|l| &self.cfgs[cell(l)]),
                 std::array::from_fn(|l| self.currents[cell(l)]),

@@ -3,7 +3,6 @@
 //! Each property is either a built-in named correlation (the functions of
 //! `shared/reference/spmet.md`) or a user table interpolated linearly and clamped at its ends.
 
-use super::electrolyte::sum;
 use super::lanes::Real;
 use serde::Deserialize;
 
@@ -88,12 +87,19 @@ impl Ocp {
     }
 
     /// Open-circuit potential (V) at stoichiometry `theta`.
+    #[inline(always)]
     pub fn potential_v<R: Real>(&self, theta: R) -> R {
         match self {
-            Self::GraphiteLgc => sum((0..7).map(|i| {
-                let z = (theta - GRAPHITE_B[i]) / GRAPHITE_C[i];
-                (-z * z).exp() * GRAPHITE_A[i]
-            })),
+            Self::GraphiteLgc => {
+                // A loop, not an iterator: its body must inline into the vector stepper's
+                // copies (a closure this size would be left out of line, built for neither).
+                let mut u = R::splat(-0.0);
+                for i in 0..7 {
+                    let z = (theta - GRAPHITE_B[i]) / GRAPHITE_C[i];
+                    u += (-z * z).exp() * GRAPHITE_A[i];
+                }
+                u
+            }
             Self::NmcLgc => {
                 // cos(k w th), sin(k w th) by the angle-addition recurrence: one sin/cos pair.
                 let (s1, c1) = (theta * NMC_W).sin_cos();
@@ -141,6 +147,7 @@ impl ElectrolyteProperty {
     /// Value at concentration `c_mol_m3` and temperature `temp_k`, before any Arrhenius factor.
     ///
     /// `t_plus` and `ref_temp_k` are needed by the thermodynamic factor only.
+    #[inline(always)]
     pub fn eval<R: Real>(&self, c_mol_m3: R, temp_k: R, t_plus: f64, ref_temp_k: f64) -> R {
         let c = c_mol_m3 * 1e-3; // the fits take mol/L
         let k = R::splat;

@@ -217,13 +217,17 @@ impl ElectrolyteOperator {
     }
 
     /// The four boundary concentrations: x = 0, anode|sep, sep|cathode, x = L.
-    #[inline]
+    #[inline(always)]
     pub fn boundary_values<R: Real>(&self, interior: &[R]) -> [R; 4] {
-        self.eliminations
-            .map(|e| sum(e.iter().map(|&(i, w)| interior[i] * w)))
+        let mut values = [R::splat(0.0); 4];
+        for (v, e) in values.iter_mut().zip(&self.eliminations) {
+            *v = sum(e.iter().map(|&(i, w)| interior[i] * w));
+        }
+        values
     }
 
     /// Fills `full` (length `full_len`) with every node's concentration.
+    #[inline(always)]
     pub fn full_profile<R: Real>(&self, interior: &[R], full: &mut [R]) {
         let b = self.boundary_values(interior);
         for (i, slot) in full.iter_mut().enumerate() {
@@ -241,13 +245,15 @@ impl ElectrolyteOperator {
     }
 
     /// Trapezoidal average concentration of each region, from the full profile.
-    #[inline]
+    #[inline(always)]
     pub fn region_averages<R: Real>(&self, full: &[R]) -> [R; 3] {
-        [0, 1, 2].map(|r| {
+        let mut averages = [R::splat(0.0); 3];
+        for (r, avg) in averages.iter_mut().enumerate() {
             let (a, b) = (self.boundary_nodes[r], self.boundary_nodes[r + 1]);
             let inner = sum(full[a + 1..b].iter().copied());
-            (inner + (full[a] + full[b]) * 0.5) / (b - a) as f64
-        })
+            *avg = (inner + (full[a] + full[b]) * 0.5) / (b - a) as f64;
+        }
+        averages
     }
 
     /// Salt per unit plate area, mol/m^2: `sum w_i c_i`, the inventory the scheme conserves.
@@ -271,6 +277,7 @@ impl ElectrolyteOperator {
     /// `diffusivity_m2_s` holds the salt diffusivity at every full-grid node (overwritten
     /// with face values); `source` is
     /// `(1 - t+) a j` per region; `work` is scratch of at least `len() * 7` values.
+    #[inline(always)]
     pub fn implicit_step<R: Real>(
         &self,
         interior: &mut [R],
@@ -310,7 +317,7 @@ impl ElectrolyteOperator {
         solve_factored(band, interior, n);
     }
 
-    #[inline]
+    #[inline(always)]
     fn source_at<R: Real>(&self, row: usize, source: [R; 3]) -> R {
         let r = self.row_region[row] as usize;
         source[r] / self.porosity[r]
@@ -323,6 +330,7 @@ impl ElectrolyteOperator {
     /// node share their group's mean. The one-sided closures balance the fluxes of such a
     /// group only when its faces carry one diffusivity; with independent values the scheme
     /// leaked 9 % of the salt over a 1C charge, in which D varies twofold across the cell.
+    #[inline(always)]
     fn assemble<R: Real>(&self, diffusivity_m2_s: &mut [R], band: &mut [R]) {
         let faces = self.full_len() - 1;
         for f in 0..faces {
@@ -347,7 +355,7 @@ impl ElectrolyteOperator {
 }
 
 /// The sum of `terms` in order, from -0.0 as `Iterator::sum` adds `f64`s (bit for bit).
-#[inline]
+#[inline(always)]
 pub(crate) fn sum<R: Real>(terms: impl Iterator<Item = R>) -> R {
     terms.fold(R::splat(-0.0), |acc, t| acc + t)
 }
@@ -356,6 +364,7 @@ pub(crate) fn sum<R: Real>(terms: impl Iterator<Item = R>) -> R {
 ///
 /// The diagonal keeps the reciprocal of each pivot, so that the factorisation divides once a
 /// row and [`solve_factored`] not at all.
+#[inline(always)]
 fn factor_banded<R: Real>(band: &mut [R], n: usize) {
     let a = |r: usize, c: usize| r * WIDTH + BAND + c - r;
     for k in 0..n {
@@ -373,6 +382,7 @@ fn factor_banded<R: Real>(band: &mut [R], n: usize) {
 }
 
 /// Solves with a matrix factored by [`factor_banded`], in place.
+#[inline(always)]
 fn solve_factored<R: Real>(band: &[R], rhs: &mut [R], n: usize) {
     let a = |r: usize, c: usize| r * WIDTH + BAND + c - r;
     for r in 0..n {

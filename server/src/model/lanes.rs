@@ -1,24 +1,127 @@
 //! The number types the model's equations are written over: one cell (`f64`) or several
-//! cells side by side in the lanes of a SIMD vector ([`Lanes`]).
+//! cells side by side in the lanes of a vector ([`Lanes`]).
 //!
 //! The equations of the particle, electrolyte and cell modules are generic over [`Real`], so
 //! the scalar path and the vector path run the same arithmetic in the same order; they
 //! differ only in how the transcendental functions are evaluated. `f64` uses the platform's
-//! libm (today's scalar path, bit for bit). [`Lanes`] is `wide::f64x4`, which compiles to
-//! two SSE2 registers on the baseline x86-64 target (portable, no runtime detection needed)
-//! and to one AVX register when the binary is built with AVX enabled; its exp, ln and
-//! sin/cos are polynomial approximations accurate to a few ulp, evaluated on every lane at
-//! once instead of one libm call per value.
+//! libm. [`Lanes`] holds four `f64`s and does everything lane by lane in plain Rust: its
+//! exp, ln and sin/cos are polynomials accurate to a few ulp, with no branch on the values,
+//! so that the compiler turns each operation into one or two vector instructions.
+//!
+//! The same source is compiled twice (see `Model::step_lanes`): for the baseline x86-64
+//! target, where a `Lanes` operation becomes two SSE2 instructions, and in a function built
+//! with AVX2 enabled, chosen at run time where the CPU has it, where it becomes one 256-bit
+//! instruction. Neither uses FMA (Rust never contracts `a * b + c`), so both give the same
+//! bits. How to check that the compiler vectorised them: `perf annotate` on a vector step
+//! shows `vmulpd`/`vaddpd` on `ymm` registers in the AVX2 copy and `mulpd`/`addpd` in the
+//! other; `the_avx2_and_portable_vector_steppers_agree_bit_for_bit` checks the bits.
 
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
-use wide::{CmpEq, CmpGt, CmpLt};
 
 /// Cells per vector in the vector path.
 pub const LANE_COUNT: usize = 4;
 
 /// Four cells' values side by side: the vector path's number type.
-pub type Lanes = wide::f64x4;
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct Lanes([f64; LANE_COUNT]);
+
+impl Lanes {
+    /// The four values.
+    #[inline(always)]
+    pub fn to_array(self) -> [f64; LANE_COUNT] {
+        self.0
+    }
+
+    /// `f` of each lane.
+    #[inline(always)]
+    fn each(self, f: impl Fn(f64) -> f64) -> Self {
+        Self([f(self.0[0]), f(self.0[1]), f(self.0[2]), f(self.0[3])])
+    }
+
+    /// `f` of each pair of lanes.
+    #[inline(always)]
+    fn zip(self, other: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let (a, b) = (self.0, other.0);
+        Self([f(a[0], b[0]), f(a[1], b[1]), f(a[2], b[2]), f(a[3], b[3])])
+    }
+
+    /// `value` in the lanes where `pick` holds of this vector, `otherwise` elsewhere.
+    #[inline(always)]
+    fn select(self, pick: impl Fn(f64) -> bool, value: f64, otherwise: Self) -> Self {
+        self.zip(otherwise, |x, o| if pick(x) { value } else { o })
+    }
+
+    /// The bits of each lane, put through `f` (for exponent arithmetic).
+    #[inline(always)]
+    fn map_bits(self, f: impl Fn(u64) -> u64) -> Self {
+        self.each(|x| f64::from_bits(f(x.to_bits())))
+    }
+
+    /// Round to nearest (ties to even) for |x| < 2^51, by the add-and-subtract of 1.5 * 2^52:
+    /// plain additions, which vectorise on every target (`f64::round` needs SSE4.1).
+    #[inline(always)]
+    fn round_small(self) -> Self {
+        const SHIFT: f64 = 6_755_399_441_055_744.0;
+        self.each(|x| (x + SHIFT) - SHIFT)
+    }
+
+    /// 2^k for integral `k` in [-1022, 1023], built from its exponent bits.
+    #[inline(always)]
+    fn pow2(k: Self) -> Self {
+        // k + 1023 + 2^52 holds k + 1023 in its low mantissa bits.
+        (k + (1023.0 + 4_503_599_627_370_496.0)).map_bits(|b| b << 52)
+    }
+}
+
+impl From<[f64; LANE_COUNT]> for Lanes {
+    #[inline(always)]
+    fn from(values: [f64; LANE_COUNT]) -> Self {
+        Self(values)
+    }
+}
+
+/// Lane-by-lane arithmetic operators, with another vector and with an `f64` on the right.
+macro_rules! lane_ops {
+    ($($trait:ident $method:ident $assign:ident $assign_method:ident $op:tt),*) => {$(
+        impl $trait for Lanes {
+            type Output = Lanes;
+            #[inline(always)]
+            fn $method(self, rhs: Lanes) -> Lanes {
+                self.zip(rhs, |a, b| a $op b)
+            }
+        }
+        impl $trait<f64> for Lanes {
+            type Output = Lanes;
+            #[inline(always)]
+            fn $method(self, rhs: f64) -> Lanes {
+                self.each(|a| a $op rhs)
+            }
+        }
+        impl $assign for Lanes {
+            #[inline(always)]
+            fn $assign_method(&mut self, rhs: Lanes) {
+                *self = *self $op rhs;
+            }
+        }
+    )*};
+}
+
+lane_ops!(
+    Add add AddAssign add_assign +,
+    Sub sub SubAssign sub_assign -,
+    Mul mul MulAssign mul_assign *,
+    Div div DivAssign div_assign /
+);
+
+impl Neg for Lanes {
+    type Output = Lanes;
+    #[inline(always)]
+    fn neg(self) -> Lanes {
+        self.each(|a| -a)
+    }
+}
 
 /// A real number, or several independent ones in lanes, with the functions the model needs.
 ///
@@ -152,107 +255,202 @@ const INV_FACTORIALS: [f64; 12] = {
 const LN2_HI: f64 = 0.693_147_180_559_890_3;
 const LN2_LO: f64 = 5.497_923_018_708_371e-14;
 
+/// pi/2 in three parts, the first two with 27 zero trailing bits, so that `k * part` is
+/// exact for |k| < 2^26 (the reduction of sin/cos): the high bits of pi/2, the next 27, and
+/// the rest rounded to double.
+const FRAC_PI_2_PARTS: [f64; 3] = [
+    1.570_796_310_901_641_8,
+    1.589_325_471_229_585_7e-8,
+    6.123_233_995_736_766e-17,
+];
+
+/// 2 / (2k + 1) for k = 1..=10: the series 2 atanh(s) = 2s + s (2/3 s^2 + 2/5 s^4 + ...).
+const ATANH_SERIES: [f64; 10] = {
+    let mut c = [0.0; 10];
+    let mut k = 0;
+    while k < 10 {
+        c[k] = 2.0 / (2 * k + 3) as f64;
+        k += 1;
+    }
+    c
+};
+
+/// (-1)^(j+1) / (first + 2j)! for j = 0..N: the Taylor coefficients of sin (first = 3) and
+/// cos (first = 2) after their leading term, in powers of x^2.
+const fn alternating_inverse_factorials<const N: usize>(first: usize) -> [f64; N] {
+    let mut c = [0.0; N];
+    let mut j = 0;
+    while j < N {
+        let mut factorial = 1.0;
+        let mut k = 2;
+        while k <= first + 2 * j {
+            factorial *= k as f64;
+            k += 1;
+        }
+        c[j] = if j % 2 == 0 { -1.0 } else { 1.0 } / factorial;
+        j += 1;
+    }
+    c
+}
+
+/// Horner's rule: `coefficients[0] + y (coefficients[1] + y (...))`.
+#[inline(always)]
+fn horner(y: Lanes, coefficients: &[f64]) -> Lanes {
+    let (&last, rest) = coefficients.split_last().expect("a polynomial has terms");
+    let mut acc = Lanes::splat(last);
+    for &c in rest.iter().rev() {
+        acc = acc * y + c;
+    }
+    acc
+}
+
+/// (k, e^y - 1) with x = k ln 2 + y, |y| <= ln 2 / 2 (up to rounding), k clamped to
+/// [-1022, 1023] (beyond, the callers replace the result): the core of exp and exp_m1.
+///
+/// e^y - 1 is its Taylor polynomial to y^13: the truncation is under 0.35^13 / 14!
+/// (1.2e-17) relative.
+#[inline(always)]
+fn reduce_exp(x: Lanes) -> (Lanes, Lanes) {
+    let k = (x * std::f64::consts::LOG2_E)
+        .round_small()
+        .each(|k| k.clamp(-1022.0, 1023.0));
+    let y = x - k * LN2_HI;
+    let y = y - k * LN2_LO;
+    (k, (horner(y, &INV_FACTORIALS) * y) * y + y)
+}
+
 impl Real for Lanes {
     const LANES: usize = LANE_COUNT;
-    #[inline]
+    #[inline(always)]
     fn splat(value: f64) -> Self {
-        Lanes::splat(value)
+        Self([value; LANE_COUNT])
     }
-    #[inline]
-    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
-        Lanes::from([f(0), f(1), f(2), f(3)])
+    #[inline(always)]
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+        Self(std::array::from_fn(f))
     }
-    #[inline]
+    #[inline(always)]
     fn lane(self, i: usize) -> f64 {
-        self.as_array_ref()[i]
+        self.0[i]
     }
-    #[inline]
+    #[inline(always)]
     fn exp(self) -> Self {
-        // wide returns 0 beyond |x| = 708.39 on both sides; overflow must give +inf, as libm.
-        // And NaN must stay NaN (wide maps it to 0), so that a broken state is caught.
-        let e = self
-            .cmp_gt(Lanes::splat(708.39))
-            .blend(Lanes::splat(f64::INFINITY), Lanes::exp(self));
-        self.is_nan().blend(self, e)
+        // e^x = 2^k + 2^k (e^y - 1). Below -708.39 the result is subnormal or 0: 0 here (the
+        // model never comes near); above 709.78 it overflows to +inf, as libm's; NaN stays.
+        let (k, e_y_m1) = reduce_exp(self);
+        let two_k = Lanes::pow2(k);
+        let r = e_y_m1 * two_k + two_k;
+        let r = self.select(|x| x < -708.39, 0.0, r);
+        let r = self.select(|x| x > 709.78, f64::INFINITY, r);
+        self.zip(r, |x, r| if x.is_nan() { x } else { r })
     }
-    #[inline]
+    #[inline(always)]
     fn exp_m1(self) -> Self {
-        // x = k ln 2 + y with |y| <= ln 2 / 2, so e^x - 1 = 2^k (e^y - 1) + (2^k - 1). e^y - 1
-        // is its Taylor polynomial to y^13: the truncation is under 0.35^13 / 14! (1.2e-17)
-        // relative. 2^k - 1 is exact for the k that occur (below -40 the result is -1, as
-        // e^-40 is under half an ulp of 1), and for |x| < ln 2 / 2, k = 0 and nothing
-        // cancels: a few ulp everywhere, with one polynomial and no branch.
-        let k = (self * std::f64::consts::LOG2_E)
-            .round()
-            .max(Lanes::splat(-60.0))
-            .min(Lanes::splat(1023.0));
-        let y = k.mul_neg_add(Lanes::splat(LN2_HI), self);
-        let y = k.mul_neg_add(Lanes::splat(LN2_LO), y);
-        let mut poly = Lanes::splat(INV_FACTORIALS[11]);
-        for &c in INV_FACTORIALS[..11].iter().rev() {
-            poly = poly.mul_add(y, Lanes::splat(c));
-        }
-        let e_y_m1 = (poly * y).mul_add(y, y);
-        // 2^k from its exponent bits: k + 1023 + 2^52 holds k + 1023 in its low bits.
-        let biased = k + (1023.0 + 4_503_599_627_370_496.0);
-        let two_k: Lanes = bytemuck::cast(bytemuck::cast::<_, wide::u64x4>(biased) << 52);
-        let r = e_y_m1.mul_add(two_k, two_k - 1.0);
-        let r = self
-            .cmp_lt(Lanes::splat(-40.0))
-            .blend(Lanes::splat(-1.0), r);
-        let r = self
-            .cmp_gt(Lanes::splat(709.78))
-            .blend(Lanes::splat(f64::INFINITY), r);
-        self.is_nan().blend(self, r)
+        // e^x - 1 = 2^k (e^y - 1) + (2^k - 1). 2^k - 1 is exact for the k that occur (below
+        // -40 the result is -1, as e^-40 is under half an ulp of 1), and for |x| < ln 2 / 2,
+        // k = 0 and nothing cancels: a few ulp everywhere, with one polynomial, no branch.
+        let (k, e_y_m1) = reduce_exp(self);
+        let two_k = Lanes::pow2(k);
+        let r = e_y_m1 * two_k + (two_k - 1.0);
+        let r = self.select(|x| x < -40.0, -1.0, r);
+        let r = self.select(|x| x > 709.78, f64::INFINITY, r);
+        self.zip(r, |x, r| if x.is_nan() { x } else { r })
     }
-    #[inline]
+    #[inline(always)]
     fn ln(self) -> Self {
-        // wide's ln writes x = m 2^e with m in [sqrt(1/2), sqrt 2] and adds e ln 2 in two
-        // parts, but its low part is the single-precision -2.12194440e-4, 5.47e-14 above the
-        // double value: every binade away from 1 adds 5.47e-14. Take e back out of the result
-        // (round(log2 x); off by one only within an ulp of a half-binade, where the error
-        // stays as before) and subtract that excess.
-        const LOW_PART_EXCESS: f64 = -2.12194440e-4 - -0.000_212_194_440_054_690_58;
-        let approx = Lanes::ln(self);
-        let binades = (approx * std::f64::consts::LOG2_E).round();
-        let corrected = binades.mul_neg_add(Lanes::splat(LOW_PART_EXCESS), approx);
-        let ln = approx.is_finite().blend(corrected, approx);
-        // wide gives NaN at 0; libm's -inf keeps the sign of a vanishing concentration.
-        self.cmp_eq(Lanes::splat(0.0))
-            .blend(Lanes::splat(f64::NEG_INFINITY), ln)
+        // x = 2^e m with m in [sqrt(1/2), sqrt 2), f = m - 1 (exact), s = f / (2 + f):
+        // ln m = 2 atanh s = f - (f^2/2 - s (f^2/2 + R)), R = s^2 (2/3 + 2/5 s^2 + ...),
+        // the series to s^20 (|s| < 0.172: truncation under 1e-17 relative). Subnormal
+        // inputs are scaled by 2^54 first.
+        const TWO_54: f64 = 18_014_398_509_481_984.0;
+        let tiny = self.each(|x| if x < f64::MIN_POSITIVE { x * TWO_54 } else { x });
+        let shift = self.each(|x| if x < f64::MIN_POSITIVE { 54.0 } else { 0.0 });
+        // The mantissa in [1, 2), and the exponent as an f64 from its bits.
+        let m = tiny.map_bits(|b| (b & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+        let e = tiny.map_bits(|b| (b >> 52) | 0x4330_0000_0000_0000)
+            - (4_503_599_627_370_496.0 + 1023.0)
+            - shift;
+        let big = m.each(|m| {
+            if m > std::f64::consts::SQRT_2 {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let m = m.zip(big, |m, b| if b == 1.0 { m * 0.5 } else { m });
+        let e = e + big;
+        let f = m - 1.0;
+        let s = f / (f + 2.0);
+        let z = s * s;
+        let r = horner(z, &ATANH_SERIES) * z;
+        let hfsq = f * f * 0.5;
+        let ln_m = f - (hfsq - s * (hfsq + r));
+        let ln = e * LN2_HI + (ln_m + e * LN2_LO);
+        // ln 0 = -inf, ln of a negative or NaN is NaN, ln +inf = +inf.
+        let ln = self.select(|x| x == 0.0, f64::NEG_INFINITY, ln);
+        let ln = self.select(|x| x == f64::INFINITY, f64::INFINITY, ln);
+        self.select(|x| x.is_nan() || x < 0.0, f64::NAN, ln)
     }
-    #[inline]
+    #[inline(always)]
     fn sqrt(self) -> Self {
-        Lanes::sqrt(self)
+        self.each(f64::sqrt)
     }
-    #[inline]
+    #[inline(always)]
     fn asinh(self) -> Self {
         // asinh|x| = ln(|x| + sqrt(x^2 + 1)); near 0 the logarithm's argument is 1 + |x| to
         // within an ulp, so the absolute error stays at an ulp (the overpotentials it feeds
         // are absolute quantities). Odd symmetry restores the sign.
         let a = self.abs();
         let r = Real::ln(a + (a * a + 1.0).sqrt());
-        r.copysign(self)
+        r.zip(self, f64::copysign)
     }
-    #[inline]
+    #[inline(always)]
     fn powf(self, e: f64) -> Self {
-        Lanes::powf(self, e)
+        // e^(e ln x): the product's rounding adds |e ln x| ulp (a few at the exchange-current
+        // arguments); x = 0 gives 0 through e^-inf.
+        Real::exp(Real::ln(self) * e)
     }
-    #[inline]
+    #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
-        Lanes::sin_cos(self)
+        // x = k pi/2 + r, |r| <= pi/4, with pi/2 in three parts (exact products for
+        // |k| < 2^26, so a few ulp for |x| < 1e7); sin r and cos r by their Taylor series to
+        // r^17 and r^18 (truncation under (pi/4)^19 / 19!, 1e-19 relative); the quadrant
+        // k mod 4 picks (+-sin r, +-cos r).
+        const SIN: [f64; 8] = alternating_inverse_factorials(3);
+        const COS: [f64; 9] = alternating_inverse_factorials(2);
+        let k = (self * std::f64::consts::FRAC_2_PI).round_small();
+        let [p1, p2, p3] = FRAC_PI_2_PARTS;
+        let r = ((self - k * p1) - k * p2) - k * p3;
+        let z = r * r;
+        let sin_r = horner(z, &SIN) * z * r + r;
+        let cos_r = horner(z, &COS) * z + 1.0;
+        // k mod 4 from the low bits of k + 1.5 * 2^52 (k + 2^51 in the mantissa).
+        let quadrant = (k + 6_755_399_441_055_744.0).map_bits(|b| (b & 3) | 0x4330_0000_0000_0000)
+            - 4_503_599_627_370_496.0;
+        let signed = |q: f64, s: f64, c: f64, sin: bool| match (q as u8, sin) {
+            (0, true) | (3, false) => s,
+            (1, true) | (0, false) => c,
+            (2, true) | (1, false) => -s,
+            _ => -c,
+        };
+        let pick = |sin: bool| {
+            Self(std::array::from_fn(|i| {
+                signed(quadrant.0[i], sin_r.0[i], cos_r.0[i], sin)
+            }))
+        };
+        (pick(true), pick(false))
     }
-    #[inline]
+    #[inline(always)]
     fn abs(self) -> Self {
-        Lanes::abs(self)
+        self.each(f64::abs)
     }
-    #[inline]
+    #[inline(always)]
     fn max_f64(self, floor: f64) -> Self {
-        Lanes::max(self, Lanes::splat(floor))
+        self.each(|x| if x > floor { x } else { floor })
     }
-    #[inline]
+    #[inline(always)]
     fn min(self, other: Self) -> Self {
-        Lanes::min(self, other)
+        self.zip(other, |a, b| if a < b { a } else { b })
     }
 }
 
@@ -303,7 +501,12 @@ mod tests {
         assert!(worst(&grid(-60.0, 40.0, 4001), 0.0, Real::exp_m1, f64::exp_m1) < 1e-15);
         let pow = worst(&positive, 0.0, |x| Real::powf(x, 0.37), |x| x.powf(0.37));
         assert!(pow < 1e-15, "{pow:e}");
-        let angles = grid(0.0, 6.0, 4001);
+        // Every binade, and densely around 1 (the concentration ratios).
+        let binades: Vec<f64> = grid(-700.0, 700.0, 4001).iter().map(|e| e.exp()).collect();
+        assert!(worst(&binades, 1.0, Real::ln, f64::ln) < 1e-15);
+        assert!(worst(&grid(0.5, 2.0, 4001), 1.0, Real::ln, f64::ln) < 1e-15);
+        assert!(worst(&grid(-700.0, 700.0, 4001), 0.0, Real::exp, f64::exp) < 1e-15);
+        let angles = grid(-6.0, 6.0, 4001);
         assert!(worst(&angles, 1.0, |x| Real::sin_cos(x).0, f64::sin) < 1e-15);
         assert!(worst(&angles, 1.0, |x| Real::sin_cos(x).1, f64::cos) < 1e-15);
     }
@@ -320,6 +523,17 @@ mod tests {
         let logs = Real::ln(Lanes::from([0.0, f64::INFINITY, -1.0, 1.0]));
         assert_eq!(logs.to_array()[..2], [f64::NEG_INFINITY, f64::INFINITY]);
         assert!(logs.lane(2).is_nan() && logs.lane(3) == 0.0);
+    }
+
+    #[test]
+    fn reduction_constants_split_exactly() {
+        let low_bits = |x: f64, n: u32| x.to_bits() & ((1 << n) - 1);
+        let [hi, mid, lo] = FRAC_PI_2_PARTS;
+        assert_eq!((low_bits(hi, 27), low_bits(mid, 27)), (0, 0));
+        assert_eq!(hi + mid, std::f64::consts::FRAC_PI_2);
+        assert!((lo - 6.123_233_995_736_766e-17).abs() < 1e-32);
+        assert_eq!(low_bits(LN2_HI, 11), 0);
+        assert_eq!(LN2_HI + LN2_LO, std::f64::consts::LN_2);
     }
 
     #[test]

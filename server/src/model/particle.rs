@@ -147,7 +147,7 @@ impl ParticleOperator {
     ///
     /// Mode k (rate `mu = D lambda / h^2`) moves by `(e^(mu dt) - 1) (z + g j / mu)`: one
     /// `exp_m1` and no division per mode, since `g / mu = (g / lambda) (h^2 / D)`.
-    #[inline]
+    #[inline(always)]
     pub fn advance<R: Real>(&self, modes: &mut [R], d_m2_s: R, j_mol_m2_s: R, dt_s: f64) {
         let h2 = self.spacing_m * self.spacing_m;
         let rate_dt = d_m2_s * (dt_s / h2);
@@ -164,20 +164,20 @@ impl ParticleOperator {
     }
 
     /// Bulk (volume-average) concentration, mol/m^3.
-    #[inline]
+    #[inline(always)]
     pub fn bulk<R: Real>(&self, modes: &[R]) -> R {
         modes[0]
     }
 
     /// The surface concentration's share carried by the modes (the flux term excluded).
-    #[inline]
+    #[inline(always)]
     pub fn surface_of_modes<R: Real>(&self, modes: &[R]) -> R {
         sum(self.surface_row.iter().zip(modes).map(|(&a, &z)| z * a))
     }
 
     /// Surface concentration from [`Self::surface_of_modes`] at diffusivity `d_m2_s` and
     /// flux `j_mol_m2_s`, mol/m^3.
-    #[inline]
+    #[inline(always)]
     pub fn surface<R: Real>(&self, of_modes: R, d_m2_s: R, j_mol_m2_s: R) -> R {
         of_modes - j_mol_m2_s * (2.0 * self.spacing_m) / (d_m2_s * 3.0)
     }

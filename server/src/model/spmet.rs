@@ -236,6 +236,7 @@ impl Model {
         }
     }
 
+    #[inline(always)]
     fn split<'a, R: Real>(&self, s: &'a [R]) -> (&'a [R], &'a [R], &'a [R], R) {
         let (zn, rest) = s.split_at(self.anode.len());
         let (zp, rest) = rest.split_at(self.cathode.len());
@@ -243,6 +244,7 @@ impl Model {
         (zn, zp, ce, t[0])
     }
 
+    #[inline(always)]
     fn split_mut<'a, R: Real>(
         &self,
         s: &'a mut [R],
@@ -368,11 +370,13 @@ impl Model {
         out[nn + np + ce.len()] = t;
     }
 
+    #[inline(always)]
     fn arrhenius<R: Real>(&self, activation_j_mol: f64, temp_k: R) -> R {
         let inv_ref = 1.0 / self.params.cell.reference_temp_k;
         ((R::splat(inv_ref) - R::splat(1.0) / temp_k) * (activation_j_mol / R_GAS)).exp()
     }
 
+    #[inline(always)]
     fn solid_diffusivities<R: Real>(&self, k: &CellConstants<R>, temp_k: R) -> (R, R) {
         let p = &self.params;
         (
@@ -386,6 +390,7 @@ impl Model {
     }
 
     /// Pore-wall molar fluxes (anode, cathode), mol/(m^2 s), for the echem current `i_a`.
+    #[inline(always)]
     fn fluxes<R: Real>(&self, k: &CellConstants<R>, i_a: R) -> (R, R) {
         let p = &self.params;
         let area = p.cell.area_m2;
@@ -393,6 +398,29 @@ impl Model {
             i_a / (k.a_n * F * area * p.anode.thickness_m),
             -i_a / (k.a_p * F * area * p.cathode.thickness_m),
         )
+    }
+
+    /// Exchange current density of an electrode (rate constant `kref` at the reference
+    /// temperature, activation energy `e_act`) at mean electrolyte concentration `ce_avg` and
+    /// surface concentration `css` of `cmax`, A/m^2.
+    #[inline(always)]
+    fn exchange_current_density<R: Real>(
+        &self,
+        kref: f64,
+        e_act: f64,
+        ce_avg: R,
+        css: R,
+        cmax: f64,
+        temp_k: R,
+    ) -> R {
+        let alpha = self.params.cell.charge_transfer_coefficient;
+        let x = ce_avg * (R::splat(cmax) - css) * css;
+        let pow = if alpha == 0.5 {
+            x.sqrt()
+        } else {
+            x.powf(alpha)
+        };
+        self.arrhenius(e_act, temp_k) * kref * pow
     }
 
     /// Outputs of a cell in `state` carrying `charge_current_a` (positive = charging).
@@ -420,6 +448,7 @@ impl Model {
     }
 
     /// What the outputs take from the state alone, whatever the temperature.
+    #[inline(always)]
     fn state_terms<R: Real>(&self, state: &[R], scratch: &mut Scratch<R>) -> StateTerms<R> {
         let p = &self.params;
         let (zn, zp, ce, _) = self.split(state);
@@ -451,6 +480,7 @@ impl Model {
 
     /// The outputs from a state's [`StateTerms`] at `temp_k`, where the solid diffusivities
     /// are `(dn, dp)` (the caller may have them already).
+    #[inline(always)]
     fn outputs_at<R: Real>(
         &self,
         terms: &StateTerms<R>,
@@ -481,28 +511,21 @@ impl Model {
 
         let alpha = p.cell.charge_transfer_coefficient;
         let rt_f = temp_k * R_GAS / F;
-        let exchange = |kref: f64, e_act: f64, ce_avg: R, css: R, cmax: f64| {
-            let x = ce_avg * (c(cmax) - css) * css;
-            let pow = if alpha == 0.5 {
-                x.sqrt()
-            } else {
-                x.powf(alpha)
-            };
-            self.arrhenius(e_act, temp_k) * kref * pow
-        };
-        let i0_n = exchange(
+        let i0_n = self.exchange_current_density(
             p.anode.rate_constant_ref,
             p.anode.rate_activation_j_mol,
             avg[0],
             css_n,
             cmax_n,
+            temp_k,
         );
-        let i0_p = exchange(
+        let i0_p = self.exchange_current_density(
             p.cathode.rate_constant_ref,
             p.cathode.rate_activation_j_mol,
             avg[2],
             css_p,
             cmax_p,
+            temp_k,
         );
         let eta_n = rt_f / alpha * (i_a / (k.a_n * 2.0 * area * ln * i0_n)).asinh();
         let eta_p = rt_f / alpha * (-i_a / (k.a_p * 2.0 * area * lp * i0_p)).asinh();
@@ -511,11 +534,14 @@ impl Model {
         let t_ref = p.cell.reference_temp_k;
         let kappa_arr = self.arrhenius(el.conductivity_activation_j_mol, temp_k);
         let bf = self.electrolyte.bruggeman_factor;
-        let kappa_eff = [0, 1, 2]
-            .map(|r| el.conductivity.eval(avg[r], temp_k, t_plus, t_ref) * kappa_arr * bf[r]);
+        // Loops, not array maps: their bodies must inline into the vector stepper's copies.
+        let (mut kappa_eff, mut tdf) = ([c(0.0); 3], [c(0.0); 3]);
+        for r in 0..3 {
+            kappa_eff[r] = el.conductivity.eval(avg[r], temp_k, t_plus, t_ref) * kappa_arr * bf[r];
+            tdf[r] = el.thermodynamic_factor.eval(avg[r], temp_k, t_plus, t_ref);
+        }
         let r_el =
             c(ln) / (kappa_eff[0] * 2.0) + c(ls) / kappa_eff[1] + c(lp) / (kappa_eff[2] * 2.0);
-        let tdf = [0, 1, 2].map(|r| el.thermodynamic_factor.eval(avg[r], temp_k, t_plus, t_ref));
         let conc_factor = rt_f * 2.0 * (1.0 - t_plus);
         let conc = conc_factor * (tdf[0] * lr[0] + tdf[1] * lr[1] + tdf[2] * lr[2]);
 
@@ -586,8 +612,60 @@ impl Model {
     ///
     /// `states[s]` holds state `s` of every cell (structure of arrays). Returns each lane's
     /// outputs and fault; a faulted lane's state is left as it was before the step, the
-    /// others go on.
+    /// others go on. Runs the copy built with AVX2 where the CPU has it, the baseline copy
+    /// elsewhere; both give the same bits (see [`super::lanes`]).
     pub fn step_lanes(
+        &self,
+        states: &mut [Lanes],
+        cfgs: [&CellConfig; LANE_COUNT],
+        charge_current_a: [f64; LANE_COUNT],
+        dt_s: f64,
+        scratch: &mut Scratch<Lanes>,
+    ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked on the line above: all the function assumes.
+            return unsafe { self.step_lanes_avx2(states, cfgs, charge_current_a, dt_s, scratch) };
+        }
+        self.step_lanes_baseline(states, cfgs, charge_current_a, dt_s, scratch)
+    }
+
+    /// [`Model::step_lanes`] with the baseline target's instructions only (two SSE2
+    /// instructions per operation on x86-64), whatever the CPU has: what a CPU without AVX2
+    /// runs, for tests and benchmarks.
+    pub fn step_lanes_baseline(
+        &self,
+        states: &mut [Lanes],
+        cfgs: [&CellConfig; LANE_COUNT],
+        charge_current_a: [f64; LANE_COUNT],
+        dt_s: f64,
+        scratch: &mut Scratch<Lanes>,
+    ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
+        self.advance_lanes(states, cfgs, charge_current_a, dt_s, scratch)
+    }
+
+    /// [`Model::step_lanes`] compiled with AVX2 enabled: every `Lanes` operation inlined into
+    /// it becomes one 256-bit instruction.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn step_lanes_avx2(
+        &self,
+        states: &mut [Lanes],
+        cfgs: [&CellConfig; LANE_COUNT],
+        charge_current_a: [f64; LANE_COUNT],
+        dt_s: f64,
+        scratch: &mut Scratch<Lanes>,
+    ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
+        self.advance_lanes(states, cfgs, charge_current_a, dt_s, scratch)
+    }
+
+    /// The body of both copies of [`Model::step_lanes`]: inlined, with everything it calls,
+    /// so that each copy is compiled for its own instruction set.
+    #[inline(always)]
+    fn advance_lanes(
         &self,
         states: &mut [Lanes],
         cfgs: [&CellConfig; LANE_COUNT],
@@ -605,6 +683,7 @@ impl Model {
     /// The stepper behind [`Model::step`] and [`Model::step_lanes`]: the same equations in the
     /// same order for one cell or a vector of them. `faults[i]` receives lane `i`'s first
     /// fault; a lane that faults is restored from the step's start.
+    #[inline(always)]
     fn advance<R: Real>(
         &self,
         state: &mut [R],
@@ -670,6 +749,7 @@ impl Model {
     }
 
     /// Puts every faulted lane of `state` back to `backup`; passes `out` through.
+    #[inline(always)]
     fn restore_faulted<R: Real>(
         &self,
         state: &mut [R],

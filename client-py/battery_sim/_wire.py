@@ -55,6 +55,7 @@ def _encode_varint(value: int) -> bytes:
 
 
 _LE_F64, _U8 = np.dtype("<f8"), np.dtype(np.uint8)
+_unpack_double = struct.Struct("<d").unpack_from
 
 # How a field is read: a kind, what it is stored as, and its message type if it has one.
 _DOUBLES, _VARINTS, _MESSAGE, _MESSAGES, _DOUBLE, _SCALAR_VARINT, _STRING = range(7)
@@ -62,30 +63,33 @@ _DOUBLES, _VARINTS, _MESSAGE, _MESSAGES, _DOUBLE, _SCALAR_VARINT, _STRING = rang
 
 @functools.lru_cache(maxsize=None)
 def _plan(desc: Descriptor) -> tuple:
-    """Per field number of `desc`: (name, kind, dtype, message type); and the defaults."""
-    fields, defaults = {}, {}
+    """How `desc` is read: per key (field number and the wire type protobuf writes it on)
+    (name, kind, dtype, message type); the defaults; and the field numbers."""
+    keys, defaults = {}, {}
     for f in desc.fields:
-        dtype = None
+        dtype, wire = None, _LEN
         if f.type == FieldDescriptor.TYPE_MESSAGE:
             kind = _MESSAGES if f.is_repeated else _MESSAGE
             default = [] if f.is_repeated else None
         elif f.type == FieldDescriptor.TYPE_DOUBLE:
-            kind, dtype = (_DOUBLES, np.dtype(np.float64)) if f.is_repeated else (_DOUBLE, float)
-            default = np.zeros(0) if f.is_repeated else 0.0
+            if f.is_repeated:
+                kind, dtype, default = _DOUBLES, np.dtype(np.float64), np.zeros(0)
+            else:
+                kind, dtype, default, wire = _DOUBLE, float, 0.0, _I64
         elif f.type in _VARINT_TYPES:
             if f.is_repeated:
-                dtype = np.dtype(bool if f.type == FieldDescriptor.TYPE_BOOL else np.int64)
+                kind, dtype = _VARINTS, np.dtype(bool if f.type == FieldDescriptor.TYPE_BOOL else np.int64)
+                default = np.zeros(0, dtype=dtype)
             else:
-                dtype = bool if f.type == FieldDescriptor.TYPE_BOOL else int
-            kind = _VARINTS if f.is_repeated else _SCALAR_VARINT
-            default = np.zeros(0, dtype=dtype) if f.is_repeated else dtype()
+                kind, dtype, wire = _SCALAR_VARINT, bool if f.type == FieldDescriptor.TYPE_BOOL else int, _VARINT
+                default = dtype()
         elif f.type == FieldDescriptor.TYPE_STRING and not f.is_repeated:
             kind, default = _STRING, ""
         else:
             raise TypeError(f"{f.full_name}: field type {f.type} is not read here")
-        fields[f.number] = (f.name, kind, dtype, f.message_type)
+        keys[f.number << 3 | wire] = (f.name, kind, dtype, f.message_type)
         defaults[f.name] = default
-    return fields, defaults
+    return keys, defaults, frozenset(f.number for f in desc.fields)
 
 
 @functools.lru_cache(maxsize=None)
@@ -93,8 +97,22 @@ def _message_class(desc: Descriptor) -> type:
     return message_factory.GetMessageClass(desc)
 
 
+def _skip(buf: bytes, pos: int, wire: int) -> int:
+    """The position after the value on `wire` at `pos`."""
+    if wire == _VARINT:
+        return _varint(buf, pos)[1]
+    if wire == _I64:
+        return pos + 8
+    if wire == _LEN:
+        size, at = _varint(buf, pos)
+        return at + size
+    if wire == _I32:
+        return pos + 4
+    raise _NotCanonical(f"wire type {wire}")  # groups: never in battery.v1
+
+
 def _read(buf: bytes, pos: int, end: int, desc: Descriptor) -> dict:
-    fields, defaults = _plan(desc)
+    keys, defaults, numbers = _plan(desc)
     out = dict(defaults)
     while pos < end:
         field_at = pos
@@ -103,54 +121,51 @@ def _read(buf: bytes, pos: int, end: int, desc: Descriptor) -> dict:
             pos += 1
         else:
             key, pos = _varint(buf, pos)
-        wire = key & 7
-        at = pos  # where the value starts (for _LEN: its bytes, after the length)
-        if wire == _LEN:
-            size = buf[pos]
-            if size < 0x80:
-                at = pos + 1
-            else:
-                size, at = _varint(buf, pos)
-            pos = at + size
-        elif wire == _VARINT:
-            value, pos = _varint(buf, pos)
-        elif wire == _I64:
-            pos += 8
-        elif wire == _I32:
-            pos += 4
-        else:  # groups: never in battery.v1
-            raise _NotCanonical(f"wire type {wire}")
-        field = fields.get(key >> 3)
+        field = keys.get(key)
         if field is None:
-            continue  # a field newer than these stubs
+            if key >> 3 in numbers:
+                raise _NotCanonical(f"field {key >> 3} on wire type {key & 7}")  # e.g. an unpacked array
+            pos = _skip(buf, pos, key & 7)  # a field newer than these stubs
+            continue
         name, kind, dtype, message = field
+        if kind == _DOUBLE:
+            out[name] = _unpack_double(buf, pos)[0]
+            pos += 8
+            continue
+        if kind == _SCALAR_VARINT:
+            value, pos = _varint(buf, pos)
+            out[name] = dtype(value)
+            continue
+        size = buf[pos]  # the rest are on _LEN
+        if size < 0x80:
+            at = pos + 1
+        elif buf[pos + 1] < 0x80:  # 128 B to 16 KiB: a 256-cell array
+            size, at = (size & 0x7F) | buf[pos + 1] << 7, pos + 2
+        else:
+            size, at = _varint(buf, pos)
+        pos = at + size
         if kind == _DOUBLES or kind == _VARINTS:
-            if wire != _LEN or out[name] is not defaults[name]:
-                raise _NotCanonical(name)  # unpacked, or packed in pieces
+            if out[name] is not defaults[name]:
+                raise _NotCanonical(name)  # packed in pieces
+            # A copy: aligned, native and writable. (Positional arguments: keywords double
+            # frombuffer's time.)
             if kind == _DOUBLES:
-                # A copy: aligned, native and writable.
-                out[name] = np.frombuffer(buf, dtype=_LE_F64, count=(pos - at) // 8, offset=at).astype(dtype)
+                out[name] = np.frombuffer(buf, _LE_F64, size >> 3, at).astype(dtype)
             elif buf[at:pos].isascii():  # every value below 128: one byte each
-                out[name] = np.frombuffer(buf, dtype=_U8, count=pos - at, offset=at).astype(dtype)
+                out[name] = np.frombuffer(buf, _U8, size, at).astype(dtype)
             else:  # protobuf's C parser beats NumPy at longer varints
                 parsed = _message_class(desc).FromString(buf[field_at:pos])
                 out[name] = np.asarray(getattr(parsed, name), dtype=dtype)
-        elif kind == _MESSAGE and wire == _LEN:
+        elif kind == _MESSAGE:
             if out[name] is not None:
                 raise _NotCanonical(name)  # protobuf merges the pieces
             out[name] = _read(buf, at, pos, message)
-        elif kind == _MESSAGES and wire == _LEN:
+        elif kind == _MESSAGES:
             if out[name] is defaults[name]:
                 out[name] = []
             out[name].append(_read(buf, at, pos, message))
-        elif kind == _DOUBLE and wire == _I64:
-            out[name] = struct.unpack_from("<d", buf, at)[0]
-        elif kind == _SCALAR_VARINT and wire == _VARINT:
-            out[name] = dtype(value)
-        elif kind == _STRING and wire == _LEN:
+        else:  # _STRING
             out[name] = bytes(buf[at:pos]).decode()
-        else:
-            raise _NotCanonical(f"{name} on wire type {wire}")
     return out
 
 

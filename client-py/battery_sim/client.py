@@ -187,7 +187,9 @@ class LockStepStream:
 
     def __init__(self, pack: Pack):
         self._pack = pack
-        self._requests: queue.Queue = queue.Queue()
+        # grpcio reads the requests on a thread of its own. SimpleQueue's put and get are C:
+        # a hand-off through it takes a sixth of one through Queue, whose Condition is Python.
+        self._requests: queue.SimpleQueue = queue.SimpleQueue()
         self._responses = pack._client._step_stream(iter(self._requests.get, _CLOSE))
 
     def send(self, charge_current_a) -> StepResult:

@@ -11,7 +11,7 @@ fn last_json_line(stdout: &[u8]) -> serde_json::Value {
 }
 
 #[test]
-fn in_process_bench_reports_both_steppers_and_their_ratio() {
+fn in_process_bench_reports_every_stepper_and_their_ratios() {
     let out = Command::new(binary("battery-sim"))
         .args(["bench", "--in-process", "--cells", "9", "--dt", "30"])
         .args(["--seconds", "0.5"])
@@ -29,6 +29,14 @@ fn in_process_bench_reports_both_steppers_and_their_ratio() {
     assert!((number("ratio") - vector / scalar).abs() < 1e-3 * vector / scalar + 1e-3);
     assert!(number("threads") >= 1.0);
     assert_eq!(number("cells"), 9.0);
+    // The vector stepper's baseline copy beside the one this CPU runs.
+    let baseline = number("baseline_cell_s_per_s");
+    assert!(baseline > 0.0 && baseline.is_finite());
+    assert!((number("isa_ratio") - vector / baseline).abs() < 1e-3 * vector / baseline + 1e-3);
+    assert!(
+        ["avx2", "baseline"].contains(&j["isa"].as_str().unwrap_or("")),
+        "{j}"
+    );
 }
 
 /// Runs `battery-sim` with `args`, expects it to fail, and returns its standard error.

@@ -1,5 +1,6 @@
-//! `battery-sim bench --in-process`: the vector and the scalar stepper on the same cells in
-//! one run, no server, so that their ratio is measured under the same load.
+//! `battery-sim bench --in-process`: the vector stepper (in the copy the CPU runs and in the
+//! baseline copy) and the scalar stepper on the same cells in one run, no server, so that
+//! their ratios are measured under the same load.
 
 use anyhow::{ensure, Result};
 use battery_sim::model::{Batch, CellConfig, Model, Stepper};
@@ -40,8 +41,8 @@ pub fn cell_steps_per_s(cells: usize, dt_s: f64, seconds: f64) -> Result<f64> {
     Ok(steps as f64 * cells as f64 / spent.as_secs_f64())
 }
 
-/// Runs both steppers in alternating slices of 0.2 s for `seconds` in all, prints a line per
-/// stepper and a last line of JSON.
+/// Runs the three steppers in alternating slices of 0.2 s for `seconds` in all, prints a
+/// line per stepper and a last line of JSON.
 pub fn run(cells: usize, dt_s: f64, seconds: f64) -> Result<()> {
     ensure!(cells >= 1, "--cells must be at least 1");
     ensure!(
@@ -49,32 +50,38 @@ pub fn run(cells: usize, dt_s: f64, seconds: f64) -> Result<()> {
         "--dt must lie in (0, 3600] s"
     );
     let model = Arc::new(Model::nmc_pouch());
-    let mut vector = batch_of(&model, cells, Stepper::Vector)?;
-    let mut scalar = batch_of(&model, cells, Stepper::Scalar)?;
-    // Interleaved slices: a burst of load from elsewhere falls on both alike.
+    let steppers = [Stepper::Vector, Stepper::VectorBaseline, Stepper::Scalar];
+    let mut batches = steppers
+        .iter()
+        .map(|&s| batch_of(&model, cells, s))
+        .collect::<Result<Vec<_>>>()?;
+    // Interleaved slices: a burst of load from elsewhere falls on all alike.
     let slice = Duration::from_millis(200);
-    let mut totals = [(0u64, Duration::ZERO); 2];
+    let mut totals = [(0u64, Duration::ZERO); 3];
     let start = Instant::now();
     while start.elapsed().as_secs_f64() < seconds {
-        for (batch, total) in [&mut vector, &mut scalar].into_iter().zip(&mut totals) {
+        for (batch, total) in batches.iter_mut().zip(&mut totals) {
             let (steps, spent) = drive(batch, dt_s, slice);
             total.0 += steps;
             total.1 += spent;
         }
     }
     ensure!(
-        vector
-            .faults()
+        batches
             .iter()
-            .chain(scalar.faults())
-            .all(Option::is_none),
+            .all(|b| b.faults().iter().all(Option::is_none)),
         "a cell faulted during the benchmark"
     );
     let rate =
         |(steps, spent): (u64, Duration)| steps as f64 * cells as f64 * dt_s / spent.as_secs_f64();
-    let (vector_rate, scalar_rate) = (rate(totals[0]), rate(totals[1]));
+    let [vector_rate, baseline_rate, scalar_rate] = totals.map(rate);
     let threads = rayon::current_num_threads();
-    for (name, r) in [("vector", vector_rate), ("scalar", scalar_rate)] {
+    let isa = battery_sim::model::vector_isa();
+    for (name, r) in [
+        (format!("vector ({isa})"), vector_rate),
+        ("vector (baseline)".to_string(), baseline_rate),
+        ("scalar".to_string(), scalar_rate),
+    ] {
         println!(
             "{name}: {r:.3e} cell-s/s ({:.3e} per thread), {cells} cells, dt {dt_s} s",
             r / threads as f64
@@ -82,8 +89,11 @@ pub fn run(cells: usize, dt_s: f64, seconds: f64) -> Result<()> {
     }
     println!(
         "{{\"cells\": {cells}, \"dt_s\": {dt_s}, \"cell_s_per_s\": {vector_rate:.1}, \
-         \"scalar_cell_s_per_s\": {scalar_rate:.1}, \"ratio\": {:.3}, \"threads\": {threads}}}",
-        vector_rate / scalar_rate
+         \"scalar_cell_s_per_s\": {scalar_rate:.1}, \"ratio\": {:.3}, \"threads\": {threads}, \
+         \"isa\": \"{isa}\", \"baseline_cell_s_per_s\": {baseline_rate:.1}, \
+         \"isa_ratio\": {:.3}}}",
+        vector_rate / scalar_rate,
+        vector_rate / baseline_rate
     );
     Ok(())
 }

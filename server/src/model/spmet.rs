@@ -12,6 +12,23 @@ use super::outputs::{Fault, Outputs};
 use super::params::{ParameterSet, FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R_GAS};
 use super::particle::ParticleOperator;
 
+/// True when this CPU can run the AVX2 copy of the vector stepper.
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// The instruction set [`Model::step_lanes`] runs on this CPU: `"avx2"` or `"baseline"`.
+pub fn vector_isa() -> &'static str {
+    if cpu_has_avx2() {
+        "avx2"
+    } else {
+        "baseline"
+    }
+}
+
 /// Temperatures outside this range fault the cell: the correlations are not meant for them.
 pub const TEMP_RANGE_K: (f64, f64) = (200.0, 400.0);
 
@@ -623,7 +640,7 @@ impl Model {
         scratch: &mut Scratch<Lanes>,
     ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        if cpu_has_avx2() {
             // SAFETY: the CPU has AVX2, checked on the line above: all the function assumes.
             return unsafe { self.step_lanes_avx2(states, cfgs, charge_current_a, dt_s, scratch) };
         }

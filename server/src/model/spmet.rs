@@ -807,21 +807,23 @@ impl Model {
             .fold(R::splat(f64::INFINITY), R::min);
         for (i, fault) in faults.iter_mut().enumerate() {
             if fault.is_none() {
-                *fault = check_cell(&o.lane(i), min_ce.lane(i), temp_k.lane(i)).err();
+                *fault = check_cell(o, i, min_ce.lane(i), temp_k.lane(i)).err();
             }
         }
         faults.iter().all(Option::is_some)
     }
 }
 
-/// Checks one cell's outputs, its lowest electrolyte concentration and its temperature.
-fn check_cell(o: &Outputs, min_ce: f64, temp_k: f64) -> Result<(), Fault> {
+/// Checks the outputs in lane `lane` of `o`, that cell's lowest electrolyte concentration
+/// and its temperature.
+fn check_cell<R: Real>(o: &Outputs<R>, lane: usize, min_ce: f64, temp_k: f64) -> Result<(), Fault> {
     for (electrode, which, value) in [
         ("anode", "surface", o.theta_surf_n),
         ("cathode", "surface", o.theta_surf_p),
         ("anode", "bulk", o.theta_bulk_n),
         ("cathode", "bulk", o.theta_bulk_p),
     ] {
+        let value = value.lane(lane);
         if !(value > 0.0 && value < 1.0) {
             return Err(Fault::Stoichiometry {
                 electrode,
@@ -849,7 +851,7 @@ fn check_cell(o: &Outputs, min_ce: f64, temp_k: f64) -> Result<(), Fault> {
         ("cathode overpotential", o.eta_p_v),
         ("plating overpotential", o.plating_overpotential_v),
     ] {
-        if !v.is_finite() {
+        if !v.lane(lane).is_finite() {
             return Err(Fault::NotFinite { quantity });
         }
     }

@@ -1,6 +1,7 @@
-//! Cell-stepping throughput: `Batch::step` (parallel, rayon) with the vector and the scalar
-//! stepper, against the same cells stepped one after another on one thread by
-//! `Model::step` (the baseline, measured in the same run).
+//! Cell-stepping throughput: `Batch::step` (parallel, rayon) with the vector stepper (the
+//! copy this CPU runs and the baseline copy) and the scalar stepper, against the same cells
+//! stepped one after another on one thread by `Model::step` (the baseline, measured in the
+//! same run).
 //!
 //! Throughput is reported as elements/s where one element is one simulated cell-second,
 //! i.e. criterion's "elem/s" reads as cell-s/s.
@@ -41,7 +42,11 @@ fn bench_step(c: &mut Criterion) {
             let down = vec![-one_c; cells];
             let mut flip = false;
             let mut batch = batch_of(&model, cells, Stepper::Scalar);
-            for (stepper, name) in [(Stepper::Vector, "vector"), (Stepper::Scalar, "scalar")] {
+            for (stepper, name) in [
+                (Stepper::Vector, "vector"),
+                (Stepper::VectorBaseline, "vector_baseline"),
+                (Stepper::Scalar, "scalar"),
+            ] {
                 batch = batch_of(&model, cells, stepper);
                 let id = BenchmarkId::new(format!("batch_{name}_dt{dt_s}s"), cells);
                 group.bench_function(id, |b| {

@@ -1,7 +1,7 @@
 //! Physical invariants of the SPMeT model and its agreement with the reference trajectory.
 
 use battery_sim::model::{
-    Ageing, Batch, CellConfig, Fault, Grid, Lanes, Model, Outputs, ParameterSet, Real,
+    Ageing, Batch, CellConfig, Fault, Grid, LaneStep, Lanes, Model, Outputs, ParameterSet, Real,
     ReferenceCodeDefects, Scratch, Stepper, LANE_COUNT,
 };
 use battery_sim::simulate::{Bound, Limits, Protocol, Runner, StopReason, Trajectory};
@@ -45,12 +45,17 @@ impl CellStepper {
                     .get_or_insert_with(|| (m.lane_scratch(), Vec::new()));
                 soa.clear();
                 soa.extend(s.iter().map(|&x| Lanes::splat(x)));
-                let cfgs = [cfg; LANE_COUNT];
-                let currents = [charge_current_a; LANE_COUNT];
+                let step = LaneStep {
+                    states: soa,
+                    cfgs: [cfg; LANE_COUNT],
+                    charge_current_a: [charge_current_a; LANE_COUNT],
+                    dt_s,
+                    scratch,
+                };
                 let (out, faults) = if self.stepper == Stepper::Vector {
-                    m.step_lanes(soa, cfgs, currents, dt_s, scratch)
+                    m.step_lanes(step)
                 } else {
-                    m.step_lanes_baseline(soa, cfgs, currents, dt_s, scratch)
+                    m.step_lanes_baseline(step)
                 };
                 for (x, v) in s.iter_mut().zip(soa.iter()) {
                     assert!(v

@@ -11,7 +11,7 @@ use super::cancel::Cancel;
 use super::coupling::exchange_heat;
 use super::lanes::{Lanes, Real, LANE_COUNT};
 use super::outputs::{Fault, Outputs};
-use super::spmet::{Model, Scratch};
+use super::spmet::{LaneOutcome, LaneStep, Model, Scratch};
 use rayon::prelude::*;
 use std::ops::Range;
 use std::sync::Arc;
@@ -248,14 +248,7 @@ impl Batch {
 }
 
 /// [`Model::step_lanes`] or [`Model::step_lanes_baseline`].
-type LaneStep = fn(
-    &Model,
-    &mut [Lanes],
-    [&CellConfig; LANE_COUNT],
-    [f64; LANE_COUNT],
-    f64,
-    &mut Scratch<Lanes>,
-) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]);
+type LaneStepper = fn(&Model, LaneStep<'_>) -> LaneOutcome;
 
 /// One worker's memory for either stepper.
 #[derive(Debug, Clone)]
@@ -333,7 +326,7 @@ impl Chunk<'_> {
     fn step_vector(
         self,
         model: &Model,
-        step_lanes: LaneStep,
+        step_lanes: LaneStepper,
         scratch: &mut WorkerScratch,
         dt_s: f64,
         cancel: &Cancel,
@@ -351,14 +344,14 @@ impl Chunk<'_> {
             for (s, v) in scratch.soa.iter_mut().enumerate() {
                 *v = Lanes::from([rows[0][s], rows[1][s], rows[2][s], rows[3][s]]);
             }
-            let (out, faults) = step_lanes(
-                model,
-                &mut scratch.soa,
-                std::array::from_fn(|l| &self.cfgs[cell(l)]),
-                std::array::from_fn(|l| self.currents[cell(l)]),
+            let step = LaneStep {
+                states: &mut scratch.soa,
+                cfgs: std::array::from_fn(|l| &self.cfgs[cell(l)]),
+                charge_current_a: std::array::from_fn(|l| self.currents[cell(l)]),
                 dt_s,
-                &mut scratch.lanes,
-            );
+                scratch: &mut scratch.lanes,
+            };
+            let (out, faults) = step_lanes(model, step);
             for (l, (&i, fault)) in group.iter().zip(faults).enumerate() {
                 match fault {
                     None => {

@@ -22,4 +22,4 @@ pub use cancel::{Cancel, CancelOnDrop};
 pub use lanes::{Lanes, Real, LANE_COUNT};
 pub use outputs::{Fault, Outputs};
 pub use params::{ParameterSet, ReferenceCodeDefects};
-pub use spmet::{vector_isa, Grid, Model, Scratch};
+pub use spmet::{vector_isa, Grid, LaneOutcome, LaneStep, Model, Scratch};

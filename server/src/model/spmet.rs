@@ -115,6 +115,24 @@ impl<R: Real> CellConstants<R> {
     }
 }
 
+/// One step of [`LANE_COUNT`] cells side by side, one per lane (see [`Model::step_lanes`]).
+#[derive(Debug)]
+pub struct LaneStep<'a> {
+    /// `states[s]` holds state `s` of every cell (structure of arrays).
+    pub states: &'a mut [Lanes],
+    /// Each cell's configuration.
+    pub cfgs: [&'a CellConfig; LANE_COUNT],
+    /// Each cell's current, A (positive = charging).
+    pub charge_current_a: [f64; LANE_COUNT],
+    /// The control step, s.
+    pub dt_s: f64,
+    /// Working memory ([`Model::lane_scratch`]).
+    pub scratch: &'a mut Scratch<Lanes>,
+}
+
+/// What a [`LaneStep`] gives: the cells' outputs, and each lane's fault.
+pub type LaneOutcome = (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]);
+
 /// What a cell's outputs take from its state alone, whatever its temperature. At the end of
 /// a step only the temperature moves, so the re-evaluation there reuses them.
 #[derive(Debug, Clone, Copy, Default)]
@@ -627,38 +645,23 @@ impl Model {
 
     /// Advances [`LANE_COUNT`] cells side by side, one per lane, as [`Model::step`] does one.
     ///
-    /// `states[s]` holds state `s` of every cell (structure of arrays). Returns each lane's
-    /// outputs and fault; a faulted lane's state is left as it was before the step, the
-    /// others go on. Runs the copy built with AVX2 where the CPU has it, the baseline copy
-    /// elsewhere; both give the same bits (see [`super::lanes`]).
-    pub fn step_lanes(
-        &self,
-        states: &mut [Lanes],
-        cfgs: [&CellConfig; LANE_COUNT],
-        charge_current_a: [f64; LANE_COUNT],
-        dt_s: f64,
-        scratch: &mut Scratch<Lanes>,
-    ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
+    /// Returns each lane's outputs and fault; a faulted lane's state is left as it was
+    /// before the step, the others go on. Runs the copy built with AVX2 where the CPU has it,
+    /// the baseline copy elsewhere; both give the same bits (see [`super::lanes`]).
+    pub fn step_lanes(&self, step: LaneStep<'_>) -> LaneOutcome {
         #[cfg(target_arch = "x86_64")]
         if cpu_has_avx2() {
             // SAFETY: the CPU has AVX2, checked on the line above: all the function assumes.
-            return unsafe { self.step_lanes_avx2(states, cfgs, charge_current_a, dt_s, scratch) };
+            return unsafe { self.step_lanes_avx2(step) };
         }
-        self.step_lanes_baseline(states, cfgs, charge_current_a, dt_s, scratch)
+        self.step_lanes_baseline(step)
     }
 
     /// [`Model::step_lanes`] with the baseline target's instructions only (two SSE2
     /// instructions per operation on x86-64), whatever the CPU has: what a CPU without AVX2
     /// runs, for tests and benchmarks.
-    pub fn step_lanes_baseline(
-        &self,
-        states: &mut [Lanes],
-        cfgs: [&CellConfig; LANE_COUNT],
-        charge_current_a: [f64; LANE_COUNT],
-        dt_s: f64,
-        scratch: &mut Scratch<Lanes>,
-    ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
-        self.advance_lanes(states, cfgs, charge_current_a, dt_s, scratch)
+    pub fn step_lanes_baseline(&self, step: LaneStep<'_>) -> LaneOutcome {
+        self.advance_lanes(step)
     }
 
     /// [`Model::step_lanes`] compiled with AVX2 enabled: every `Lanes` operation inlined into
@@ -668,32 +671,18 @@ impl Model {
     /// The CPU must support AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn step_lanes_avx2(
-        &self,
-        states: &mut [Lanes],
-        cfgs: [&CellConfig; LANE_COUNT],
-        charge_current_a: [f64; LANE_COUNT],
-        dt_s: f64,
-        scratch: &mut Scratch<Lanes>,
-    ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
-        self.advance_lanes(states, cfgs, charge_current_a, dt_s, scratch)
+    unsafe fn step_lanes_avx2(&self, step: LaneStep<'_>) -> LaneOutcome {
+        self.advance_lanes(step)
     }
 
     /// The body of both copies of [`Model::step_lanes`]: inlined, with everything it calls,
     /// so that each copy is compiled for its own instruction set.
     #[inline(always)]
-    fn advance_lanes(
-        &self,
-        states: &mut [Lanes],
-        cfgs: [&CellConfig; LANE_COUNT],
-        charge_current_a: [f64; LANE_COUNT],
-        dt_s: f64,
-        scratch: &mut Scratch<Lanes>,
-    ) -> (Outputs<Lanes>, [Option<Fault>; LANE_COUNT]) {
-        let k = CellConstants::gather(&cfgs.map(|c| self.constants(c)));
-        let i_a = -Lanes::from(charge_current_a);
+    fn advance_lanes(&self, step: LaneStep<'_>) -> LaneOutcome {
+        let k = CellConstants::gather(&step.cfgs.map(|c| self.constants(c)));
+        let i_a = -Lanes::from(step.charge_current_a);
         let mut faults = std::array::from_fn(|_| None);
-        let out = self.advance(states, &k, i_a, dt_s, scratch, &mut faults);
+        let out = self.advance(step.states, &k, i_a, step.dt_s, step.scratch, &mut faults);
         (out, faults)
     }
 

@@ -226,9 +226,10 @@ impl ElectrolyteOperator {
         values
     }
 
-    /// Fills `full` (length `full_len`) with every node's concentration.
+    /// Fills `full` (length `full_len`) with every node's concentration; returns the four
+    /// boundary values among them (see [`Self::boundary_values`]).
     #[inline(always)]
-    pub fn full_profile<R: Real>(&self, interior: &[R], full: &mut [R]) {
+    pub fn full_profile<R: Real>(&self, interior: &[R], full: &mut [R]) -> [R; 4] {
         let b = self.boundary_values(interior);
         for (i, slot) in full.iter_mut().enumerate() {
             let k = self.interior_of[i];
@@ -242,6 +243,7 @@ impl ElectrolyteOperator {
                 interior[k]
             };
         }
+        b
     }
 
     /// Trapezoidal average concentration of each region, from the full profile.

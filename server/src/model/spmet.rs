@@ -491,9 +491,8 @@ impl Model {
             self.anode.bulk(zn) / p.anode.max_concentration_mol_m3,
             self.cathode.bulk(zp) / p.cathode.max_concentration_mol_m3,
         ];
-        self.electrolyte.full_profile(ce, &mut scratch.full_ce);
+        let bnd = self.electrolyte.full_profile(ce, &mut scratch.full_ce);
         let avg = self.electrolyte.region_averages(&scratch.full_ce);
-        let bnd = self.electrolyte.boundary_values(ce);
         StateTerms {
             surface_of_modes: [
                 self.anode.surface_of_modes(zn),
@@ -786,9 +785,15 @@ impl Model {
     }
 
     /// Records the first fault of each lane that has none yet; true when every lane has one.
+    /// `o` are the outputs of `state`'s electrolyte, whose boundary values they carry.
     fn check<R: Real>(&self, state: &[R], o: &Outputs<R>, faults: &mut [Option<Fault>]) -> bool {
         let (_, _, ce, temp_k) = self.split(state);
-        let bnd = self.electrolyte.boundary_values(ce);
+        let bnd = [
+            o.ce_anode_collector_mol_m3,
+            o.ce_anode_separator_mol_m3,
+            o.ce_separator_cathode_mol_m3,
+            o.ce_cathode_collector_mol_m3,
+        ];
         let min_ce = ce
             .iter()
             .chain(&bnd)

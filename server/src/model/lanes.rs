@@ -14,7 +14,7 @@
 //! instruction. Neither uses FMA (Rust never contracts `a * b + c`), so both give the same
 //! bits. How to check that the compiler vectorised them: `perf annotate` on a vector step
 //! shows `vmulpd`/`vaddpd` on `ymm` registers in the AVX2 copy and `mulpd`/`addpd` in the
-//! other; `the_avx2_and_portable_vector_steppers_agree_bit_for_bit` checks the bits.
+//! other; `the_avx2_and_baseline_vector_steppers_agree_bit_for_bit` checks the bits.
 
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
@@ -304,8 +304,8 @@ fn horner(y: Lanes, coefficients: &[f64]) -> Lanes {
     acc
 }
 
-/// (k, e^y - 1) with x = k ln 2 + y, |y| <= ln 2 / 2 (up to rounding), k clamped to
-/// [-1022, 1023] (beyond, the callers replace the result): the core of exp and exp_m1.
+/// (2^k, e^y - 1) with x = k ln 2 + y, |y| <= ln 2 / 2 (up to rounding), k clamped to
+/// [-1022, 1023] (beyond, [`exp_limits`] replaces the result): the core of exp and exp_m1.
 ///
 /// e^y - 1 is its Taylor polynomial to y^13: the truncation is under 0.35^13 / 14!
 /// (1.2e-17) relative.
@@ -316,7 +316,16 @@ fn reduce_exp(x: Lanes) -> (Lanes, Lanes) {
         .each(|k| k.clamp(-1022.0, 1023.0));
     let y = x - k * LN2_HI;
     let y = y - k * LN2_LO;
-    (k, (horner(y, &INV_FACTORIALS) * y) * y + y)
+    (Lanes::pow2(k), (horner(y, &INV_FACTORIALS) * y) * y + y)
+}
+
+/// `r`, an exp-like result of `x`, with the lanes below `low` set to `low_value`, those above
+/// 709.78 (where e^x overflows) to +inf, and NaN kept.
+#[inline(always)]
+fn exp_limits(x: Lanes, r: Lanes, low: f64, low_value: f64) -> Lanes {
+    let r = x.select(|x| x < low, low_value, r);
+    let r = x.select(|x| x > 709.78, f64::INFINITY, r);
+    x.zip(r, |x, r| if x.is_nan() { x } else { r })
 }
 
 impl Real for Lanes {
@@ -337,24 +346,16 @@ impl Real for Lanes {
     fn exp(self) -> Self {
         // e^x = 2^k + 2^k (e^y - 1). Below -708.39 the result is subnormal or 0: 0 here (the
         // model never comes near); above 709.78 it overflows to +inf, as libm's; NaN stays.
-        let (k, e_y_m1) = reduce_exp(self);
-        let two_k = Lanes::pow2(k);
-        let r = e_y_m1 * two_k + two_k;
-        let r = self.select(|x| x < -708.39, 0.0, r);
-        let r = self.select(|x| x > 709.78, f64::INFINITY, r);
-        self.zip(r, |x, r| if x.is_nan() { x } else { r })
+        let (two_k, e_y_m1) = reduce_exp(self);
+        exp_limits(self, e_y_m1 * two_k + two_k, -708.39, 0.0)
     }
     #[inline(always)]
     fn exp_m1(self) -> Self {
         // e^x - 1 = 2^k (e^y - 1) + (2^k - 1). 2^k - 1 is exact for the k that occur (below
         // -40 the result is -1, as e^-40 is under half an ulp of 1), and for |x| < ln 2 / 2,
         // k = 0 and nothing cancels: a few ulp everywhere, with one polynomial, no branch.
-        let (k, e_y_m1) = reduce_exp(self);
-        let two_k = Lanes::pow2(k);
-        let r = e_y_m1 * two_k + (two_k - 1.0);
-        let r = self.select(|x| x < -40.0, -1.0, r);
-        let r = self.select(|x| x > 709.78, f64::INFINITY, r);
-        self.zip(r, |x, r| if x.is_nan() { x } else { r })
+        let (two_k, e_y_m1) = reduce_exp(self);
+        exp_limits(self, e_y_m1 * two_k + (two_k - 1.0), -40.0, -1.0)
     }
     #[inline(always)]
     fn ln(self) -> Self {

@@ -890,11 +890,11 @@ fn stepper_disagreement(
         }
         b
     };
-    let (mut vector, mut scalar) = (batch(a), batch(b));
+    let (mut first, mut second) = (batch(a), batch(b));
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);
     let mut worst: Outputs = Outputs::default();
     for _ in 0..(seconds / dt_s) as usize {
-        let o = scalar.outputs();
+        let o = second.outputs();
         let random = |rng: &mut rand::rngs::StdRng, soc: f64| {
             let c: f64 = rng.gen_range(-2.0..2.0);
             one_c
@@ -913,16 +913,16 @@ fn stepper_disagreement(
             random(&mut rng, o[3].soc),
             if o[4].soc < 0.8 { 1.8 * one_c } else { 0.0 },
         ];
-        vector.step(&currents, dt_s);
-        scalar.step(&currents, dt_s);
-        assert_eq!(vector.faults(), scalar.faults());
+        first.step(&currents, dt_s);
+        second.step(&currents, dt_s);
+        assert_eq!(first.faults(), second.faults());
         if same_states {
             for i in 0..cells.len() {
                 let bits = |b: &Batch| b.state(i).iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&vector), bits(&scalar), "cell {i}");
+                assert_eq!(bits(&first), bits(&second), "cell {i}");
             }
         }
-        for (v, s) in vector.outputs().iter().zip(scalar.outputs()) {
+        for (v, s) in first.outputs().iter().zip(second.outputs()) {
             let d = |f: fn(&Outputs) -> f64| (f(v) - f(s)).abs();
             macro_rules! track {
                 ($($field:ident),*) => { $(worst.$field = worst.$field.max(d(|o| o.$field));)* };
@@ -948,7 +948,7 @@ fn stepper_disagreement(
             );
         }
     }
-    assert!(scalar.faults().iter().all(Option::is_none));
+    assert!(second.faults().iter().all(Option::is_none));
     worst
 }
 

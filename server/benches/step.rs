@@ -10,7 +10,7 @@
 //! of 12 (auto-reset episodes, rewards and observations included); the strings' cell-s/s
 //! over the independent cells' is printed at the end, measured interleaved in the same run.
 
-use battery_sim::model::{Batch, CellConfig, Model, Stepper};
+use battery_sim::model::{Batch, CellConfig, Model, Stepper, VectorIsa};
 use battery_sim::plant::{InitialSpec, Pack, PackConfig, SeriesStrings, Start};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::sync::Arc;
@@ -44,7 +44,7 @@ fn bench_step(c: &mut Criterion) {
             let mut batch = batch_of(&model, cells, Stepper::Scalar);
             for (stepper, name) in [
                 (Stepper::Vector, "vector"),
-                (Stepper::VectorBaseline, "vector_baseline"),
+                (Stepper::VectorOn(VectorIsa::Baseline), "vector_baseline"),
                 (Stepper::Scalar, "scalar"),
             ] {
                 batch = batch_of(&model, cells, stepper);

@@ -2,7 +2,7 @@
 
 use battery_sim::model::{
     Ageing, Batch, CellConfig, Fault, Grid, LaneStep, Lanes, Model, Outputs, ParameterSet, Real,
-    ReferenceCodeDefects, Scratch, Stepper, LANE_COUNT,
+    ReferenceCodeDefects, Scratch, Stepper, VectorIsa, LANE_COUNT,
 };
 use battery_sim::simulate::{Bound, Limits, Protocol, Runner, StopReason, Trajectory};
 use std::sync::Arc;
@@ -39,7 +39,7 @@ impl CellStepper {
                 let scratch = self.scalar.get_or_insert_with(|| m.scratch());
                 m.step(s, cfg, charge_current_a, dt_s, scratch)
             }
-            Stepper::Vector | Stepper::VectorBaseline => {
+            Stepper::Vector | Stepper::VectorOn(_) => {
                 let (scratch, soa) = self
                     .lanes
                     .get_or_insert_with(|| (m.lane_scratch(), Vec::new()));
@@ -52,10 +52,9 @@ impl CellStepper {
                     dt_s,
                     scratch,
                 };
-                let (out, faults) = if self.stepper == Stepper::Vector {
-                    m.step_lanes(step)
-                } else {
-                    m.step_lanes_baseline(step)
+                let (out, faults) = match self.stepper {
+                    Stepper::VectorOn(isa) => m.step_lanes_on(isa, step),
+                    _ => m.step_lanes(step),
                 };
                 for (x, v) in s.iter_mut().zip(soa.iter()) {
                     assert!(v
@@ -987,15 +986,14 @@ fn the_vector_stepper_agrees_with_the_scalar_one_on_every_output() {
 }
 
 #[test]
-fn the_avx2_and_baseline_vector_steppers_agree_bit_for_bit() {
+fn vector_copies_agree_bit_for_bit() {
     // The two copies of the vector stepper compile one source for two instruction sets,
     // neither with FMA: every operation is the same IEEE operation, so states and outputs
     // must be equal to the bit. On a CPU without AVX2 both run the baseline copy, and the
     // test can only pass; the CI machine has AVX2.
-    #[cfg(target_arch = "x86_64")]
-    eprintln!("avx2: {}", std::arch::is_x86_feature_detected!("avx2"));
+    eprintln!("avx2: {}", VectorIsa::Avx2.is_supported());
     for dt_s in [1.0, 30.0] {
-        let pair = (Stepper::Vector, Stepper::VectorBaseline);
+        let pair = (Stepper::Vector, Stepper::VectorOn(VectorIsa::Baseline));
         let w = stepper_disagreement(pair, dt_s, 3600.0, true);
         assert_eq!(w, Outputs::default(), "dt {dt_s} s");
     }
@@ -1021,7 +1019,7 @@ macro_rules! on_both_steppers {
         mod vector_baseline {
             $(#[test]
             fn $name() {
-                super::$name(super::Stepper::VectorBaseline)
+                super::$name(super::Stepper::VectorOn(super::VectorIsa::Baseline))
             })*
         }
     };

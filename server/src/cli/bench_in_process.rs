@@ -3,7 +3,7 @@
 //! their ratios are measured under the same load.
 
 use anyhow::{ensure, Result};
-use battery_sim::model::{Batch, CellConfig, Model, Stepper};
+use battery_sim::model::{Batch, CellConfig, Model, Stepper, VectorIsa};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -50,7 +50,11 @@ pub fn run(cells: usize, dt_s: f64, seconds: f64) -> Result<()> {
         "--dt must lie in (0, 3600] s"
     );
     let model = Arc::new(Model::nmc_pouch());
-    let steppers = [Stepper::Vector, Stepper::VectorBaseline, Stepper::Scalar];
+    let steppers = [
+        Stepper::Vector,
+        Stepper::VectorOn(VectorIsa::Baseline),
+        Stepper::Scalar,
+    ];
     let mut batches = steppers
         .iter()
         .map(|&s| batch_of(&model, cells, s))
@@ -76,7 +80,7 @@ pub fn run(cells: usize, dt_s: f64, seconds: f64) -> Result<()> {
         |(steps, spent): (u64, Duration)| steps as f64 * cells as f64 * dt_s / spent.as_secs_f64();
     let [vector_rate, baseline_rate, scalar_rate] = totals.map(rate);
     let threads = rayon::current_num_threads();
-    let isa = battery_sim::model::vector_isa();
+    let isa = VectorIsa::best();
     for (name, r) in [
         (format!("vector ({isa})"), vector_rate),
         ("vector (baseline)".to_string(), baseline_rate),

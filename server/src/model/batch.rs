@@ -9,9 +9,10 @@
 use super::ageing::CellConfig;
 use super::cancel::Cancel;
 use super::coupling::exchange_heat;
+use super::isa::VectorIsa;
 use super::lanes::{Lanes, Real, LANE_COUNT};
 use super::outputs::{Fault, Outputs};
-use super::spmet::{LaneOutcome, LaneStep, Model, Scratch};
+use super::spmet::{LaneStep, Model, Scratch};
 use rayon::prelude::*;
 use std::ops::Range;
 use std::sync::Arc;
@@ -20,19 +21,19 @@ use std::sync::Arc;
 /// scheduling cost (about a microsecond) is small against its work.
 pub const CHUNK: usize = 16;
 
-/// How a batch steps its cells: both run the same equations (see [`super::lanes`]).
+/// How a batch steps its cells: all run the same equations (see [`super::lanes`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum Stepper {
     /// One cell at a time, with libm's functions.
     Scalar,
     /// [`LANE_COUNT`] cells at a time in the lanes of a SIMD vector (a batch of one cell
-    /// steps it with the scalar stepper, which is then cheaper), with AVX2 where the CPU
-    /// has it.
+    /// steps it with the scalar stepper, which is then cheaper), on the widest instruction
+    /// set the CPU has ([`VectorIsa::best`]).
     #[default]
     Vector,
-    /// [`Stepper::Vector`] with the baseline target's instructions only, as on a CPU
-    /// without AVX2: the same bits, for tests and benchmarks.
-    VectorBaseline,
+    /// [`Stepper::Vector`] on the copy built for one instruction set (the baseline one
+    /// where the CPU lacks it): the same bits, for tests and benchmarks.
+    VectorOn(VectorIsa),
 }
 
 /// A batch of cells sharing one model; each with its own state, configuration and status.
@@ -154,7 +155,7 @@ impl Batch {
             assert_eq!(a.len(), self.len(), "one flag per cell");
         }
         let model = &*self.model;
-        // One cell would fill one lane of four: the scalar stepper is cheaper (and a batch's
+        // One cell would fill one lane of eight: the scalar stepper is cheaper (and a batch's
         // results still depend only on its own size and configuration, never on its state).
         let stepper = if self.len() == 1 {
             Stepper::Scalar
@@ -247,9 +248,6 @@ impl Batch {
     }
 }
 
-/// [`Model::step_lanes`] or [`Model::step_lanes_baseline`].
-type LaneStepper = fn(&Model, LaneStep<'_>) -> LaneOutcome;
-
 /// One worker's memory for either stepper.
 #[derive(Debug, Clone)]
 struct WorkerScratch {
@@ -290,10 +288,8 @@ impl Chunk<'_> {
     ) {
         match stepper {
             Stepper::Scalar => self.step_scalar(model, &mut scratch.scalar, dt_s, cancel),
-            Stepper::Vector => self.step_vector(model, Model::step_lanes, scratch, dt_s, cancel),
-            Stepper::VectorBaseline => {
-                self.step_vector(model, Model::step_lanes_baseline, scratch, dt_s, cancel)
-            }
+            Stepper::Vector => self.step_vector(model, VectorIsa::best(), scratch, dt_s, cancel),
+            Stepper::VectorOn(isa) => self.step_vector(model, isa, scratch, dt_s, cancel),
         }
     }
 
@@ -326,7 +322,7 @@ impl Chunk<'_> {
     fn step_vector(
         self,
         model: &Model,
-        step_lanes: LaneStepper,
+        isa: VectorIsa,
         scratch: &mut WorkerScratch,
         dt_s: f64,
         cancel: &Cancel,
@@ -342,7 +338,7 @@ impl Chunk<'_> {
             let rows: [&[f64]; LANE_COUNT] =
                 std::array::from_fn(|l| &self.states[cell(l) * n..(cell(l) + 1) * n]);
             for (s, v) in scratch.soa.iter_mut().enumerate() {
-                *v = Lanes::from([rows[0][s], rows[1][s], rows[2][s], rows[3][s]]);
+                *v = Lanes::from(std::array::from_fn(|l| rows[l][s]));
             }
             let step = LaneStep {
                 states: &mut scratch.soa,
@@ -351,7 +347,7 @@ impl Chunk<'_> {
                 dt_s,
                 scratch: &mut scratch.lanes,
             };
-            let (out, faults) = step_lanes(model, step);
+            let (out, faults) = model.step_lanes_on(isa, step);
             for (l, (&i, fault)) in group.iter().zip(faults).enumerate() {
                 match fault {
                     None => {

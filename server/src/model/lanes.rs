@@ -4,31 +4,37 @@
 //! The equations of the particle, electrolyte and cell modules are generic over [`Real`], so
 //! the scalar path and the vector path run the same arithmetic in the same order; they
 //! differ only in how the transcendental functions are evaluated. `f64` uses the platform's
-//! libm. [`Lanes`] holds four `f64`s and does everything lane by lane in plain Rust: its
-//! exp, ln and sin/cos are polynomials accurate to a few ulp, with no branch on the values,
-//! so that the compiler turns each operation into one or two vector instructions.
+//! libm. [`Lanes`] holds eight `f64`s and does everything lane by lane in plain Rust: its
+//! exp, ln and sin/cos are polynomials (exp and exp_m1 with a table of 2^(j/64)) accurate to
+//! a few ulp, with no branch on the values, so that the compiler turns each operation into
+//! vector instructions.
 //!
 //! The same source is compiled twice (see `Model::step_lanes`): for the baseline x86-64
-//! target, where a `Lanes` operation becomes two SSE2 instructions, and in a function built
-//! with AVX2 enabled, chosen at run time where the CPU has it, where it becomes one 256-bit
-//! instruction. Neither uses FMA (Rust never contracts `a * b + c`), so both give the same
-//! bits. How to check that the compiler vectorised them: `perf annotate` on a vector step
-//! shows `vmulpd`/`vaddpd` on `ymm` registers in the AVX2 copy and `mulpd`/`addpd` in the
-//! other; `the_avx2_and_baseline_vector_steppers_agree_bit_for_bit` checks the bits.
+//! target, where a `Lanes` operation becomes four SSE2 instructions, and in a function built
+//! with AVX2 enabled, chosen at run time where the CPU has it, where it becomes two 256-bit
+//! instructions. Eight lanes rather than the four a 256-bit vector holds pay: the two
+//! independent instructions per operation keep the core busy through the long dependency
+//! chains of the polynomials (a third copy built for AVX-512, one instruction per operation,
+//! measured no faster; see docs/performance.md). Neither copy uses FMA (Rust never contracts
+//! `a * b + c`), so both give the same bits. How to check that the compiler vectorised them:
+//! `perf annotate` on a vector step shows `vmulpd`/`vaddpd` on `ymm` registers in the AVX2
+//! copy and `mulpd`/`addpd` in the other; `vector_copies_agree_bit_for_bit`
+//! (server/tests/physics.rs) checks the bits.
 
+use super::exp_table::{EXP2_64THS, LN2_64_HI, LN2_64_LO};
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
 /// Cells per vector in the vector path.
-pub const LANE_COUNT: usize = 4;
+pub const LANE_COUNT: usize = 8;
 
-/// Four cells' values side by side: the vector path's number type.
+/// Eight cells' values side by side: the vector path's number type.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-#[repr(C, align(32))]
+#[repr(C, align(64))]
 pub struct Lanes([f64; LANE_COUNT]);
 
 impl Lanes {
-    /// The four values.
+    /// The eight values.
     #[inline(always)]
     pub fn to_array(self) -> [f64; LANE_COUNT] {
         self.0
@@ -37,14 +43,14 @@ impl Lanes {
     /// `f` of each lane.
     #[inline(always)]
     fn each(self, f: impl Fn(f64) -> f64) -> Self {
-        Self([f(self.0[0]), f(self.0[1]), f(self.0[2]), f(self.0[3])])
+        Self(std::array::from_fn(|i| f(self.0[i])))
     }
 
     /// `f` of each pair of lanes.
     #[inline(always)]
     fn zip(self, other: Self, f: impl Fn(f64, f64) -> f64) -> Self {
         let (a, b) = (self.0, other.0);
-        Self([f(a[0], b[0]), f(a[1], b[1]), f(a[2], b[2]), f(a[3], b[3])])
+        Self(std::array::from_fn(|i| f(a[i], b[i])))
     }
 
     /// `value` in the lanes where `pick` holds of this vector, `otherwise` elsewhere.
@@ -59,21 +65,23 @@ impl Lanes {
         self.each(|x| f64::from_bits(f(x.to_bits())))
     }
 
-    /// Round to nearest (ties to even) for |x| < 2^51, by the add-and-subtract of 1.5 * 2^52:
-    /// plain additions, which vectorise on every target (`f64::round` needs SSE4.1).
+    /// Round to nearest (ties to even) for |x| < 2^51, by the add-and-subtract of
+    /// [`ROUND_SHIFT`]: plain additions, which vectorise on every target (`f64::round` needs
+    /// SSE4.1).
     #[inline(always)]
     fn round_small(self) -> Self {
-        const SHIFT: f64 = 6_755_399_441_055_744.0;
-        self.each(|x| (x + SHIFT) - SHIFT)
-    }
-
-    /// 2^k for integral `k` in [-1022, 1023], built from its exponent bits.
-    #[inline(always)]
-    fn pow2(k: Self) -> Self {
-        // k + 1023 + 2^52 holds k + 1023 in its low mantissa bits.
-        (k + (1023.0 + 4_503_599_627_370_496.0)).map_bits(|b| b << 52)
+        self.each(|x| (x + ROUND_SHIFT) - ROUND_SHIFT)
     }
 }
+
+/// 1.5 * 2^52: for an integral-valued |n| < 2^51, `n + ROUND_SHIFT` holds n + 2^51 in its low
+/// mantissa bits, and for any |x| < 2^51 `x + ROUND_SHIFT` rounds x to such an n.
+const ROUND_SHIFT: f64 = 6_755_399_441_055_744.0;
+
+/// Above this, exp and exp_m1 are +inf: there 64 x / ln 2 rounds to 2^16 and 2^k would
+/// overflow. libm's overflows at 709.7827, so the lanes give +inf 0.006 early, where a
+/// finite result would be within 0.6 % of the largest double.
+const EXP_OVERFLOW: f64 = 709.777;
 
 impl From<[f64; LANE_COUNT]> for Lanes {
     #[inline(always)]
@@ -237,18 +245,8 @@ impl Real for f64 {
     }
 }
 
-/// 1/k! for k = 2..=13: the Taylor coefficients of e^y - 1 after the first.
-const INV_FACTORIALS: [f64; 12] = {
-    let mut c = [0.0; 12];
-    let mut f = 1.0;
-    let mut k = 0;
-    while k < 12 {
-        f *= (k + 2) as f64;
-        c[k] = 1.0 / f;
-        k += 1;
-    }
-    c
-};
+/// 1/k! for k = 2..=6: the Taylor coefficients of e^r - 1 after the first.
+const TAYLOR_EXP_M1: [f64; 5] = [0.5, 1.0 / 6.0, 1.0 / 24.0, 1.0 / 120.0, 1.0 / 720.0];
 
 /// ln 2 split so that `k * LN2_HI` is exact for |k| < 2^11: the high part has 11 zero
 /// trailing bits.
@@ -304,27 +302,41 @@ fn horner(y: Lanes, coefficients: &[f64]) -> Lanes {
     acc
 }
 
-/// (2^k, e^y - 1) with x = k ln 2 + y, |y| <= ln 2 / 2 (up to rounding), k clamped to
-/// [-1022, 1023] (beyond, [`exp_limits`] replaces the result): the core of exp and exp_m1.
+/// The core of exp and exp_m1: with x = (64 k + j) ln 2 / 64 + r, |r| <= ln 2 / 128 (up to
+/// rounding), returns (2^k hi_j, 2^k lo_j, e^r - 1), where hi_j + lo_j = 2^(j/64)
+/// ([`EXP2_64THS`]) and e^r - 1 is its Taylor polynomial to r^(`degree`).
 ///
-/// e^y - 1 is its Taylor polynomial to y^13: the truncation is under 0.35^13 / 14!
-/// (1.2e-17) relative.
+/// Degree 5 leaves 0.0055^6 / 720 (4e-17) relative to e^x, enough for exp; exp_m1, relative
+/// to e^r - 1 itself when k = j = 0, takes degree 6 (0.0055^6 / 5040, 6e-18). For |x| beyond
+/// 709.78 or NaN the lanes hold garbage that [`exp_limits`] replaces: the index is masked to
+/// the table and the exponent arithmetic wraps, so nothing there can fault.
 #[inline(always)]
-fn reduce_exp(x: Lanes) -> (Lanes, Lanes) {
-    let k = (x * std::f64::consts::LOG2_E)
-        .round_small()
-        .each(|k| k.clamp(-1022.0, 1023.0));
-    let y = x - k * LN2_HI;
-    let y = y - k * LN2_LO;
-    (Lanes::pow2(k), (horner(y, &INV_FACTORIALS) * y) * y + y)
+fn reduce_exp(x: Lanes, degree: usize) -> (Lanes, Lanes, Lanes) {
+    // n = round(64 x / ln 2) by the add-and-subtract of ROUND_SHIFT, which leaves n + 2^51
+    // in the low bits of t: j = n mod 64 in the lowest six, k = floor(n / 64) above them.
+    let t = x * (64.0 * std::f64::consts::LOG2_E) + ROUND_SHIFT;
+    let n = t - ROUND_SHIFT;
+    let r = (x - n * LN2_64_HI) - n * LN2_64_LO;
+    let (mut s_hi, mut s_lo) = ([0.0; LANE_COUNT], [0.0; LANE_COUNT]);
+    for i in 0..LANE_COUNT {
+        let bits = t.0[i].to_bits();
+        let (hi, lo) = EXP2_64THS[(bits & 63) as usize];
+        // (bits >> 6) << 52 is k << 52 (the 2^51 offset and t's exponent shift out): the
+        // exponent field of 2^k once 1023 is added.
+        let two_k = f64::from_bits(((bits >> 6) << 52).wrapping_add(1023 << 52));
+        s_hi[i] = hi * two_k;
+        s_lo[i] = lo * two_k;
+    }
+    let p = (horner(r, &TAYLOR_EXP_M1[..degree - 1]) * r) * r + r;
+    (Lanes(s_hi), Lanes(s_lo), p)
 }
 
 /// `r`, an exp-like result of `x`, with the lanes below `low` set to `low_value`, those above
-/// 709.78 (where e^x overflows) to +inf, and NaN kept.
+/// [`EXP_OVERFLOW`] to +inf, and NaN kept.
 #[inline(always)]
 fn exp_limits(x: Lanes, r: Lanes, low: f64, low_value: f64) -> Lanes {
     let r = x.select(|x| x < low, low_value, r);
-    let r = x.select(|x| x > 709.78, f64::INFINITY, r);
+    let r = x.select(|x| x > EXP_OVERFLOW, f64::INFINITY, r);
     x.zip(r, |x, r| if x.is_nan() { x } else { r })
 }
 
@@ -344,18 +356,22 @@ impl Real for Lanes {
     }
     #[inline(always)]
     fn exp(self) -> Self {
-        // e^x = 2^k + 2^k (e^y - 1). Below -708.39 the result is subnormal or 0: 0 here (the
-        // model never comes near); above 709.78 it overflows to +inf, as libm's; NaN stays.
-        let (two_k, e_y_m1) = reduce_exp(self);
-        exp_limits(self, e_y_m1 * two_k + two_k, -708.39, 0.0)
+        // e^x = 2^k 2^(j/64) (1 + (e^r - 1)), with 2^(j/64) to double precision: a few ulp.
+        // Below -708.3 (where 2^k would leave the normal range) the result is 0, not the
+        // subnormal or tiny normal libm gives; above EXP_OVERFLOW +inf; NaN stays. The model
+        // never comes near either end.
+        let (s, _, p) = reduce_exp(self, 5);
+        exp_limits(self, s * p + s, -708.3, 0.0)
     }
     #[inline(always)]
     fn exp_m1(self) -> Self {
-        // e^x - 1 = 2^k (e^y - 1) + (2^k - 1). 2^k - 1 is exact for the k that occur (below
-        // -40 the result is -1, as e^-40 is under half an ulp of 1), and for |x| < ln 2 / 2,
-        // k = 0 and nothing cancels: a few ulp everywhere, with one polynomial, no branch.
-        let (two_k, e_y_m1) = reduce_exp(self);
-        exp_limits(self, e_y_m1 * two_k + (two_k - 1.0), -40.0, -1.0)
+        // e^x - 1 = (2^k hi_j - 1) + (2^k hi_j (e^r - 1) + 2^k lo_j). The first difference is
+        // exact for 2^k hi_j in [1/2, 2] and otherwise at least 1/2 in size, so nothing
+        // cancels; lo_j keeps the table's rounding out of small results. For |x| < ln 2 / 128,
+        // k = j = 0 and the result is the polynomial alone. Below -40 the result is -1, as
+        // e^-40 is under half an ulp of 1: a few ulp everywhere, with no branch.
+        let (s, s_lo, p) = reduce_exp(self, 6);
+        exp_limits(self, (s - 1.0) + (s * p + s_lo), -40.0, -1.0)
     }
     #[inline(always)]
     fn ln(self) -> Self {
@@ -426,7 +442,7 @@ impl Real for Lanes {
         let sin_r = horner(z, &SIN) * z * r + r;
         let cos_r = horner(z, &COS) * z + 1.0;
         // k mod 4 from the low bits of k + 1.5 * 2^52 (k + 2^51 in the mantissa).
-        let quadrant = (k + 6_755_399_441_055_744.0).map_bits(|b| (b & 3) | 0x4330_0000_0000_0000)
+        let quadrant = (k + ROUND_SHIFT).map_bits(|b| (b & 3) | 0x4330_0000_0000_0000)
             - 4_503_599_627_370_496.0;
         let signed = |q: f64, s: f64, c: f64, sin: bool| match (q as u8, sin) {
             (0, true) | (3, false) => s,
@@ -514,16 +530,34 @@ mod tests {
 
     #[test]
     fn exp_overflows_to_infinity_and_underflows_to_zero() {
-        let v = Real::exp(Lanes::from([800.0, -800.0, 0.0, f64::INFINITY]));
-        assert_eq!(v.to_array(), [f64::INFINITY, 0.0, 1.0, f64::INFINITY]);
+        let inf = f64::INFINITY;
+        let x = [800.0, -800.0, 0.0, inf, -inf, 709.7, -708.0, 709.78];
+        let v = Real::exp(Lanes::from(x)).to_array();
+        assert_eq!(v[..6], [inf, 0.0, 1.0, inf, 0.0, 709.7f64.exp()]);
+        // Near both ends: a few ulp of libm's; past EXP_OVERFLOW +inf.
+        assert!((v[6] / (-708f64).exp() - 1.0).abs() < 1e-15);
+        assert_eq!(v[7], inf);
         assert!(Real::exp(Lanes::splat(f64::NAN)).lane(0).is_nan());
-        let m = Real::exp_m1(Lanes::from([800.0, -800.0, 0.0, 709.0]));
-        assert_eq!(m.to_array()[..3], [f64::INFINITY, -1.0, 0.0]);
+        let m = Real::exp_m1(Lanes::from([
+            800.0, -800.0, 0.0, 709.0, -inf, -40.5, 1e-300, -0.0,
+        ]));
+        assert_eq!(m.to_array()[..3], [inf, -1.0, 0.0]);
         assert!((m.lane(3) / 709f64.exp_m1() - 1.0).abs() < 1e-15);
+        assert_eq!(m.to_array()[4..], [-1.0, -1.0, 1e-300, 0.0]);
         assert!(Real::exp_m1(Lanes::splat(f64::NAN)).lane(0).is_nan());
-        let logs = Real::ln(Lanes::from([0.0, f64::INFINITY, -1.0, 1.0]));
-        assert_eq!(logs.to_array()[..2], [f64::NEG_INFINITY, f64::INFINITY]);
-        assert!(logs.lane(2).is_nan() && logs.lane(3) == 0.0);
+        let logs = Real::ln(Lanes::from([
+            0.0,
+            inf,
+            -1.0,
+            1.0,
+            2.0,
+            0.5,
+            1e-310,
+            f64::NAN,
+        ]));
+        assert_eq!(logs.to_array()[..2], [f64::NEG_INFINITY, inf]);
+        assert!(logs.lane(2).is_nan() && logs.lane(3) == 0.0 && logs.lane(7).is_nan());
+        assert!((logs.lane(6) / 1e-310f64.ln() - 1.0).abs() < 1e-15);
     }
 
     #[test]
@@ -539,8 +573,9 @@ mod tests {
 
     #[test]
     fn lanes_are_independent() {
-        let a = Real::asinh(Lanes::from([1.0, -2.0, 3.0, f64::NAN]));
-        let b = Real::asinh(Lanes::from([1.0, -2.0, 3.0, 0.5]));
-        assert_eq!(a.to_array()[..3], b.to_array()[..3]);
+        let x = [1.0, -2.0, 3.0, 0.25, -0.5, 6.0, 7.0, f64::NAN];
+        let a = Real::asinh(Lanes::from(x));
+        let b = Real::asinh(Lanes::from([x[0], x[1], x[2], x[3], x[4], x[5], x[6], 0.5]));
+        assert_eq!(a.to_array()[..7], b.to_array()[..7]);
     }
 }

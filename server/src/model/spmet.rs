@@ -7,27 +7,11 @@
 
 use super::ageing::{Ageing, CellConfig};
 use super::electrolyte::ElectrolyteOperator;
+use super::isa::VectorIsa;
 use super::lanes::{Lanes, Real, LANE_COUNT};
 use super::outputs::{Fault, Outputs};
 use super::params::{ParameterSet, FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R_GAS};
 use super::particle::ParticleOperator;
-
-/// True when this CPU can run the AVX2 copy of the vector stepper.
-fn cpu_has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return std::arch::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    false
-}
-
-/// The instruction set [`Model::step_lanes`] runs on this CPU: `"avx2"` or `"baseline"`.
-pub fn vector_isa() -> &'static str {
-    if cpu_has_avx2() {
-        "avx2"
-    } else {
-        "baseline"
-    }
-}
 
 /// Temperatures outside this range fault the cell: the correlations are not meant for them.
 pub const TEMP_RANGE_K: (f64, f64) = (200.0, 400.0);
@@ -645,26 +629,25 @@ impl Model {
     /// Advances [`LANE_COUNT`] cells side by side, one per lane, as [`Model::step`] does one.
     ///
     /// Returns each lane's outputs and fault; a faulted lane's state is left as it was
-    /// before the step, the others go on. Runs the copy built with AVX2 where the CPU has it,
-    /// the baseline copy elsewhere; both give the same bits (see [`super::lanes`]).
+    /// before the step, the others go on. Runs the AVX2 copy where the CPU has it, the baseline
+    /// copy elsewhere ([`VectorIsa::best`]); both give the same bits (see [`super::lanes`]).
     pub fn step_lanes(&self, step: LaneStep<'_>) -> LaneOutcome {
+        self.step_lanes_on(VectorIsa::best(), step)
+    }
+
+    /// [`Model::step_lanes`] on the copy compiled for `isa`, or on the baseline copy where
+    /// this CPU lacks `isa` (for tests and benchmarks).
+    pub fn step_lanes_on(&self, isa: VectorIsa, step: LaneStep<'_>) -> LaneOutcome {
         #[cfg(target_arch = "x86_64")]
-        if cpu_has_avx2() {
+        if isa == VectorIsa::Avx2 && isa.is_supported() {
             // SAFETY: the CPU has AVX2, checked on the line above: all the function assumes.
             return unsafe { self.step_lanes_avx2(step) };
         }
-        self.step_lanes_baseline(step)
-    }
-
-    /// [`Model::step_lanes`] with the baseline target's instructions only (two SSE2
-    /// instructions per operation on x86-64), whatever the CPU has: what a CPU without AVX2
-    /// runs, for tests and benchmarks.
-    pub fn step_lanes_baseline(&self, step: LaneStep<'_>) -> LaneOutcome {
         self.advance_lanes(step)
     }
 
     /// [`Model::step_lanes`] compiled with AVX2 enabled: every `Lanes` operation inlined into
-    /// it becomes one 256-bit instruction.
+    /// it becomes two 256-bit instructions.
     ///
     /// # Safety
     /// The CPU must support AVX2.
@@ -674,7 +657,7 @@ impl Model {
         self.advance_lanes(step)
     }
 
-    /// The body of both copies of [`Model::step_lanes`]: inlined, with everything it calls,
+    /// The body of every copy of [`Model::step_lanes`]: inlined, with everything it calls,
     /// so that each copy is compiled for its own instruction set.
     #[inline(always)]
     fn advance_lanes(&self, step: LaneStep<'_>) -> LaneOutcome {

@@ -761,15 +761,16 @@ mod tests {
     fn the_default_single_stream_draws_what_it_always_drew() {
         // A fingerprint of the draws of one pack as they were before per-cell streams
         // existed: the committed study and the tests that compare runs depend on them. The
-        // values include the physics (observations carry the voltages): the constant was
-        // renewed once, when the vector stepper's arithmetic changed in the last bits.
+        // values include the physics (observations carry the voltages): the constant is
+        // renewed when the vector stepper's arithmetic changes in the last bits (last: exp
+        // and exp_m1 from a table of 2^(j/64)).
         let mut pack = Pack::new(drawing_config(6, 7)).unwrap();
         let values = drawn_values(&mut pack, 6, 100.0);
         let fingerprint = values
             .iter()
             .fold(0u64, |h, v| h.rotate_left(5) ^ v.to_bits());
         assert_eq!(values.len(), 280, "7 auto-resets in 6 steps");
-        assert_eq!(fingerprint, 0xf24b_45a6_988b_dd42);
+        assert_eq!(fingerprint, 0xf99a_2fe4_190d_9cf5);
     }
 
     #[test]

@@ -262,6 +262,53 @@ mod tests {
     }
 
     #[test]
+    fn a_run_started_from_another_inherits_the_replay_memory_of_its_checkpoint() {
+        // `init_replay`: the transitions come back as they were saved, so minibatches drawn
+        // with one seed are the same; another observation size and a run without a
+        // checkpoint are refused with errors that say so.
+        use crate::ddpg::replay::{Batch, Transition};
+        let run = std::env::temp_dir().join(format!("inherit-replay-{}", std::process::id()));
+        let cfg = TrainConfig::default();
+        let dim = 3;
+        let learner = Learner::new(cfg.learner, dim, 0).unwrap();
+        let mut buffer = ReplayBuffer::new(cfg.replay_capacity, dim);
+        for i in 0..10 {
+            let x = i as f32;
+            buffer.push(Transition {
+                obs: &[x, -x, 0.5 * x],
+                action: x / 10.0,
+                reward: -x,
+                next_obs: &[x + 1.0, -x, 0.25],
+                terminated: i % 3 == 0,
+            });
+        }
+        let saved = Saved {
+            format: FORMAT,
+            config: cfg.clone(),
+            state: LoopState::fresh(&cfg, 2),
+            raw: vec![],
+            history: PackHistory {
+                seed: 0,
+                currents_a: vec![],
+            },
+            restarts: 0,
+            metrics_bytes: 0,
+            evaluations_bytes: 0,
+        };
+        write(&run, &learner, &buffer, &saved).unwrap();
+        let inherited = inherited_replay(&run, &cfg, dim).unwrap();
+        assert_eq!(inherited.len(), 10);
+        let (mut want, mut got) = (Batch::default(), Batch::default());
+        buffer.sample(64, &mut StdRng::seed_from_u64(9), &mut want);
+        inherited.sample(64, &mut StdRng::seed_from_u64(9), &mut got);
+        assert_eq!(got, want);
+        assert!(inherited_replay(&run, &cfg, dim + 1).is_err());
+        std::fs::remove_dir_all(&run).unwrap();
+        let err = inherited_replay(&run, &cfg, dim).unwrap_err().to_string();
+        assert!(err.contains("no resume checkpoint"), "{err}");
+    }
+
+    #[test]
     fn the_state_keeps_nan_and_every_bit() {
         let cfg = TrainConfig::default();
         let mut state = LoopState::fresh(&cfg, 3);

@@ -1,11 +1,10 @@
 //! The instruction sets the vector stepper is compiled for, and which of them this CPU runs.
 
 use std::fmt;
-use std::str::FromStr;
 
 /// One compiled copy of the vector stepper (see `Model::step_lanes_on`): all give the same
 /// bits, at different speeds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum VectorIsa {
     /// The x86-64 baseline (SSE2), or the target's own on other architectures: runs anywhere.
     Baseline,
@@ -37,7 +36,7 @@ impl VectorIsa {
             .unwrap_or(Self::Baseline)
     }
 
-    /// The name used on the command line and in reports.
+    /// The name `bench --in-process` reports (`isa` in its JSON line).
     pub fn name(self) -> &'static str {
         match self {
             Self::Baseline => "baseline",
@@ -52,27 +51,13 @@ impl fmt::Display for VectorIsa {
     }
 }
 
-impl FromStr for VectorIsa {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|isa| isa.name() == s)
-            .ok_or_else(|| format!("unknown instruction set {s:?}: baseline or avx2"))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn names_round_trip_and_the_best_is_supported() {
-        for isa in VectorIsa::ALL {
-            assert_eq!(isa.name().parse::<VectorIsa>(), Ok(isa));
-        }
-        assert!("sse9".parse::<VectorIsa>().is_err());
+    fn the_best_copy_is_one_this_cpu_runs() {
         assert!(VectorIsa::best().is_supported() && VectorIsa::Baseline.is_supported());
+        assert_eq!(VectorIsa::Avx2.to_string(), "avx2");
     }
 }

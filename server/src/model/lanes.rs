@@ -308,8 +308,8 @@ fn horner(y: Lanes, coefficients: &[f64]) -> Lanes {
 /// ([`EXP2_64THS`]) and e^r - 1 is its Taylor polynomial to r^(`degree`).
 ///
 /// Degree 5 leaves 0.0055^6 / 720 (4e-17) relative to e^x, enough for exp; exp_m1, relative
-/// to e^r - 1 itself when k = j = 0, takes degree 6 (0.0055^6 / 5040, 6e-18). For |x| beyond
-/// 709.78 or NaN the lanes hold garbage that [`exp_limits`] replaces: the index is masked to
+/// to e^r - 1 itself when k = j = 0, takes degree 6 (0.0055^6 / 5040, 6e-18). Beyond
+/// [`EXP_OVERFLOW`] or for NaN the lanes hold garbage that [`exp_limits`] replaces: the index is masked to
 /// the table and the exponent arithmetic wraps, so nothing there can fault.
 #[inline(always)]
 fn reduce_exp(x: Lanes, degree: usize) -> (Lanes, Lanes, Lanes) {

@@ -100,7 +100,7 @@ pub struct TrainConfig {
 
 /// The settings of the study's adaptation runs that differ from the fresh runs' (which
 /// keep the paper's); measured in docs/adaptation-variants.md.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Adaptation {
     /// Gradient updates per transition collected on the aged cell: 2, not the paper's 1.
@@ -108,12 +108,21 @@ pub struct Adaptation {
     /// missed 1.25x the aged governor; with 2 all 10 met it. The replay memory never wraps
     /// in that budget, so the aged cell's transitions are learnt from twice as often.
     pub updates_per_transition: usize,
+    /// Exploration noise on the aged cell: Gaussian std 0.2 (clip 0.3), not the paper's
+    /// 0.1. The fresh policy overheats the aged cell, the actor retreats to no current,
+    /// and there a critic fitted to those first transitions can keep dQ/da negative for
+    /// the whole run; with std 0.1 one seed in ten stayed there for 1480 episodes.
+    pub noise: NoiseConfig,
 }
 
 impl Default for Adaptation {
     fn default() -> Self {
         Self {
             updates_per_transition: 2,
+            noise: NoiseConfig::Gaussian {
+                std: 0.2,
+                clip: 0.3,
+            },
         }
     }
 }
@@ -173,6 +182,7 @@ impl TrainConfig {
             cell: CellPreset::Aged,
             episodes,
             updates_per_transition: self.adaptation.updates_per_transition,
+            noise: self.adaptation.noise,
             ..self.clone()
         }
     }
@@ -226,19 +236,42 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_adaptation_run_learns_twice_per_transition_and_the_fresh_run_keeps_the_papers_one() {
+    fn the_adaptation_run_learns_twice_per_transition_with_more_noise_and_the_fresh_run_keeps_the_papers(
+    ) {
         let fresh = TrainConfig::default();
-        assert_eq!(fresh.updates_per_transition, 1, "the paper's fresh run");
+        let papers_noise = NoiseConfig::Gaussian {
+            std: 0.1,
+            clip: 0.3,
+        };
+        assert_eq!(
+            (fresh.updates_per_transition, fresh.noise),
+            (1, papers_noise),
+            "the paper's fresh run"
+        );
         let aged = fresh.adaptation_run(1500);
         assert_eq!(
-            (aged.cell, aged.episodes, aged.updates_per_transition),
-            (CellPreset::Aged, 1500, 2)
+            (
+                aged.cell,
+                aged.episodes,
+                aged.updates_per_transition,
+                aged.noise
+            ),
+            (
+                CellPreset::Aged,
+                1500,
+                2,
+                NoiseConfig::Gaussian {
+                    std: 0.2,
+                    clip: 0.3
+                }
+            )
         );
         assert_eq!(
             TrainConfig {
                 cell: CellPreset::Fresh,
                 episodes: fresh.episodes,
                 updates_per_transition: 1,
+                noise: papers_noise,
                 ..aged
             },
             fresh,

@@ -35,6 +35,20 @@ impl Default for NoiseConfig {
     }
 }
 
+impl std::fmt::Display for NoiseConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Self::Gaussian { std, clip } => write!(f, "Gaussian, std {std}, clip {clip}"),
+            Self::OrnsteinUhlenbeck { theta, sigma, dt } => {
+                write!(
+                    f,
+                    "Ornstein-Uhlenbeck, theta {theta}, sigma {sigma}, dt {dt}"
+                )
+            }
+        }
+    }
+}
+
 /// Noise state for a vector of independent cells.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Noise {

@@ -545,8 +545,8 @@ pub fn write_report(out: &Path) -> Result<()> {
         "{n} seeds per variant ({}); {} episodes on the fresh cell, {} on the aged cell \
          (`aged` preset: film resistance 0.02 Ohm m^2 per electrode, heat generation x2.5), \
          starting from each fresh run's policy, with {} gradient updates per transition \
-         collected there and exploration noise {} (on the fresh cell {} and {}, the paper's; \
-         see docs/adaptation-variants.md). Means with 95 % Student-t intervals over seeds.",
+         collected there and exploration noise {} (on the fresh cell: {} update and noise {}, \
+         the paper's; see docs/adaptation-variants.md). Means with 95 % Student-t intervals over seeds.",
         seeds
             .iter()
             .map(u64::to_string)

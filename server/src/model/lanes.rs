@@ -309,8 +309,9 @@ fn horner(y: Lanes, coefficients: &[f64]) -> Lanes {
 ///
 /// Degree 5 leaves 0.0055^6 / 720 (4e-17) relative to e^x, enough for exp; exp_m1, relative
 /// to e^r - 1 itself when k = j = 0, takes degree 6 (0.0055^6 / 5040, 6e-18). Beyond
-/// [`EXP_OVERFLOW`] or for NaN the lanes hold garbage that [`exp_limits`] replaces: the index is masked to
-/// the table and the exponent arithmetic wraps, so nothing there can fault.
+/// [`EXP_OVERFLOW`] or for NaN the lanes hold garbage that [`exp_limits`] replaces: the
+/// index is masked to the table and the exponent arithmetic wraps, so nothing there can
+/// fault.
 #[inline(always)]
 fn reduce_exp(x: Lanes, degree: usize) -> (Lanes, Lanes, Lanes) {
     // n = round(64 x / ln 2) by the add-and-subtract of ROUND_SHIFT, which leaves n + 2^51

@@ -16,10 +16,11 @@
 //! independent instructions per operation keep the core busy through the long dependency
 //! chains of the polynomials (a third copy built for AVX-512, one instruction per operation,
 //! measured no faster; see docs/performance.md). Neither copy uses FMA (Rust never contracts
-//! `a * b + c`), so both give the same bits. How to check that the compiler vectorised them:
-//! `perf annotate` on a vector step shows `vmulpd`/`vaddpd` on `ymm` registers in the AVX2
-//! copy and `mulpd`/`addpd` in the other; `vector_copies_agree_bit_for_bit`
-//! (server/tests/physics.rs) checks the bits.
+//! `a * b + c`), so both give the same bits; fusing the AVX2 copy's multiply-adds measured
+//! 1.06-1.13x, not worth those bits (docs/performance.md). How to check that the compiler
+//! vectorised them: `perf annotate` on a vector step shows `vmulpd`/`vaddpd` on `ymm`
+//! registers in the AVX2 copy and `mulpd`/`addpd` in the other;
+//! `vector_copies_agree_bit_for_bit` (server/tests/physics.rs) checks the bits.
 
 use super::exp_table::{EXP2_64THS, LN2_64_HI, LN2_64_LO};
 use std::fmt::Debug;

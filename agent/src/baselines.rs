@@ -4,11 +4,11 @@
 use crate::env::PackEnv;
 use crate::train::worst_cells;
 use anyhow::{Context, Result};
+use battery_model::{CellConfig, Model};
+use battery_plant::convert;
+use battery_plant::simulate::{Limits, Protocol, Runner, StopReason, Trajectory};
+use battery_plant::{Pack, StringTermination};
 use battery_proto::v1 as pb;
-use battery_sim::model::{CellConfig, Model};
-use battery_sim::plant::{Pack, StringTermination};
-use battery_sim::service::{convert, registry};
-use battery_sim::simulate::{Limits, Protocol, Runner, StopReason, Trajectory};
 
 /// A baseline's validation run: trajectory rows `t_s, current_a, voltage_v, temp_k, soc`.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -120,8 +120,8 @@ pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Resu
 /// pack's limits and control step: the largest string current that keeps every cell within
 /// every limit. Its trajectory is the string's worst cell, quantity by quantity.
 pub fn string_governor(req: &pb::CreatePackRequest) -> Result<BaselineRun> {
-    let reg = registry::Registry::new(registry::Limits::default());
-    let cfg = convert::pack_config(req, &reg).map_err(|s| anyhow::anyhow!("{}", s.message()))?;
+    let nmc_pouch = std::sync::Arc::new(Model::nmc_pouch());
+    let cfg = convert::pack_config(req, &nmc_pouch).map_err(|e| anyhow::anyhow!(e.0))?;
     let info = convert::pack_info("in-process", &cfg);
     let termination = cfg
         .strings
@@ -183,7 +183,7 @@ fn governor_run(
         run.trajectory
             .push([s.t_s, current, voltage, o.temp_k, o.soc]);
         if k > 0 {
-            let plating = battery_sim::plant::config::plating_violation_v(
+            let plating = battery_plant::config::plating_violation_v(
                 info.min_plating_overpotential_v,
                 o.plating_overpotential_v,
             );

@@ -2,9 +2,9 @@
 //! `StepStream` stream; observation normalisation and action scaling live here.
 
 use anyhow::{bail, Context, Result};
+use battery_proto::credentials::Credentials;
+use battery_proto::transport::PlantChannel;
 use battery_proto::v1 as pb;
-use battery_sim::credentials::Credentials;
-use battery_sim::transport::PlantChannel;
 use pb::plant_service_client::PlantServiceClient;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
@@ -54,7 +54,7 @@ pub struct FullLayout {
 
 impl FullLayout {
     /// The layout of `model`'s physical state vector (see `Model::physical_state`).
-    pub fn of(model: &battery_sim::model::Model) -> Self {
+    pub fn of(model: &battery_model::Model) -> Self {
         let (grid, p) = (model.grid(), model.params());
         let (anode_nodes, cathode_nodes) = (grid.particle_n - 1, grid.particle_p - 1);
         Self {
@@ -92,7 +92,7 @@ impl Observer {
     pub fn new(mode: ObsMode, ambient: bool) -> Self {
         Self {
             mode,
-            layout: FullLayout::of(&battery_sim::model::Model::nmc_pouch()),
+            layout: FullLayout::of(&battery_model::Model::nmc_pouch()),
             ambient,
             strings: false,
         }
@@ -113,7 +113,7 @@ impl Observer {
         let cell = match (self.mode, self.strings) {
             (ObsMode::Reduced, _) => 2,
             (ObsMode::Outputs, false) => 3,
-            (ObsMode::Outputs, true) => battery_sim::plant::string::BMS_VIEW_SIZE,
+            (ObsMode::Outputs, true) => battery_plant::string::BMS_VIEW_SIZE,
             (ObsMode::Full, _) => self.layout.len(),
         };
         cell + usize::from(self.ambient)
@@ -122,7 +122,7 @@ impl Observer {
     /// Length of one observation vector as the server sends it.
     pub fn raw_dim(&self) -> usize {
         if self.strings {
-            battery_sim::plant::string::BMS_VIEW_SIZE + usize::from(self.ambient)
+            battery_plant::string::BMS_VIEW_SIZE + usize::from(self.ambient)
         } else {
             self.dim()
         }
@@ -236,7 +236,7 @@ pub struct Server {
 
 /// Connects to the plant server.
 pub async fn connect(server: &Server) -> Result<PlantServiceClient<PlantChannel>> {
-    let channel = battery_sim::transport::connect(&server.endpoint, &server.credentials)
+    let channel = battery_proto::transport::connect(&server.endpoint, &server.credentials)
         .await
         .context("cannot reach the plant server")?;
     Ok(PlantServiceClient::new(channel).max_decoding_message_size(256 << 20))
@@ -457,7 +457,7 @@ mod tests {
 
     #[test]
     fn the_full_layout_follows_the_models_grid() {
-        use battery_sim::model::{Grid, Model, ParameterSet};
+        use battery_model::{Grid, Model, ParameterSet};
         let default = Observer::new(ObsMode::Full, false);
         assert_eq!(default.dim(), 61);
         let grid = Grid {

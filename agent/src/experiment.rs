@@ -10,9 +10,9 @@ use crate::train::{
     self, evaluate, pack_request, write_json, Ambient, Evaluation, RunPaths, Summary,
 };
 use anyhow::Result;
+use battery_model::{Ageing, CellConfig};
+use battery_plant::simulate::Limits;
 use battery_proto::v1 as pb;
-use battery_sim::model::{Ageing, CellConfig};
-use battery_sim::simulate::Limits;
 use std::path::Path;
 
 /// Which baseline to run.
@@ -114,7 +114,7 @@ pub async fn baseline(
         BaselineKind::Cccv => baselines::cccv(&mut pack).await?,
         BaselineKind::Governor => {
             let ageing = model_ageing(cfg.cell);
-            let model = battery_sim::model::Model::nmc_pouch();
+            let model = battery_model::Model::nmc_pouch();
             let soc0 = match start.begin {
                 Begin::OcvV(v) => model.soc_at_ocv(v, &ageing).map_err(anyhow::Error::msg)?,
                 Begin::Soc(s) => s,
@@ -187,12 +187,12 @@ pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Sum
 
 /// The limits drawn on plots: the server's defaults, which every run here uses.
 pub fn default_limits() -> Limits {
-    let one_c = battery_sim::model::Model::nmc_pouch().one_c_a();
+    let one_c = battery_model::Model::nmc_pouch().one_c_a();
     Limits {
-        max_current_a: battery_sim::plant::config::DEFAULT_MAX_C_RATE * one_c,
-        v_max: battery_sim::plant::config::DEFAULT_MAX_VOLTAGE_V,
-        t_max_k: battery_sim::plant::config::DEFAULT_MAX_TEMP_K,
+        max_current_a: battery_plant::config::DEFAULT_MAX_C_RATE * one_c,
+        v_max: battery_plant::config::DEFAULT_MAX_VOLTAGE_V,
+        t_max_k: battery_plant::config::DEFAULT_MAX_TEMP_K,
         min_plating_overpotential_v: None,
-        soc_target: battery_sim::plant::config::DEFAULT_SOC_TARGET,
+        soc_target: battery_plant::config::DEFAULT_SOC_TARGET,
     }
 }

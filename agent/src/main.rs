@@ -14,7 +14,7 @@ mod study;
 mod train;
 
 use anyhow::{Context, Result};
-use battery_sim::credentials::{CredentialFlags, Credentials};
+use battery_proto::credentials::{CredentialFlags, Credentials};
 use clap::{Parser, Subcommand};
 use config::{CellPreset, TrainConfig};
 use std::path::PathBuf;
@@ -428,7 +428,7 @@ async fn run(command: Command) -> Result<()> {
                         "{} from {:.2} K, ambient {:.2} K",
                         checkpoint.display(),
                         start.temp_k,
-                        ambient_k.unwrap_or(battery_sim::plant::config::DEFAULT_AMBIENT_K)
+                        ambient_k.unwrap_or(battery_plant::config::DEFAULT_AMBIENT_K)
                     ),
                     &runs,
                     limits,

@@ -2,9 +2,9 @@
 
 use crate::train::EpisodeRow;
 use anyhow::{Context, Result};
-use battery_sim::model::Outputs;
-use battery_sim::simulate::plot::{ensure_font, trajectories_png, Series};
-use battery_sim::simulate::{Limits, Sample};
+use battery_model::Outputs;
+use battery_plant::simulate::plot::{ensure_font, trajectories_png, Series};
+use battery_plant::simulate::{Limits, Sample};
 use plotters::prelude::*;
 use std::path::Path;
 

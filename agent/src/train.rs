@@ -302,7 +302,7 @@ impl Ambient {
     /// The ambient, K (the range's midpoint for a random one).
     pub fn temp_k(self) -> f64 {
         match self {
-            Ambient::Default => battery_sim::plant::config::DEFAULT_AMBIENT_K,
+            Ambient::Default => battery_plant::config::DEFAULT_AMBIENT_K,
             Ambient::Fixed(k) => k,
             Ambient::Random([min, max]) => 0.5 * (min + max),
         }

@@ -1,4 +1,5 @@
-//! The `battery.v1` protocol: prost messages and tonic client/server for `PlantService`.
+//! The `battery.v1` protocol: prost messages; with the `client` feature the `PlantService`
+//! client and the client side of the transport, with `server` the service trait.
 //!
 //! The `.proto` files under `proto/battery/v1/` are the single source; this crate only
 //! compiles them.
@@ -6,9 +7,15 @@
 /// Messages and services of package `battery.v1`.
 pub mod v1 {
     #![allow(missing_docs, clippy::all)]
-    tonic::include_proto!("battery.v1");
+    include!(concat!(env!("OUT_DIR"), "/battery.v1.rs"));
 
     /// Encoded `FileDescriptorSet` of the protocol, for gRPC server reflection.
+    #[cfg(feature = "server")]
     pub const FILE_DESCRIPTOR_SET: &[u8] =
-        tonic::include_file_descriptor_set!("battery_v1_descriptor");
+        include_bytes!(concat!(env!("OUT_DIR"), "/battery_v1_descriptor.bin"));
 }
+
+#[cfg(feature = "client")]
+pub mod credentials;
+#[cfg(feature = "client")]
+pub mod transport;

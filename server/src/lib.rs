@@ -1,10 +1,5 @@
-//! battery-sim: an SPMeT lithium-ion cell model, batched for many cells, with offline
-//! simulation protocols and the `battery.v1` gRPC plant server.
+//! battery-sim: the `battery.v1` gRPC plant server over the SPMeT model and the plant
+//! (service, registry, limits, auth, metrics, listener); the binary adds the CLI.
 
-pub mod credentials;
-pub mod model;
-pub mod plant;
-pub mod quote;
+pub mod listener;
 pub mod service;
-pub mod simulate;
-pub mod transport;

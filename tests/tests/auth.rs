@@ -3,10 +3,10 @@
 //! open server off loopback).
 
 use battery_e2e::{binary, created_pack_id, Scratch, Server};
+use battery_proto::credentials::{CredentialFlags, Credentials};
+use battery_proto::transport::{self, PlantChannel};
 use battery_proto::v1 as pb;
-use battery_sim::credentials::{CredentialFlags, Credentials};
 use battery_sim::service::registry;
-use battery_sim::transport::{self, PlantChannel};
 use pb::plant_service_client::PlantServiceClient;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

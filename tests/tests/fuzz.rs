@@ -386,7 +386,7 @@ fn arbitrary_messages_get_a_clean_answer() {
 }
 
 /// The built-in parameter file, the base of every mutation.
-const NMC_POUCH: &str = include_str!("../../server/params/nmc-pouch.toml");
+const NMC_POUCH: &str = include_str!("../../model/params/nmc-pouch.toml");
 
 /// One edit of a parameter file.
 #[derive(Debug, Clone)]

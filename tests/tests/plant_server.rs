@@ -1,9 +1,10 @@
 //! The real `battery-sim serve` on loopback, driven by a tonic client.
 
 use battery_e2e::{new_pack, Server};
+use battery_model::Model;
+use battery_plant::{convert, Pack};
 use battery_proto::v1 as pb;
-use battery_sim::plant::Pack;
-use battery_sim::service::{convert, registry};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
@@ -78,8 +79,8 @@ fn without_timing(mut r: pb::StepResponse) -> pb::StepResponse {
 
 /// The same request stepped in-process: what the server must answer, bit for bit.
 fn in_process(req: &pb::CreatePackRequest) -> Pack {
-    let reg = registry::Registry::new(registry::Limits::default());
-    Pack::new(convert::pack_config(req, &reg).expect("valid request")).expect("pack")
+    let nmc_pouch = Arc::new(Model::nmc_pouch());
+    Pack::new(convert::pack_config(req, &nmc_pouch).expect("valid request")).expect("pack")
 }
 
 #[tokio::test]
@@ -278,7 +279,7 @@ async fn bad_input_gets_a_status_that_names_the_problem() {
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(e.message().contains("parameters_toml"), "{}", e.message());
-    let good = include_str!("../../server/params/nmc-pouch.toml");
+    let good = include_str!("../../model/params/nmc-pouch.toml");
     let e = c
         .create_pack(toml(&good.replace("area_m2 = 1.425", "area_m2 = -1.425")))
         .await

@@ -83,7 +83,7 @@ fn create() -> pb::CreatePackRequest {
 
 /// Creates a pack and steps it twice by unary calls and twice over the stream.
 async fn four_steps(
-    mut client: PlantServiceClient<battery_sim::transport::PlantChannel>,
+    mut client: PlantServiceClient<battery_proto::transport::PlantChannel>,
 ) -> Vec<pb::StepResponse> {
     let created = client.create_pack(create()).await.unwrap().into_inner();
     let info = created.info.unwrap();
@@ -116,13 +116,13 @@ async fn a_unix_socket_serves_the_same_plant_as_tcp_to_every_client() {
     let tcp = Server::start(&[]);
 
     let over_unix = four_steps(PlantServiceClient::new(
-        battery_sim::transport::connect(&server.endpoint, &Default::default())
+        battery_proto::transport::connect(&server.endpoint, &Default::default())
             .await
             .unwrap(),
     ))
     .await;
     let over_tcp = four_steps(PlantServiceClient::new(
-        battery_sim::transport::connect(&tcp.endpoint, &Default::default())
+        battery_proto::transport::connect(&tcp.endpoint, &Default::default())
             .await
             .unwrap(),
     ))

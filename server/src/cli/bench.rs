@@ -16,9 +16,9 @@
 
 use super::pingpong;
 use anyhow::{Context, Result};
+use battery_proto::credentials::{CredentialFlags, Credentials};
+use battery_proto::transport::{self, Address, PlantChannel};
 use battery_proto::v1 as pb;
-use battery_sim::credentials::{CredentialFlags, Credentials};
-use battery_sim::transport::{self, Address, PlantChannel};
 use clap::Args;
 use pb::plant_service_client::PlantServiceClient;
 use std::time::{Duration, Instant};

@@ -3,7 +3,7 @@
 //! their ratios are measured under the same load.
 
 use anyhow::{ensure, Result};
-use battery_sim::model::{Batch, CellConfig, Model, Stepper, VectorIsa};
+use battery_model::{Batch, CellConfig, Model, Stepper, VectorIsa};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 

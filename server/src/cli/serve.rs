@@ -1,11 +1,12 @@
 //! `battery-sim serve`: the plant as a gRPC server.
 
 use anyhow::{bail, Context, Result};
-use battery_sim::service::auth::Auth;
-use battery_sim::service::registry::{Limits, Quota};
+use battery_proto::transport::Address;
+use battery_sim::listener::Listener;
+use battery_sim::service::auth::{Auth, Quota};
+use battery_sim::service::registry::Limits;
 use battery_sim::service::serve;
 use battery_sim::service::spin::Spin;
-use battery_sim::transport::{Address, Listener};
 use clap::Args;
 use std::io::Write;
 use std::path::PathBuf;
@@ -77,7 +78,7 @@ pub struct ServeArgs {
 /// The token check and TLS identity that the flags ask for; refuses an open server off
 /// loopback unless --insecure.
 fn trust(a: &ServeArgs, limits: &Limits) -> Result<serve::Trust> {
-    let server_quota = Quota::of_server(limits);
+    let server_quota = limits.server_quota();
     let quota = Quota {
         max_cells: a.quota_cells.unwrap_or(server_quota.max_cells),
         max_packs: a.quota_packs.unwrap_or(server_quota.max_packs),
@@ -130,7 +131,6 @@ pub fn run(a: ServeArgs) -> Result<()> {
         max_message_bytes: a.max_message_mib << 20,
         idle_timeout: Duration::from_secs_f64(a.idle_timeout_s),
         max_cell_substeps_per_step: a.max_cell_substeps_per_step,
-        ..Limits::default()
     };
     let trust = trust(&a, &limits)?;
     let spin = match a.spin_us {

@@ -1,12 +1,12 @@
 //! `battery-sim simulate`: one cell, one protocol, no network.
 
 use anyhow::{bail, Context, Result};
-use battery_sim::model::{spmet, Ageing, CellConfig, Grid, Model, ParameterSet};
-use battery_sim::plant::config::PLATING_LIMIT_RANGE_V;
-use battery_sim::plant::{
+use battery_model::{spmet, Ageing, CellConfig, Grid, Model, ParameterSet};
+use battery_plant::config::PLATING_LIMIT_RANGE_V;
+use battery_plant::simulate::{csv_io, plot, Limits, Protocol, Runner};
+use battery_plant::{
     CellStart, InitialSpec, Pack, PackConfig, SeriesStrings, Start, StringTermination, Variation,
 };
-use battery_sim::simulate::{csv_io, plot, Limits, Protocol, Runner};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -75,7 +75,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 1.0)]
     pub heat_factor: f64,
     /// Largest internal sub-step of the solver, s.
-    #[arg(long, default_value_t = battery_sim::model::spmet::DEFAULT_MAX_SUBSTEP_S)]
+    #[arg(long, default_value_t = battery_model::spmet::DEFAULT_MAX_SUBSTEP_S)]
     pub max_substep_s: f64,
     /// Also write the 61 physical states (solid nodes, electrolyte nodes, T) per row.
     #[arg(long)]

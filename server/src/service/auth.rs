@@ -3,7 +3,6 @@
 //!
 //! Only `battery.v1.PlantService` is behind the check: health and reflection stay open.
 
-use super::registry::Quota;
 use super::status;
 use anyhow::{bail, Context, Result};
 use std::os::unix::fs::PermissionsExt;
@@ -17,6 +16,15 @@ pub const MIN_TOKEN_CHARS: usize = 16;
 
 /// The owner of requests made without `--tokens` (every client is trusted).
 pub const ANONYMOUS: &str = "anonymous";
+
+/// What one caller (token) may hold at once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Quota {
+    /// Most cells over the caller's packs.
+    pub max_cells: usize,
+    /// Most packs.
+    pub max_packs: usize,
+}
 
 /// Who made a request, and what they may hold; packs belong to `name`.
 #[derive(Debug, Clone, PartialEq)]

@@ -4,15 +4,14 @@
 #![allow(clippy::result_large_err)]
 
 pub mod auth;
-pub mod convert;
 pub mod metrics;
 pub mod registry;
 pub mod serve;
 pub mod spin;
 pub mod status;
 
-use crate::model::{Cancel, CancelOnDrop};
-use crate::plant::Pack;
+use battery_model::{Cancel, CancelOnDrop};
+use battery_plant::{convert, Pack};
 use battery_proto::v1 as pb;
 use metrics::Metrics;
 use pb::plant_service_server::PlantService;
@@ -117,7 +116,7 @@ impl PlantServer {
             }
         };
         let result = result
-            .map_err(|e| status::invalid_argument(e.0))?
+            .map_err(invalid)?
             .ok_or_else(|| status::cancelled("the step was cancelled part-way"))?;
         publish(&slot, &req.pack_id, &result);
         let mut response = convert::step_response(&req.pack_id, obs_size, result);
@@ -167,6 +166,11 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
         .unwrap_or("no message")
 }
 
+/// The INVALID_ARGUMENT status of a request the plant refused.
+fn invalid(e: battery_plant::InvalidRequest) -> Status {
+    status::invalid_argument(e.0)
+}
+
 /// Resolves once `shutdown` holds true (or its sender is gone).
 pub async fn until_shutdown(mut shutdown: watch::Receiver<bool>) {
     while !*shutdown.borrow_and_update() {
@@ -176,7 +180,7 @@ pub async fn until_shutdown(mut shutdown: watch::Receiver<bool>) {
     }
 }
 
-fn publish(slot: &Slot, pack_id: &str, r: &crate::plant::StepResult) {
+fn publish(slot: &Slot, pack_id: &str, r: &battery_plant::StepResult) {
     if slot.telemetry.receiver_count() == 0 {
         return;
     }
@@ -202,7 +206,7 @@ impl PlantService for PlantServer {
         let l = &self.registry.limits;
         Ok(Response::new(pb::ServerInfo {
             version: env!("CARGO_PKG_VERSION").to_string(),
-            parameter_sets: crate::model::params::BUILTIN_SETS
+            parameter_sets: battery_model::params::BUILTIN_SETS
                 .iter()
                 .map(|s| s.to_string())
                 .collect(),
@@ -211,7 +215,7 @@ impl PlantService for PlantServer {
                 max_packs: l.max_packs as u32,
                 max_total_cells: l.max_total_cells as u32,
                 max_message_bytes: l.max_message_bytes as u32,
-                max_control_step_s: l.max_control_step_s,
+                max_control_step_s: battery_plant::config::MAX_CONTROL_STEP_S,
                 idle_timeout_s: l.idle_timeout.as_secs_f64(),
             }),
             observation_modes: [
@@ -234,15 +238,16 @@ impl PlantService for PlantServer {
         let caller = auth::caller_of(&req)?;
         let req = req.into_inner();
         self.registry.admit_quota(&caller, req.num_cells as usize)?;
-        let cfg = convert::pack_config(&req, &self.registry)?;
-        let num_cells = cfg.num_cells;
+        let num_cells = convert::num_cells(&req).map_err(invalid)?;
+        self.registry.admit(num_cells)?;
+        let cfg = convert::pack_config(&req, &self.registry.nmc_pouch).map_err(invalid)?;
+        self.registry
+            .admit_step_work(num_cells, cfg.control_step_s)?;
         // Building thousands of cells (OCV inversion per cell) is real work: not on the
         // reactor, but on rayon's pool like a step, rather than on a blocking thread of its
         // own: a burst of creations started one thread each, and glibc one allocator arena
         // for each of them, which kept its memory after the packs were gone (docs/faults.md).
-        let mut pack = on_rayon(move || Pack::new(cfg))
-            .await?
-            .map_err(|e| status::invalid_argument(e.0))?;
+        let mut pack = on_rayon(move || Pack::new(cfg)).await?.map_err(invalid)?;
         let all: Vec<usize> = (0..pack.num_units()).collect();
         let observations = pack.observations(&all);
         let measurements = convert::measurements(pack.measurements(&all));
@@ -263,15 +268,14 @@ impl PlantService for PlantServer {
         let caller = auth::caller_of(&req)?;
         let req = req.into_inner();
         let slot = self.registry.get(&caller.name, &req.pack_id)?;
-        let spec = convert::initial_spec(req.initial.as_ref())?;
+        let spec = convert::initial_spec(req.initial.as_ref()).map_err(invalid)?;
         let mut pack = slot.pack.lock().await;
         let cells: Vec<usize> = if req.cells.is_empty() {
             (0..pack.num_units()).collect()
         } else {
             req.cells.iter().map(|&c| c as usize).collect()
         };
-        pack.reset(&cells, spec.as_ref())
-            .map_err(|e| status::invalid_argument(e.0))?;
+        pack.reset(&cells, spec.as_ref()).map_err(invalid)?;
         let observations = pack.observations(&cells);
         let measurements = convert::measurements(pack.measurements(&cells));
         Ok(Response::new(pb::ResetCellsResponse {

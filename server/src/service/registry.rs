@@ -1,10 +1,10 @@
 //! The server's packs: who exists, whose they are, how many cells are in use, who has gone
 //! idle.
 
-use super::auth::Caller;
+use super::auth::{Caller, Quota};
 use super::status;
-use crate::model::Model;
-use crate::plant::Pack;
+use battery_model::Model;
+use battery_plant::Pack;
 use battery_proto::v1 as pb;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -23,13 +23,21 @@ pub struct Limits {
     pub max_total_cells: usize,
     /// Largest gRPC message, bytes, either way.
     pub max_message_bytes: usize,
-    /// Longest control step, s.
-    pub max_control_step_s: f64,
     /// A pack unused for this long is deleted.
     pub idle_timeout: Duration,
     /// Most work in one step of one pack, cell sub-steps (cells x sub-steps per control
     /// step): about 7 s of both cores here at the default.
     pub max_cell_substeps_per_step: usize,
+}
+
+impl Limits {
+    /// A quota as large as the server's own limits.
+    pub fn server_quota(&self) -> Quota {
+        Quota {
+            max_cells: self.max_total_cells,
+            max_packs: self.max_packs,
+        }
+    }
 }
 
 impl Default for Limits {
@@ -39,28 +47,8 @@ impl Default for Limits {
             max_packs: 1_024,
             max_total_cells: 262_144,
             max_message_bytes: 64 << 20,
-            max_control_step_s: 3_600.0,
             idle_timeout: Duration::from_secs(300),
             max_cell_substeps_per_step: 10_000_000,
-        }
-    }
-}
-
-/// What one caller (token) may hold at once.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Quota {
-    /// Most cells over the caller's packs.
-    pub max_cells: usize,
-    /// Most packs.
-    pub max_packs: usize,
-}
-
-impl Quota {
-    /// A quota as large as the server's own limits.
-    pub fn of_server(limits: &Limits) -> Self {
-        Self {
-            max_cells: limits.max_total_cells,
-            max_packs: limits.max_packs,
         }
     }
 }
@@ -303,7 +291,7 @@ fn quota_locked(t: &Table, caller: &Caller, num_cells: usize) -> Result<(), Stat
 
 /// Sub-steps of one cell in a control step of `control_step_s`.
 pub fn substeps_per_step(control_step_s: f64) -> usize {
-    (control_step_s / crate::model::spmet::DEFAULT_MAX_SUBSTEP_S)
+    (control_step_s / battery_model::spmet::DEFAULT_MAX_SUBSTEP_S)
         .ceil()
         .max(1.0) as usize
 }
@@ -312,6 +300,6 @@ pub fn substeps_per_step(control_step_s: f64) -> usize {
 pub fn not_found(id: &str) -> Status {
     status::not_found(format!(
         "no pack `{}` (never created, deleted, or reaped after idling)",
-        crate::quote::quote(id)
+        battery_model::quote::quote(id)
     ))
 }

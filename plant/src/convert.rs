@@ -1,22 +1,21 @@
-//! Conversions between `battery.v1` messages and plant types, with validation.
+//! Conversions between `battery.v1` messages and plant types, with validation: a message
+//! that cannot become a plant type is an [`InvalidRequest`] that names the field.
 
-use super::registry::Registry;
-use super::status;
-use crate::model::{Ageing, Grid, Model, ParameterSet};
-use crate::plant::{
-    self, CellStart, InitialSpec, Noise, ObservationMode, PackConfig, SeriesStrings, Start,
-    StringObservation, StringTermination, Variation,
+use crate::config::{self, MAX_CONTROL_STEP_S};
+use crate::{
+    CellStart, InitialSpec, InvalidRequest, Measurements, Noise, ObservationMode, PackConfig,
+    SeriesStrings, Start, StepResult, StringObservation, StringTermination, Variation,
 };
+use battery_model::{Ageing, Grid, Model, ParameterSet};
 use battery_proto::v1 as pb;
 use std::sync::Arc;
-use tonic::Status;
 
-fn invalid(msg: impl Into<String>) -> Status {
-    status::invalid_argument(msg.into())
+fn invalid(msg: impl Into<String>) -> InvalidRequest {
+    InvalidRequest(msg.into())
 }
 
 /// The plant's observation mode for a protocol value.
-pub fn observation_mode(value: i32) -> Result<ObservationMode, Status> {
+pub fn observation_mode(value: i32) -> Result<ObservationMode, InvalidRequest> {
     match pb::ObservationMode::try_from(value) {
         Ok(pb::ObservationMode::Unspecified | pb::ObservationMode::Reduced) => {
             Ok(ObservationMode::Reduced)
@@ -37,7 +36,7 @@ fn observation_value(mode: ObservationMode) -> pb::ObservationMode {
 
 /// Series strings from the protocol's topology; `None` for independent cells (unset, or
 /// cells_per_string 0, with nothing else set).
-pub fn series_strings(t: Option<&pb::Topology>) -> Result<Option<SeriesStrings>, Status> {
+pub fn series_strings(t: Option<&pb::Topology>) -> Result<Option<SeriesStrings>, InvalidRequest> {
     let Some(t) = t else { return Ok(None) };
     let termination = match pb::StringTermination::try_from(t.termination) {
         Ok(pb::StringTermination::Unspecified | pb::StringTermination::LowestSoc) => {
@@ -107,7 +106,9 @@ fn range_value((min, max): (f64, f64)) -> pb::Range {
 }
 
 /// Initial conditions from the protocol; `None` when the message is absent.
-pub fn initial_spec(msg: Option<&pb::InitialConditions>) -> Result<Option<InitialSpec>, Status> {
+pub fn initial_spec(
+    msg: Option<&pb::InitialConditions>,
+) -> Result<Option<InitialSpec>, InvalidRequest> {
     let Some(kind) = msg.and_then(|m| m.kind.as_ref()) else {
         return Ok(None);
     };
@@ -132,7 +133,7 @@ pub fn initial_spec(msg: Option<&pb::InitialConditions>) -> Result<Option<Initia
                         temp_k: c.temp_k,
                     })
                 })
-                .collect::<Result<Vec<_>, Status>>()?;
+                .collect::<Result<Vec<_>, InvalidRequest>>()?;
             InitialSpec::Fixed(cells)
         }
         pb::initial_conditions::Kind::Random(r) => {
@@ -163,19 +164,26 @@ fn ageing(a: &pb::Ageing) -> Ageing {
     }
 }
 
-/// A validated pack configuration from a create request.
-pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<PackConfig, Status> {
+/// The number of cells a create request asks for, checked before anything is built.
+pub fn num_cells(req: &pb::CreatePackRequest) -> Result<usize, InvalidRequest> {
     let num_cells = req.num_cells as usize;
-    if num_cells == 0 {
-        return Err(invalid("num_cells must be at least 1"));
-    }
-    registry.admit(num_cells)?;
+    config::validate_num_cells(num_cells).map_err(invalid)?;
+    Ok(num_cells)
+}
+
+/// A validated pack configuration from a create request; `nmc_pouch` is the built-in
+/// model, shared by every pack that names it (or names none).
+pub fn pack_config(
+    req: &pb::CreatePackRequest,
+    nmc_pouch: &Arc<Model>,
+) -> Result<PackConfig, InvalidRequest> {
+    let num_cells = num_cells(req)?;
     let (name, model) = match &req.parameters {
-        None => ("nmc-pouch".to_string(), registry.nmc_pouch.clone()),
+        None => ("nmc-pouch".to_string(), nmc_pouch.clone()),
         Some(pb::create_pack_request::Parameters::ParameterSet(name))
             if name == "nmc-pouch" || name.is_empty() =>
         {
-            ("nmc-pouch".to_string(), registry.nmc_pouch.clone())
+            ("nmc-pouch".to_string(), nmc_pouch.clone())
         }
         Some(pb::create_pack_request::Parameters::ParameterSet(name)) => {
             let params =
@@ -201,16 +209,15 @@ pub fn pack_config(req: &pb::CreatePackRequest, registry: &Registry) -> Result<P
     cfg.ambient_temp_k_range = req.ambient_temp_k_range.as_ref().map(range);
     cfg.observe_ambient = req.observe_ambient;
     if let Some(dt) = req.control_step_s {
-        let max = registry.limits.max_control_step_s;
+        let max = MAX_CONTROL_STEP_S;
         if !(dt.is_finite() && dt > 0.0 && dt <= max) {
             return Err(invalid(format!(
                 "control_step_s must lie in (0, {max}] s, got {dt}"
             )));
         }
         cfg.control_step_s = dt;
-        cfg.max_steps = (plant::config::DEFAULT_EPISODE_CAP_S / dt).ceil().max(1.0) as u32;
+        cfg.max_steps = (config::DEFAULT_EPISODE_CAP_S / dt).ceil().max(1.0) as u32;
     }
-    registry.admit_step_work(num_cells, cfg.control_step_s)?;
     if let Some(l) = &req.current_limits {
         cfg.min_current_a = l.min_current_a.unwrap_or(cfg.min_current_a);
         cfg.max_current_a = l.max_current_a.unwrap_or(cfg.max_current_a);
@@ -290,7 +297,7 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
 }
 
 /// Measurements to the wire.
-pub fn measurements(m: plant::Measurements) -> pb::Measurements {
+pub fn measurements(m: Measurements) -> pb::Measurements {
     pb::Measurements {
         voltage_v: m.voltage_v,
         temp_k: m.temp_k,
@@ -308,11 +315,7 @@ pub fn measurements(m: plant::Measurements) -> pb::Measurements {
 }
 
 /// A step result to the wire.
-pub fn step_response(
-    pack_id: &str,
-    observation_size: usize,
-    r: plant::StepResult,
-) -> pb::StepResponse {
+pub fn step_response(pack_id: &str, observation_size: usize, r: StepResult) -> pb::StepResponse {
     let status = r
         .faulted
         .iter()

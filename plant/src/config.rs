@@ -1,11 +1,13 @@
 //! What a pack is made of: its model, initial conditions, limits, rewards and observations.
 
 use super::string::{SeriesStrings, StringObservation, BMS_VIEW_SIZE};
-use crate::model::{Ageing, Model};
+use battery_model::{Ageing, Model};
 use std::sync::Arc;
 
 /// Default control step, s (the paper's is about one minute).
 pub const DEFAULT_CONTROL_STEP_S: f64 = 60.0;
+/// Longest control step a pack may take, s (an hour).
+pub const MAX_CONTROL_STEP_S: f64 = 3_600.0;
 /// Default SOC target.
 pub const DEFAULT_SOC_TARGET: f64 = 0.8;
 /// Default voltage limit, V.
@@ -258,9 +260,7 @@ impl PackConfig {
                 Err(format!("{name} is not finite"))
             }
         };
-        if self.num_cells == 0 {
-            return Err("num_cells must be at least 1".into());
-        }
+        validate_num_cells(self.num_cells)?;
         if let Some(strings) = &self.strings {
             strings.validate(self.num_cells)?;
         }
@@ -282,7 +282,7 @@ impl PackConfig {
         ] {
             finite(name, v)?;
         }
-        let (lo_t, hi_t) = crate::model::spmet::TEMP_RANGE_K;
+        let (lo_t, hi_t) = battery_model::spmet::TEMP_RANGE_K;
         if !(lo_t..=hi_t).contains(&self.ambient_temp_k) {
             return Err(format!(
                 "ambient_temp_k must lie in [{lo_t}, {hi_t}] K, got {}",
@@ -382,6 +382,14 @@ impl PackConfig {
     }
 }
 
+/// Checks a pack's cell count: a pack has at least one cell.
+pub fn validate_num_cells(num_cells: usize) -> Result<(), String> {
+    if num_cells == 0 {
+        return Err("num_cells must be at least 1".into());
+    }
+    Ok(())
+}
+
 /// How far `plating_overpotential_v` lies below `min_plating_overpotential_v`, V: 0 when
 /// it does not, or when there is no limit.
 pub fn plating_violation_v(
@@ -393,7 +401,7 @@ pub fn plating_violation_v(
 
 /// Whether `t` is a finite temperature the model accepts, K.
 fn temp_in_range(t: f64) -> bool {
-    let (lo, hi) = crate::model::spmet::TEMP_RANGE_K;
+    let (lo, hi) = battery_model::spmet::TEMP_RANGE_K;
     t.is_finite() && (lo..=hi).contains(&t)
 }
 

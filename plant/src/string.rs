@@ -5,7 +5,7 @@
 //! cell is treated as a string of one, so both share the reductions here (and for one cell
 //! every reduction returns that cell's own value, bit for bit).
 
-use crate::model::Outputs;
+use battery_model::Outputs;
 
 /// When a string's episode reaches the SOC target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

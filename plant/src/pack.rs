@@ -4,7 +4,7 @@ use super::config::{
     plating_violation_v, CellStart, InitialSpec, ObservationMode, PackConfig, Start,
 };
 use super::string::{StringObservation, StringView};
-use crate::model::{cancel::NEVER, Ageing, Batch, Cancel, CellConfig, Outputs};
+use battery_model::{cancel::NEVER, Ageing, Batch, Cancel, CellConfig, Outputs};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use std::ops::Range;
@@ -713,7 +713,7 @@ fn draw_starts(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::Model;
+    use battery_model::Model;
     use std::sync::Arc;
 
     fn config(num_cells: usize) -> PackConfig {
@@ -776,7 +776,7 @@ mod tests {
     #[test]
     fn packs_with_per_cell_streams_split_a_pack_exactly() {
         let mut strings = drawing_config(12, 3);
-        strings.strings = Some(crate::plant::SeriesStrings::of(3));
+        strings.strings = Some(crate::SeriesStrings::of(3));
         // (configuration, cells in the first part): 16 cells as 8 + 8 and as 5 + 11, and
         // four strings of three as 6 + 6 cells.
         for (cfg, split) in [
@@ -1155,7 +1155,7 @@ mod tests {
 
     fn string_config(num_cells: usize, cells_per_string: usize) -> PackConfig {
         let mut cfg = config(num_cells);
-        cfg.strings = Some(crate::plant::SeriesStrings::of(cells_per_string));
+        cfg.strings = Some(crate::SeriesStrings::of(cells_per_string));
         cfg
     }
 
@@ -1170,7 +1170,7 @@ mod tests {
         one.max_voltage_v = 4.0; // the 1.8C string breaks it: the voltage term is exercised
         let mut string = one.clone();
         string.num_cells = 8;
-        string.strings = Some(crate::plant::SeriesStrings::of(4));
+        string.strings = Some(crate::SeriesStrings::of(4));
         let (mut a, mut b) = (Pack::new(one).unwrap(), Pack::new(string).unwrap());
         assert_eq!(b.config().observation_size(), 4);
         let (mut over_voltage, mut finished) = (false, false);
@@ -1227,7 +1227,7 @@ mod tests {
         cfg.max_voltage_v = 3.95;
         cfg.seed = 11;
         let mut mean = cfg.clone();
-        mean.strings.as_mut().unwrap().termination = crate::plant::StringTermination::MeanSoc;
+        mean.strings.as_mut().unwrap().termination = crate::StringTermination::MeanSoc;
         let run = |cfg: PackConfig| {
             let mut pack = Pack::new(cfg).unwrap();
             (1..)
@@ -1376,7 +1376,7 @@ mod tests {
     #[test]
     fn every_cell_observation_lists_the_cells_in_order() {
         let mut cfg = string_config(4, 2);
-        cfg.strings.as_mut().unwrap().observation = crate::plant::StringObservation::EveryCell;
+        cfg.strings.as_mut().unwrap().observation = crate::StringObservation::EveryCell;
         cfg.observation = ObservationMode::Outputs;
         assert_eq!(cfg.observation_size(), 6);
         let mut pack = Pack::new(cfg).unwrap();

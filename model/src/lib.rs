@@ -16,6 +16,7 @@ pub mod lanes;
 pub mod outputs;
 pub mod params;
 pub mod particle;
+pub mod quote;
 pub mod spmet;
 
 pub use ageing::{Ageing, CellConfig};

@@ -20,7 +20,7 @@
 //! 1.06-1.13x, not worth those bits (docs/performance.md). How to check that the compiler
 //! vectorised them: `perf annotate` on a vector step shows `vmulpd`/`vaddpd` on `ymm`
 //! registers in the AVX2 copy and `mulpd`/`addpd` in the other;
-//! `vector_copies_agree_bit_for_bit` (server/tests/physics.rs) checks the bits.
+//! `vector_copies_agree_bit_for_bit` (model/tests/physics.rs) checks the bits.
 
 use super::exp_table::{EXP2_64THS, LN2_64_HI, LN2_64_LO};
 use std::fmt::Debug;

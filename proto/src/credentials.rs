@@ -10,15 +10,16 @@ use tonic::{Request, Status};
 /// The environment variable that holds a client's token when no `--token-file` is given.
 pub const TOKEN_ENV: &str = "BATTERY_SIM_TOKEN";
 
-/// Client flags for a server with TLS or tokens.
-#[derive(Debug, Clone, Default, clap::Args)]
+/// Client flags for a server with TLS or tokens (command-line flags with the `cli` feature).
+#[derive(Debug, Clone, Default)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
 pub struct CredentialFlags {
     /// CA certificate (PEM) that signed the server's certificate, for an https:// endpoint
     /// (without it, https:// trusts the public web roots).
-    #[arg(long)]
+    #[cfg_attr(feature = "cli", arg(long))]
     pub tls_ca: Option<PathBuf>,
     /// File whose first line is the bearer token [default: the BATTERY_SIM_TOKEN variable].
-    #[arg(long)]
+    #[cfg_attr(feature = "cli", arg(long))]
     pub token_file: Option<PathBuf>,
 }
 

@@ -1,7 +1,11 @@
-//! The plant: packs of cells run as reinforcement-learning episodes (no network here).
+//! The plant: packs of SPMeT cells run as reinforcement-learning episodes (configuration,
+//! rewards, observations, random draws, series strings), the offline charging protocols,
+//! and the conversion from `battery.v1` messages to plant types. No network here.
 
 pub mod config;
+pub mod convert;
 pub mod pack;
+pub mod simulate;
 pub mod string;
 
 pub use config::{

@@ -1,6 +1,6 @@
 //! Parameter sets: named, documented tables of cell parameters, loaded from TOML.
 //!
-//! The built-in set `nmc-pouch` is the file `server/params/nmc-pouch.toml`, compiled in;
+//! The built-in set `nmc-pouch` is the file `model/params/nmc-pouch.toml`, compiled in;
 //! a user's cell is a file of the same shape. Every field name carries its SI unit.
 
 use super::correlations::{CorrelationSpec, ElectrolyteProperty, Ocp, PropertyKind, Table};
@@ -11,7 +11,7 @@ pub const FARADAY_C_MOL: f64 = 96485.3329;
 /// Gas constant, J/(mol K).
 pub const GAS_CONSTANT_J_MOL_K: f64 = 8.314472;
 
-const NMC_POUCH_TOML: &str = include_str!("../../params/nmc-pouch.toml");
+const NMC_POUCH_TOML: &str = include_str!("../params/nmc-pouch.toml");
 
 /// Names of the built-in parameter sets.
 pub const BUILTIN_SETS: [&str; 1] = ["nmc-pouch"];

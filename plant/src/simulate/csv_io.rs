@@ -1,8 +1,8 @@
 //! Trajectories to and from CSV, current profiles from CSV.
 
 use super::protocols::{Sample, Trajectory};
-use crate::model::Outputs;
 use anyhow::{bail, Context, Result};
+use battery_model::Outputs;
 use std::path::Path;
 
 /// Column names of a trajectory file, in order; the first five are fixed by the CLI contract.

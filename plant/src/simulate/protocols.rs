@@ -1,9 +1,9 @@
 //! Charging protocols played against one cell: CC, CC-CV, the model-based governor, a profile.
 
-use crate::model::coupling::exchange_heat;
-use crate::model::{CellConfig, Fault, Model, Outputs, Scratch};
-use crate::plant::config::plating_violation_v;
-use crate::plant::string::{StringTermination, StringView};
+use crate::config::plating_violation_v;
+use crate::string::{StringTermination, StringView};
+use battery_model::coupling::exchange_heat;
+use battery_model::{CellConfig, Fault, Model, Outputs, Scratch};
 
 /// Limits a charge must respect and the SOC at which it is done.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,0 +1,10 @@
+//! Offline simulation: charging protocols on one cell or string; trajectories as CSV and
+//! plots with the `io` feature.
+
+#[cfg(feature = "io")]
+pub mod csv_io;
+#[cfg(feature = "io")]
+pub mod plot;
+pub mod protocols;
+
+pub use protocols::{Bound, Limits, Protocol, Runner, Sample, StopReason, Trajectory};

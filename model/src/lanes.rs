@@ -1,26 +1,7 @@
-//! The number types the model's equations are written over: one cell (`f64`) or several
-//! cells side by side in the lanes of a vector ([`Lanes`]).
-//!
-//! The equations of the particle, electrolyte and cell modules are generic over [`Real`], so
-//! the scalar path and the vector path run the same arithmetic in the same order; they
-//! differ only in how the transcendental functions are evaluated. `f64` uses the platform's
-//! libm. [`Lanes`] holds eight `f64`s and does everything lane by lane in plain Rust: its
-//! exp, ln and sin/cos are polynomials (exp and exp_m1 with a table of 2^(j/64)) accurate to
-//! a few ulp, with no branch on the values, so that the compiler turns each operation into
-//! vector instructions.
-//!
-//! The same source is compiled twice (see `Model::step_lanes`): for the baseline x86-64
-//! target, where a `Lanes` operation becomes four SSE2 instructions, and in a function built
-//! with AVX2 enabled, chosen at run time where the CPU has it, where it becomes two 256-bit
-//! instructions. Eight lanes rather than the four a 256-bit vector holds pay: the two
-//! independent instructions per operation keep the core busy through the long dependency
-//! chains of the polynomials (a third copy built for AVX-512, one instruction per operation,
-//! measured no faster; see docs/performance.md). Neither copy uses FMA (Rust never contracts
-//! `a * b + c`), so both give the same bits; fusing the AVX2 copy's multiply-adds measured
-//! 1.06-1.13x, not worth those bits (docs/performance.md). How to check that the compiler
-//! vectorised them: `perf annotate` on a vector step shows `vmulpd`/`vaddpd` on `ymm`
-//! registers in the AVX2 copy and `mulpd`/`addpd` in the other;
-//! `vector_copies_agree_bit_for_bit` (model/tests/physics.rs) checks the bits.
+//! The number types the model's equations are written over: one cell (`f64`) or eight cells
+//! side by side in the lanes of a vector ([`Lanes`], with its own exp, ln and sin/cos), so
+//! that both run the same arithmetic in the same order. How the two copies of the vector
+//! stepper are built and measured: docs/performance.md ("Cell stepping").
 
 use super::exp_table::{EXP2_64THS, LN2_64_HI, LN2_64_LO};
 use std::fmt::Debug;

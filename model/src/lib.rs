@@ -26,4 +26,4 @@ pub use isa::VectorIsa;
 pub use lanes::{Lanes, Real, LANE_COUNT};
 pub use outputs::{Fault, Outputs};
 pub use params::{ParameterSet, ReferenceCodeDefects};
-pub use spmet::{Grid, LaneOutcome, LaneStep, Model, Scratch};
+pub use spmet::{Grid, LaneOutcome, LaneStep, Model, Scratch, DEFAULT_MAX_SUBSTEP_S, TEMP_RANGE_K};

@@ -1,21 +1,5 @@
-//! Solid diffusion in a spherical particle: finite differences in space, exact in time.
-//!
-//! The radius is split into `nr` intervals; the `nr - 1` interior nodes are the states. The
-//! centre and surface nodes follow from second-order one-sided differences of the boundary
-//! conditions `dc/dr(0) = 0` and `D dc/dr(R) = -j`. Eliminating them gives
-//! `dc/dt = (D / h^2) A0 c + b j` with a tridiagonal `A0` that depends on the grid only.
-//!
-//! `A0` is similar to a symmetric matrix (its off-diagonal pairs have positive products), so
-//! it has real eigenvalues and a full set of eigenvectors. We keep the state in modal
-//! coordinates `z = V^-1 c`: for a current and temperature held over a sub-step every mode
-//! is then integrated *exactly* (`z_k <- e^(mu dt) z_k + g_k j (e^(mu dt) - 1) / mu`), so the
-//! stiff fast modes set no step-size limit and cost one `exp_m1` each.
-//!
-//! Mode 0 is the null mode (a uniform profile). We scale it so that `z_0` *is* the
-//! volume-average (bulk) concentration of the discrete model: the left null vector of `A0`
-//! is a conserved lithium inventory, and because the scheme is exact on the quadratic
-//! profile of a constant flux, `d z_0 / dt = -3 j / R` holds exactly. Coulomb counting and
-//! lithium conservation therefore hold to round-off.
+//! Solid diffusion in a spherical particle: finite differences in space, exact in time in
+//! the operator's modal coordinates (the method: docs/model.md, "Time stepping").
 
 use super::electrolyte::sum;
 use super::lanes::Real;

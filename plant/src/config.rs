@@ -253,6 +253,15 @@ impl PackConfig {
 
     /// Checks every setting, naming the first that is out of range.
     pub fn validate(&self) -> Result<(), String> {
+        self.validate_size_and_finiteness()?;
+        self.validate_ambient_and_plating()?;
+        self.validate_limits()?;
+        self.validate_cells()?;
+        validate_initial(&self.initial, self.num_cells, self.num_units())
+    }
+
+    /// The cell count, the topology, and that every number is finite.
+    fn validate_size_and_finiteness(&self) -> Result<(), String> {
         let finite = |name: &str, v: f64| {
             if v.is_finite() {
                 Ok(())
@@ -282,7 +291,12 @@ impl PackConfig {
         ] {
             finite(name, v)?;
         }
-        let (lo_t, hi_t) = battery_model::spmet::TEMP_RANGE_K;
+        Ok(())
+    }
+
+    /// The ambient (fixed or its range), the plating limit and its reward weight.
+    fn validate_ambient_and_plating(&self) -> Result<(), String> {
+        let (lo_t, hi_t) = battery_model::TEMP_RANGE_K;
         if !(lo_t..=hi_t).contains(&self.ambient_temp_k) {
             return Err(format!(
                 "ambient_temp_k must lie in [{lo_t}, {hi_t}] K, got {}",
@@ -311,6 +325,11 @@ impl PackConfig {
                 "reward.plating_weight_per_v must lie in [{lo_w:e}, {hi_w}] per V (a penalty is negative), got {weight}"
             ));
         }
+        Ok(())
+    }
+
+    /// The control step, the current limits, the SOC target and the step cap.
+    fn validate_limits(&self) -> Result<(), String> {
         if self.control_step_s <= 0.0 {
             return Err(format!(
                 "control_step_s must be > 0, got {}",
@@ -336,6 +355,11 @@ impl PackConfig {
         if self.max_steps == 0 {
             return Err("max_steps must be at least 1".into());
         }
+        Ok(())
+    }
+
+    /// The cells' ageing, their spread and the observation noise.
+    fn validate_cells(&self) -> Result<(), String> {
         if !(self.ageing.is_empty()
             || self.ageing.len() == 1
             || self.ageing.len() == self.num_cells)
@@ -378,7 +402,7 @@ impl PackConfig {
                 return Err(format!("{name} must be a finite number >= 0, got {x}"));
             }
         }
-        validate_initial(&self.initial, self.num_cells, self.num_units())
+        Ok(())
     }
 }
 
@@ -401,7 +425,7 @@ pub fn plating_violation_v(
 
 /// Whether `t` is a finite temperature the model accepts, K.
 fn temp_in_range(t: f64) -> bool {
-    let (lo, hi) = battery_model::spmet::TEMP_RANGE_K;
+    let (lo, hi) = battery_model::TEMP_RANGE_K;
     t.is_finite() && (lo..=hi).contains(&t)
 }
 

@@ -152,7 +152,8 @@ pub fn initial_spec(
     }))
 }
 
-fn ageing(a: &pb::Ageing) -> Ageing {
+/// The model's ageing of a protocol `Ageing` (unset factors are 1).
+pub fn ageing(a: &pb::Ageing) -> Ageing {
     Ageing {
         film_resistance_n_ohm_m2: a.film_resistance_n_ohm_m2,
         film_resistance_p_ohm_m2: a.film_resistance_p_ohm_m2,

@@ -5,6 +5,7 @@
 pub mod config;
 pub mod convert;
 pub mod pack;
+pub mod reward;
 pub mod simulate;
 pub mod string;
 

@@ -130,7 +130,7 @@ fn draw(
         .map(|s| s.t_s / 60.0)
         .fold(1.0, f64::max);
     type Pick = fn(&Sample) -> f64;
-    let mut quantities: Vec<(&str, Pick, Option<f64>)> = vec![
+    let mut quantities: Vec<Quantity<'_>> = vec![
         ("current (A)", |s| s.outputs.current_a, None),
         (
             "voltage (V)",
@@ -150,88 +150,118 @@ fn draw(
     }
     let last = quantities.len() - 1;
     let panels = root.split_evenly((quantities.len(), 1));
-    for (k, (panel, (name, pick, limit))) in panels.iter().zip(quantities).enumerate() {
-        let values = series.iter().flat_map(|s| s.samples.iter().map(pick));
-        let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-        if let Some(l) = limit {
-            lo = lo.min(l);
-            hi = hi.max(l);
-        }
-        if !(lo.is_finite() && hi.is_finite()) {
-            (lo, hi) = (0.0, 1.0);
-        }
-        let pad = ((hi - lo) * 0.08).max(1e-3);
-        let mut chart = ChartBuilder::on(panel)
-            .margin(8)
-            .x_label_area_size(if k == last { 40 } else { 20 })
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
-        // Shading first, so that the grid and the lines stay on top.
-        for bound in Bound::ALL {
-            let fill = phase_color(bound).filled();
-            let rects: Vec<_> = phases
-                .iter()
-                .filter(|p| p.2 == bound)
-                .map(|&(t0, t1, _)| Rectangle::new([(t0, lo - pad), (t1, hi + pad)], fill))
-                .collect();
-            if rects.is_empty() {
-                continue;
-            }
-            let drawn = chart.draw_series(rects)?;
-            // The phase legend goes on the SOC panel, whose upper left a charge leaves empty.
-            if k == last {
-                drawn
-                    .label(format!("limit: {}", bound.name()))
-                    .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill));
-            }
-        }
-        let mut mesh = chart.configure_mesh();
-        mesh.y_desc(name)
-            .label_style(("sans-serif", 15))
-            .light_line_style(TRANSPARENT);
-        if k == last {
-            mesh.x_desc("time (min)");
-        }
-        mesh.draw()?;
-        if let Some(l) = limit {
-            chart.draw_series(DashedLineSeries::new(
-                [(0.0, l), (t_end, l)],
-                8,
-                5,
-                BLACK.mix(0.6).stroke_width(1),
-            ))?;
-        }
-        for (i, s) in series.iter().enumerate() {
-            let color = COLORS[i % COLORS.len()];
-            let line = LineSeries::new(
-                s.samples.iter().map(|x| (x.t_s / 60.0, pick(x))),
-                color.stroke_width(2),
-            );
-            let drawn = chart.draw_series(line)?;
-            if k == 0 {
-                drawn.label(s.label).legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-            }
-        }
-        let legend = match (k == 0 && series.len() > 1, k == last && !phases.is_empty()) {
-            (true, _) => Some(SeriesLabelPosition::MiddleRight),
-            (_, true) => Some(SeriesLabelPosition::UpperLeft),
-            _ => None,
+    for (k, (panel, quantity)) in panels.iter().zip(quantities).enumerate() {
+        let place = Place {
+            first: k == 0,
+            last: k == last,
+            t_end,
         };
-        if let Some(position) = legend {
-            chart
-                .configure_series_labels()
-                .position(position)
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 15))
-                .draw()?;
-        }
+        draw_panel(panel, place, quantity, series, phases)?;
     }
     root.present()
         .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// One quantity of a trajectory plot: its axis name, how to read it off a sample, and the
+/// limit drawn as a dashed line.
+type Quantity<'a> = (&'a str, fn(&Sample) -> f64, Option<f64>);
+
+/// Where a panel sits in its figure: the first holds the series' legend, the last the time
+/// axis and the phases' legend; both span `t_end` minutes.
+#[derive(Clone, Copy)]
+struct Place {
+    first: bool,
+    last: bool,
+    t_end: f64,
+}
+
+/// Draws one quantity of every series into `panel`, over the shaded phases.
+fn draw_panel(
+    panel: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    Place { first, last, t_end }: Place,
+    (name, pick, limit): Quantity<'_>,
+    series: &[Series<'_>],
+    phases: &[(f64, f64, Bound)],
+) -> Result<()> {
+    let values = series.iter().flat_map(|s| s.samples.iter().map(pick));
+    let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    if let Some(l) = limit {
+        lo = lo.min(l);
+        hi = hi.max(l);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.08).max(1e-3);
+    let mut chart = ChartBuilder::on(panel)
+        .margin(8)
+        .x_label_area_size(if last { 40 } else { 20 })
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
+    // Shading first, so that the grid and the lines stay on top.
+    for bound in Bound::ALL {
+        let fill = phase_color(bound).filled();
+        let rects: Vec<_> = phases
+            .iter()
+            .filter(|p| p.2 == bound)
+            .map(|&(t0, t1, _)| Rectangle::new([(t0, lo - pad), (t1, hi + pad)], fill))
+            .collect();
+        if rects.is_empty() {
+            continue;
+        }
+        let drawn = chart.draw_series(rects)?;
+        // The phase legend goes on the SOC panel, whose upper left a charge leaves empty.
+        if last {
+            drawn
+                .label(format!("limit: {}", bound.name()))
+                .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill));
+        }
+    }
+    let mut mesh = chart.configure_mesh();
+    mesh.y_desc(name)
+        .label_style(("sans-serif", 15))
+        .light_line_style(TRANSPARENT);
+    if last {
+        mesh.x_desc("time (min)");
+    }
+    mesh.draw()?;
+    if let Some(l) = limit {
+        chart.draw_series(DashedLineSeries::new(
+            [(0.0, l), (t_end, l)],
+            8,
+            5,
+            BLACK.mix(0.6).stroke_width(1),
+        ))?;
+    }
+    for (i, s) in series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        let line = LineSeries::new(
+            s.samples.iter().map(|x| (x.t_s / 60.0, pick(x))),
+            color.stroke_width(2),
+        );
+        let drawn = chart.draw_series(line)?;
+        if first {
+            drawn.label(s.label).legend(move |(x, y)| {
+                PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+        }
+    }
+    let legend = match (first && series.len() > 1, last && !phases.is_empty()) {
+        (true, _) => Some(SeriesLabelPosition::MiddleRight),
+        (_, true) => Some(SeriesLabelPosition::UpperLeft),
+        _ => None,
+    };
+    if let Some(position) = legend {
+        chart
+            .configure_series_labels()
+            .position(position)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()?;
+    }
     Ok(())
 }

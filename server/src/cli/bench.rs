@@ -1,18 +1,6 @@
-//! `battery-sim bench`: a load generator against a running `battery-sim serve`.
-//!
-//! K clients, each on its own connection with its own pack of N cells, step as fast as the
-//! server answers for a bounded time and count. It first measures the in-process batched
-//! model on the same pack size and control step (the baseline, same run) and reports the
-//! gRPC throughput as a ratio of it. Around the load it times a raw ping-pong over the same
-//! transport (TCP or Unix socket) to a second process, the floor under the round trip, and
-//! prints both (and the same ping-pong to a thread, which pays no cross-process wake-up). With
-//! `--in-process` it runs no load and compares the vector and the scalar stepper instead
-//! (see [`super::bench_in_process`]).
-//!
-//! Each step's response carries the server's own clock (`StepTiming`), so it also reports
-//! where a step's time went at p50: physics, the rest of the server (lookup, lock,
-//! hand-offs between threads, conversion), and the latency beyond the server (encoding,
-//! HTTP/2, the network and the client).
+//! `battery-sim bench`: a load generator against a running `battery-sim serve`, reported
+//! against the in-process model and a raw ping-pong measured in the same run (what it
+//! measures and how: docs/server.md, "Load generator").
 
 use super::pingpong;
 use anyhow::{Context, Result};

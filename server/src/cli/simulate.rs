@@ -2,8 +2,8 @@
 
 use anyhow::{bail, Context, Result};
 use battery_model::{spmet, Ageing, CellConfig, Grid, Model, ParameterSet};
-use battery_plant::config::PLATING_LIMIT_RANGE_V;
-use battery_plant::simulate::{csv_io, plot, Limits, Protocol, Runner};
+use battery_plant::config::{MAX_CONTROL_STEP_S, PLATING_LIMIT_RANGE_V};
+use battery_plant::simulate::{csv_io, plot, Limits, Protocol, Runner, Trajectory};
 use battery_plant::{
     CellStart, InitialSpec, Pack, PackConfig, SeriesStrings, Start, StringTermination, Variation,
 };
@@ -123,13 +123,33 @@ fn check(name: &str, v: f64, ok: bool, expected: &str) -> Result<()> {
 
 /// Runs the simulation and prints its one-line summary.
 pub fn run(a: SimulateArgs) -> Result<()> {
+    check_args(&a)?;
+    let (model, cfg, protocol, limits) = setting(&a)?;
+    let model = Arc::new(model);
+    let string = a.series > 1
+        || a.diffusivity_spread != 0.0
+        || a.heat_spread != 0.0
+        || a.film_resistance_spread_ohm_m2 != 0.0;
+    if string {
+        return run_string(&a, model, cfg, &protocol, limits);
+    }
+    let runner = Runner::new(&model, cfg, a.soc0, a.t0_k).map_err(anyhow::Error::msg)?;
+    let traj = runner.run(&protocol, limits, a.dt, a.max_time_s, a.states);
+    csv_io::write_trajectory(&traj, &a.out)?;
+    plot_single(&a, &traj, limits)?;
+    println!("{}", traj.summary(&limits));
+    Ok(())
+}
+
+/// Checks every number of the command line, naming the flag at fault.
+fn check_args(a: &SimulateArgs) -> Result<()> {
     let c_rate_ok = (0.0..=10.0).contains(&a.c_rate);
     check("c-rate", a.c_rate, c_rate_ok, "must lie in [0, 10]")?;
     check(
         "dt",
         a.dt,
-        a.dt > 0.0 && a.dt <= 3600.0,
-        "must lie in (0, 3600] s",
+        a.dt > 0.0 && a.dt <= MAX_CONTROL_STEP_S,
+        &format!("must lie in (0, {MAX_CONTROL_STEP_S}] s"),
     )?;
     check(
         "max-time-s",
@@ -169,6 +189,11 @@ pub fn run(a: SimulateArgs) -> Result<()> {
             &format!("must lie in [{lo}, {hi}] V"),
         )?;
     }
+    Ok(())
+}
+
+/// The model, the cell, the protocol and the limits the command line asks for.
+fn setting(a: &SimulateArgs) -> Result<(Model, CellConfig, Protocol, Limits)> {
     let params = match &a.params {
         Some(p) => ParameterSet::from_file(p)?,
         None => ParameterSet::nmc_pouch(),
@@ -205,17 +230,11 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         min_plating_overpotential_v: a.plating_limit_v,
         soc_target: a.soc_target,
     };
-    let model = Arc::new(model);
-    let string = a.series > 1
-        || a.diffusivity_spread != 0.0
-        || a.heat_spread != 0.0
-        || a.film_resistance_spread_ohm_m2 != 0.0;
-    if string {
-        return run_string(&a, model, cfg, &protocol, limits);
-    }
-    let runner = Runner::new(&model, cfg, a.soc0, a.t0_k).map_err(anyhow::Error::msg)?;
-    let traj = runner.run(&protocol, limits, a.dt, a.max_time_s, a.states);
-    csv_io::write_trajectory(&traj, &a.out)?;
+    Ok((model, cfg, protocol, limits))
+}
+
+/// The plot of a single cell's run (`--plot`), beside earlier runs (`--compare`).
+fn plot_single(a: &SimulateArgs, traj: &Trajectory, limits: Limits) -> Result<()> {
     if let Some(png) = &a.plot {
         let plating = a
             .plating_limit_v
@@ -226,7 +245,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         );
         if a.compare.is_empty() {
             // One run: its background shaded by what bounded the current.
-            plot::trajectory_png(png, &title, &traj, limits)?;
+            plot::trajectory_png(png, &title, traj, limits)?;
         } else {
             let label = |p: &PathBuf| {
                 p.file_stem()
@@ -243,7 +262,6 @@ pub fn run(a: SimulateArgs) -> Result<()> {
             plot::trajectories_png(png, &title, &series, Some(limits))?;
         }
     }
-    println!("{}", traj.summary(&limits));
     Ok(())
 }
 

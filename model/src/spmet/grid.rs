@@ -1,0 +1,44 @@
+//! The model's spatial resolution.
+
+/// Spatial resolution of the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Grid {
+    /// Radial intervals in an anode particle.
+    pub particle_n: usize,
+    /// Radial intervals in a cathode particle.
+    pub particle_p: usize,
+    /// Electrolyte intervals in anode, separator and cathode.
+    pub electrolyte: [usize; 3],
+}
+
+impl Default for Grid {
+    /// The paper's 61-state grid: 20 radial intervals, 10 | 5 | 10 across the cell.
+    fn default() -> Self {
+        Self {
+            particle_n: 20,
+            particle_p: 20,
+            electrolyte: [10, 5, 10],
+        }
+    }
+}
+
+impl Grid {
+    /// Checks the grid can be built, naming the field that cannot.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, n) in [
+            ("particle_n", self.particle_n),
+            ("particle_p", self.particle_p),
+        ] {
+            if !(4..=200).contains(&n) {
+                return Err(format!("grid.{name} must lie in [4, 200], got {n}"));
+            }
+        }
+        if self.electrolyte.iter().any(|n| !(4..=200).contains(n)) {
+            return Err(format!(
+                "grid.electrolyte intervals must each lie in [4, 200], got {:?}",
+                self.electrolyte
+            ));
+        }
+        Ok(())
+    }
+}

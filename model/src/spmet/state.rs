@@ -1,0 +1,109 @@
+//! A cell's state: initial conditions, OCV and its inversion, lithium inventory and the
+//! state as physical quantities.
+
+use super::faults::TEMP_RANGE_K;
+use super::Model;
+use crate::ageing::{Ageing, CellConfig};
+
+impl Model {
+    /// Anode stoichiometry at a state of charge.
+    pub fn theta_n_at_soc(&self, soc: f64) -> f64 {
+        let a = &self.params.anode;
+        a.stoich_soc0 + soc * (a.stoich_soc1 - a.stoich_soc0)
+    }
+
+    /// Uniform cathode stoichiometry that conserves lithium given the anode's.
+    fn theta_p_for(&self, theta_n: f64, ageing: &Ageing) -> f64 {
+        let p = &self.params;
+        let area = p.cell.area_m2;
+        let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
+        let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
+        let n_li = p.cell.lithium_inventory_mol * (1.0 - ageing.lithium_inventory_loss);
+        let li_n = eps_n * p.anode.thickness_m * area * theta_n * p.anode.max_concentration_mol_m3;
+        (n_li - li_n) / (eps_p * p.cathode.thickness_m * area * p.cathode.max_concentration_mol_m3)
+    }
+
+    /// Open-circuit voltage of a relaxed cell at a state of charge, V.
+    pub fn ocv_at_soc(&self, soc: f64, ageing: &Ageing) -> f64 {
+        let th_n = self.theta_n_at_soc(soc);
+        let th_p = self.theta_p_for(th_n, ageing);
+        self.params.cathode.ocp.potential_v(th_p) - self.params.anode.ocp.potential_v(th_n)
+    }
+
+    /// State of charge whose relaxed OCV is `ocv_v`, by bisection over [0, 1].
+    pub fn soc_at_ocv(&self, ocv_v: f64, ageing: &Ageing) -> Result<f64, String> {
+        let (lo_v, hi_v) = (self.ocv_at_soc(0.0, ageing), self.ocv_at_soc(1.0, ageing));
+        if !(ocv_v >= lo_v && ocv_v <= hi_v) {
+            return Err(format!(
+                "open-circuit voltage {ocv_v} V is outside [{lo_v:.4}, {hi_v:.4}] V"
+            ));
+        }
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if self.ocv_at_soc(mid, ageing) < ocv_v {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Ok(0.5 * (lo + hi))
+    }
+
+    /// A relaxed cell at `soc` and `temp_k`: uniform particles, uniform electrolyte.
+    pub fn initial_state(
+        &self,
+        soc: f64,
+        temp_k: f64,
+        cfg: &CellConfig,
+    ) -> Result<Vec<f64>, String> {
+        if !(soc.is_finite() && (0.0..=1.0).contains(&soc)) {
+            return Err(format!("initial SOC must lie in [0, 1], got {soc}"));
+        }
+        if !(temp_k.is_finite() && temp_k >= TEMP_RANGE_K.0 && temp_k <= TEMP_RANGE_K.1) {
+            return Err(format!(
+                "initial temperature must lie in [{}, {}] K, got {temp_k}",
+                TEMP_RANGE_K.0, TEMP_RANGE_K.1
+            ));
+        }
+        cfg.ageing.validate()?;
+        let th_n = self.theta_n_at_soc(soc);
+        let th_p = self.theta_p_for(th_n, &cfg.ageing);
+        if !(th_p > 0.0 && th_p < 1.0) {
+            return Err(format!(
+                "lithium inventory puts the cathode stoichiometry at {th_p:.4}, outside (0, 1)"
+            ));
+        }
+        let mut state = vec![0.0; self.state_len()];
+        let (zn, zp, ce, t) = self.split_mut(&mut state);
+        self.anode
+            .uniform(th_n * self.params.anode.max_concentration_mol_m3, zn);
+        self.cathode
+            .uniform(th_p * self.params.cathode.max_concentration_mol_m3, zp);
+        ce.fill(self.params.electrolyte.initial_concentration_mol_m3);
+        *t = temp_k;
+        Ok(state)
+    }
+
+    /// Total lithium in both solids, mol (conserved by the scheme to round-off).
+    pub fn solid_lithium_mol(&self, state: &[f64], ageing: &Ageing) -> f64 {
+        let p = &self.params;
+        let (zn, zp, _, _) = self.split(state);
+        let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
+        let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
+        p.cell.area_m2
+            * (eps_n * p.anode.thickness_m * self.anode.bulk(zn)
+                + eps_p * p.cathode.thickness_m * self.cathode.bulk(zp))
+    }
+
+    /// The state as physical quantities: solid nodal concentrations (anode, cathode),
+    /// electrolyte interior nodes, temperature; the same length as the state.
+    pub fn physical_state(&self, state: &[f64], out: &mut [f64]) {
+        let (zn, zp, ce, t) = self.split(state);
+        let (nn, np) = (self.anode.len(), self.cathode.len());
+        self.anode.nodes(zn, &mut out[..nn]);
+        self.cathode.nodes(zp, &mut out[nn..nn + np]);
+        out[nn + np..nn + np + ce.len()].copy_from_slice(ce);
+        out[nn + np + ce.len()] = t;
+    }
+}

@@ -1,0 +1,175 @@
+//! The outputs of a cell in a state: surface stoichiometries, overpotentials, the terminal
+//! voltage, heat generation and the plating overpotential.
+
+use super::{CellConstants, Model, Scratch, StateTerms};
+use crate::ageing::CellConfig;
+use crate::lanes::Real;
+use crate::outputs::Outputs;
+use crate::params::{FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R_GAS};
+
+impl Model {
+    /// Outputs of a cell in `state` carrying `charge_current_a` (positive = charging).
+    pub fn evaluate(
+        &self,
+        state: &[f64],
+        cfg: &CellConfig,
+        charge_current_a: f64,
+        scratch: &mut Scratch,
+    ) -> Outputs {
+        let k = self.constants(cfg);
+        self.outputs(state, &k, -charge_current_a, scratch)
+    }
+
+    pub(super) fn outputs<R: Real>(
+        &self,
+        state: &[R],
+        k: &CellConstants<R>,
+        i_a: R,
+        scratch: &mut Scratch<R>,
+    ) -> Outputs<R> {
+        let temp_k = state[state.len() - 1];
+        let terms = self.state_terms(state, scratch);
+        self.outputs_at(&terms, k, i_a, temp_k, self.solid_diffusivities(k, temp_k))
+    }
+
+    /// What the outputs take from the state alone, whatever the temperature.
+    #[inline(always)]
+    pub(super) fn state_terms<R: Real>(
+        &self,
+        state: &[R],
+        scratch: &mut Scratch<R>,
+    ) -> StateTerms<R> {
+        let p = &self.params;
+        let (zn, zp, ce, _) = self.split(state);
+        let theta_bulk = [
+            self.anode.bulk(zn) / p.anode.max_concentration_mol_m3,
+            self.cathode.bulk(zp) / p.cathode.max_concentration_mol_m3,
+        ];
+        let bnd = self.electrolyte.full_profile(ce, &mut scratch.full_ce);
+        let avg = self.electrolyte.region_averages(&scratch.full_ce);
+        StateTerms {
+            surface_of_modes: [
+                self.anode.surface_of_modes(zn),
+                self.cathode.surface_of_modes(zp),
+            ],
+            theta_bulk,
+            ocv_v: p.cathode.ocp.potential_v(theta_bulk[1])
+                - p.anode.ocp.potential_v(theta_bulk[0]),
+            ce_avg: avg,
+            ce_bnd: bnd,
+            ln_ratios: [
+                (bnd[1] / bnd[0]).ln(),
+                (bnd[2] / bnd[1]).ln(),
+                (bnd[3] / bnd[2]).ln(),
+                (bnd[1] / avg[0]).ln(),
+            ],
+        }
+    }
+
+    /// The outputs from a state's [`StateTerms`] at `temp_k`, where the solid diffusivities
+    /// are `(dn, dp)` (the caller may have them already).
+    #[inline(always)]
+    pub(super) fn outputs_at<R: Real>(
+        &self,
+        terms: &StateTerms<R>,
+        k: &CellConstants<R>,
+        i_a: R,
+        temp_k: R,
+        (dn, dp): (R, R),
+    ) -> Outputs<R> {
+        let p = &self.params;
+        let c = R::splat;
+        let area = p.cell.area_m2;
+        let el = &p.electrolyte;
+        let (ln, ls, lp) = (
+            p.anode.thickness_m,
+            p.separator.thickness_m,
+            p.cathode.thickness_m,
+        );
+        let (jn, jp) = self.fluxes(k, i_a);
+        let (cmax_n, cmax_p) = (
+            p.anode.max_concentration_mol_m3,
+            p.cathode.max_concentration_mol_m3,
+        );
+        let css_n = self.anode.surface(terms.surface_of_modes[0], dn, jn);
+        let css_p = self.cathode.surface(terms.surface_of_modes[1], dp, jp);
+        let (th_ss_n, th_ss_p) = (css_n / cmax_n, css_p / cmax_p);
+        let [th_b_n, th_b_p] = terms.theta_bulk;
+        let (avg, bnd, lr) = (terms.ce_avg, terms.ce_bnd, terms.ln_ratios);
+
+        let alpha = p.cell.charge_transfer_coefficient;
+        let rt_f = temp_k * R_GAS / F;
+        let i0_n = self.exchange_current_density(
+            p.anode.rate_constant_ref,
+            p.anode.rate_activation_j_mol,
+            avg[0],
+            css_n,
+            cmax_n,
+            temp_k,
+        );
+        let i0_p = self.exchange_current_density(
+            p.cathode.rate_constant_ref,
+            p.cathode.rate_activation_j_mol,
+            avg[2],
+            css_p,
+            cmax_p,
+            temp_k,
+        );
+        let eta_n = rt_f / alpha * (i_a / (k.a_n * 2.0 * area * ln * i0_n)).asinh();
+        let eta_p = rt_f / alpha * (-i_a / (k.a_p * 2.0 * area * lp * i0_p)).asinh();
+
+        let t_plus = el.transference_number;
+        let t_ref = p.cell.reference_temp_k;
+        let kappa_arr = self.arrhenius(el.conductivity_activation_j_mol, temp_k);
+        let bf = self.electrolyte.bruggeman_factor;
+        // Loops, not array maps: their bodies must inline into the vector stepper's copies.
+        let (mut kappa_eff, mut tdf) = ([c(0.0); 3], [c(0.0); 3]);
+        for r in 0..3 {
+            kappa_eff[r] = el.conductivity.eval(avg[r], temp_k, t_plus, t_ref) * kappa_arr * bf[r];
+            tdf[r] = el.thermodynamic_factor.eval(avg[r], temp_k, t_plus, t_ref);
+        }
+        let r_el =
+            c(ln) / (kappa_eff[0] * 2.0) + c(ls) / kappa_eff[1] + c(lp) / (kappa_eff[2] * 2.0);
+        let conc_factor = rt_f * 2.0 * (1.0 - t_plus);
+        let conc = conc_factor * (tdf[0] * lr[0] + tdf[1] * lr[1] + tdf[2] * lr[2]);
+
+        let u_n_ss = p.anode.ocp.potential_v(th_ss_n);
+        let film_drop_n = k.film_n / (k.a_n * ln * area) * i_a;
+        let film_drop = film_drop_n + k.film_p / (k.a_p * lp * area) * i_a;
+        let voltage = eta_p - eta_n + p.cathode.ocp.potential_v(th_ss_p)
+            - u_n_ss
+            - film_drop
+            - r_el * i_a / self.ohmic_divisor_m2
+            + conc;
+        let ocv = terms.ocv_v;
+        let heat = k.heat_factor * (i_a * (voltage - ocv)).abs();
+
+        // phi_s - phi_e at the anode|separator side. The SPMeT reaction overpotential refers to
+        // the anode's mean electrolyte potential; with a uniform reaction the ionic current
+        // grows linearly across the anode, so phi_e(L_n) - mean = -I L_n / (3 A kappa_eff,n)
+        // plus the diffusion potential between the anode's mean and its separator side.
+        let phi_e_rise = -i_a * ln / (kappa_eff[0] * (3.0 * area)) + conc_factor * tdf[0] * lr[3];
+        let plating = u_n_ss + eta_n + film_drop_n - phi_e_rise;
+
+        let a = &p.anode;
+        Outputs {
+            current_a: -i_a,
+            voltage_v: voltage,
+            temp_k,
+            soc: (th_b_n - a.stoich_soc0) / (a.stoich_soc1 - a.stoich_soc0),
+            theta_bulk_n: th_b_n,
+            theta_bulk_p: th_b_p,
+            theta_surf_n: th_ss_n,
+            theta_surf_p: th_ss_p,
+            ocv_v: ocv,
+            eta_n_v: eta_n,
+            eta_p_v: eta_p,
+            heat_w: heat,
+            ce_anode_collector_mol_m3: bnd[0],
+            ce_anode_separator_mol_m3: bnd[1],
+            ce_separator_cathode_mol_m3: bnd[2],
+            ce_cathode_collector_mol_m3: bnd[3],
+            plating_overpotential_v: plating,
+        }
+    }
+}

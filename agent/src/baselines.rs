@@ -1,8 +1,8 @@
 //! Baselines every run is compared with: CC-CV by voltage feedback over the protocol, and
 //! the model-based governor of `battery-sim simulate --protocol governor`.
 
-use crate::env::PackEnv;
-use crate::train::worst_cells;
+use crate::plant::env::PackEnv;
+use crate::run::evaluation::worst_cells;
 use anyhow::{Context, Result};
 use battery_model::{CellConfig, Model};
 use battery_plant::convert;

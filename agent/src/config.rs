@@ -3,8 +3,31 @@
 
 use crate::ddpg::learner::LearnerConfig;
 use crate::ddpg::noise::NoiseConfig;
-use crate::env::ObsMode;
+use battery_proto::v1 as pb;
 use serde::{Deserialize, Serialize};
+
+/// Which observation the agent learns from (the server's observation modes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum ObsMode {
+    /// SOC and temperature (the paper's simplified state).
+    Reduced,
+    /// SOC, voltage and temperature.
+    Outputs,
+    /// All 61 model states (the paper's full state).
+    Full,
+}
+
+impl ObsMode {
+    /// The protocol's value.
+    pub fn proto(self) -> pb::ObservationMode {
+        match self {
+            Self::Reduced => pb::ObservationMode::Reduced,
+            Self::Outputs => pb::ObservationMode::Outputs,
+            Self::Full => pb::ObservationMode::Full,
+        }
+    }
+}
 
 /// The cell the agent charges: fresh, or the `aged` preset of the ageing study.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -20,8 +43,8 @@ pub enum CellPreset {
 /// x2.5. `R_f / (a L A)` is 0.38 mOhm for the anode (a L A = 53.1 m^2) and 0.78 mOhm for
 /// the cathode (25.6 m^2): +129 mV at 1.8C. The paper's 1e-4 Ohm m^2 changes this model's
 /// voltage by 0.6 mV at 1.8C, too little to make a fresh policy break a constraint.
-pub fn aged_cell() -> battery_proto::v1::Ageing {
-    battery_proto::v1::Ageing {
+pub fn aged_cell() -> pb::Ageing {
+    pb::Ageing {
         film_resistance_n_ohm_m2: 0.02,
         film_resistance_p_ohm_m2: 0.02,
         heat_generation_factor: Some(2.5),
@@ -75,7 +98,7 @@ pub struct TrainConfig {
     pub ambient_k_range: Option<[f64; 2]>,
     /// Cells per series string (0: independent cells). With S >= 1 every one of `cells` is
     /// a string of S cells carrying one current, the policy observes the string's BMS view
-    /// (see `env::Observer`), and the reward and the episode follow its worst cell.
+    /// (see `plant::env::Observer`), and the reward and the episode follow its worst cell.
     pub series: u32,
     /// Relative half-width of the cells' solid-diffusivity spread (0.05 = +-5 %).
     pub diffusivity_spread: f64,
@@ -149,9 +172,10 @@ impl TrainConfig {
             "plating_weight_per_v must lie in [-1e6, 0] per V, got {w}"
         );
         if let Some([lo, hi]) = self.ambient_k_range {
+            let (min_k, max_k) = battery_model::TEMP_RANGE_K;
             anyhow::ensure!(
-                (200.0..=400.0).contains(&lo) && (200.0..=400.0).contains(&hi) && lo <= hi,
-                "ambient_k_range must satisfy 200 <= LO <= HI <= 400 K, got {lo},{hi}"
+                (min_k..=max_k).contains(&lo) && (min_k..=max_k).contains(&hi) && lo <= hi,
+                "ambient_k_range must satisfy {min_k} <= LO <= HI <= {max_k} K, got {lo},{hi}"
             );
         }
         anyhow::ensure!(

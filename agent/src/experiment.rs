@@ -2,17 +2,19 @@
 //! checkpoint, and the baselines.
 
 use crate::baselines::{self, BaselineRun};
-use crate::config::{CellPreset, TrainConfig};
+use crate::config::{aged_cell, CellPreset, TrainConfig};
 use crate::ddpg::learner::Learner;
-use crate::env::{self, PackEnv, Server};
+use crate::plant::env::{self, Observer, PackEnv, Server};
+use crate::plant::requests::{pack_request, Ambient};
 use crate::plots;
-use crate::train::{
-    self, evaluate, pack_request, write_json, Ambient, Evaluation, RunPaths, Summary,
-};
+use crate::run::evaluation::{evaluate, Evaluation};
+use crate::run::records::{read_metrics, write_json, Summary, METRICS_FILE};
+use crate::run::train::{train, RunPaths};
 use anyhow::Result;
 use battery_model::{Ageing, CellConfig};
 use battery_plant::simulate::Limits;
 use battery_proto::v1 as pb;
+use serde_json::Value;
 use std::path::Path;
 
 /// Which baseline to run.
@@ -28,15 +30,7 @@ pub enum BaselineKind {
 pub fn model_ageing(preset: CellPreset) -> Ageing {
     match preset {
         CellPreset::Fresh => Ageing::default(),
-        CellPreset::Aged => {
-            let a = crate::config::aged_cell();
-            Ageing {
-                film_resistance_n_ohm_m2: a.film_resistance_n_ohm_m2,
-                film_resistance_p_ohm_m2: a.film_resistance_p_ohm_m2,
-                heat_generation_factor: a.heat_generation_factor.unwrap_or(1.0),
-                ..Ageing::default()
-            }
-        }
+        CellPreset::Aged => battery_plant::convert::ageing(&aged_cell()),
     }
 }
 
@@ -137,7 +131,7 @@ pub async fn eval_checkpoint(
     checkpoint: &Path,
     start: &EvalStart,
 ) -> Result<Evaluation> {
-    let observer = env::Observer::for_run(cfg);
+    let observer = Observer::for_run(cfg);
     let mut learner = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
     learner.load_actor(checkpoint)?;
     let mut pack = validation_pack(cfg, server, start).await?;
@@ -146,14 +140,96 @@ pub async fn eval_checkpoint(
     Ok(ev)
 }
 
+/// `eval`: the policy of `checkpoint` from `start` beside the governor from the same start,
+/// limits, ambient and control step (on a string, also the governor of that very string);
+/// writes the trajectory (evaluation.json) and its plot (evaluation.png) into `out` when
+/// given; returns the JSON line that `eval` ends with.
+pub async fn eval_beside_governor(
+    cfg: &TrainConfig,
+    server: &Server,
+    checkpoint: &Path,
+    start: &EvalStart,
+    out: Option<&Path>,
+) -> Result<Value> {
+    let ev = eval_checkpoint(cfg, server, checkpoint, start).await?;
+    let governor = baseline(cfg, server, BaselineKind::Governor, start).await?;
+    // On a string, also the governor of that very string (its cells and spread).
+    let string_governor = (cfg.series > 0)
+        .then(|| {
+            let req = pack_request(cfg, 1, start.initial(), false, cfg.seed, start.ambient);
+            baselines::string_governor(&req)
+        })
+        .transpose()?;
+    let limits = default_limits();
+    if let Some(dir) = out {
+        let mut runs = vec![
+            ("DDPG policy", ev.trajectory.as_slice()),
+            (governor.name.as_str(), governor.trajectory.as_slice()),
+        ];
+        if let Some(g) = &string_governor {
+            runs.push((g.name.as_str(), g.trajectory.as_slice()));
+        }
+        std::fs::create_dir_all(dir)?;
+        write_json(&dir.join("evaluation.json"), &ev)?;
+        plots::validation_png(
+            &dir.join("evaluation.png"),
+            &format!(
+                "{} from {:.2} K, ambient {:.2} K",
+                checkpoint.display(),
+                start.temp_k,
+                start.ambient.temp_k()
+            ),
+            &runs,
+            limits,
+        )?;
+    }
+    // How close the policy's worst cell came to each limit (negative: over it).
+    let margin = |k: usize, limit: f64| {
+        ev.trajectory
+            .iter()
+            .skip(1)
+            .map(|row| limit - row[k])
+            .fold(f64::INFINITY, f64::min)
+    };
+    Ok(serde_json::json!({
+        "charge_time_s": ev.charge_time_s,
+        "governor_charge_time_s": governor.charge_time_s,
+        "max_voltage_violation_v": ev.max_voltage_violation_v,
+        "max_temp_violation_k": ev.max_temp_violation_k,
+        "max_plating_violation_v": ev.max_plating_violation_v,
+        "test_return": ev.returns[0],
+        "series": cfg.series,
+        "string_governor_charge_time_s": string_governor.map(|g| g.charge_time_s),
+        "voltage_margin_v": margin(2, limits.v_max),
+        "temp_margin_k": margin(3, limits.t_max_k),
+    }))
+}
+
+/// `baseline`: `which` from the validation start; returns the JSON line it ends with.
+pub async fn validation_baseline(
+    cfg: &TrainConfig,
+    server: &Server,
+    which: BaselineKind,
+) -> Result<Value> {
+    let start = EvalStart::validation(cfg);
+    let run = baseline(cfg, server, which, &start).await?;
+    Ok(serde_json::json!({
+        "baseline": run.name,
+        "return": run.episode_return,
+        "charge_time_s": run.charge_time_s,
+        "max_voltage_violation_v": run.max_voltage_violation_v,
+        "max_temp_violation_k": run.max_temp_violation_k,
+    }))
+}
+
 /// Trains, runs both baselines from the validation start, and draws the run's plots.
 pub async fn train_and_report(cfg: &TrainConfig, paths: &RunPaths) -> Result<Summary> {
-    let (summary, validation) = train::train(cfg, paths).await?;
+    let (summary, validation) = train(cfg, paths).await?;
     let start = EvalStart::validation(cfg);
     let cccv = baseline(cfg, paths.server(), BaselineKind::Cccv, &start).await?;
     let governor = baseline(cfg, paths.server(), BaselineKind::Governor, &start).await?;
     write_json(&paths.out.join("baselines.json"), &[&cccv, &governor])?;
-    let rows = plots::read_metrics(&paths.out.join("metrics.csv"))?;
+    let rows = read_metrics(&paths.out.join(METRICS_FILE))?;
     let label = format!("{:?} state", cfg.obs).to_lowercase();
     plots::learning_curves_png(
         &paths.out.join("learning_curves.png"),

@@ -1,12 +1,12 @@
 //! Learning curves (the paper's Fig. 2, a-e) and validation trajectories beside baselines.
 
-use crate::train::EpisodeRow;
-use anyhow::{Context, Result};
+use crate::run::records::{read_metrics, EpisodeRow, METRICS_FILE};
+use anyhow::Result;
 use battery_model::Outputs;
 use battery_plant::simulate::plot::{ensure_font, trajectories_png, Series};
 use battery_plant::simulate::{Limits, Sample};
 use plotters::prelude::*;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Samples for the trajectory plot from rows `t_s, current_a, voltage_v, temp_k, soc`.
 pub fn samples(rows: &[[f64; 5]]) -> Vec<Sample> {
@@ -241,13 +241,13 @@ pub fn learning_curves_png(
     Ok(())
 }
 
-/// Reads `metrics.csv` back into rows (by column name; a value that is not a number is NaN).
-pub fn read_metrics(path: &Path) -> Result<Vec<EpisodeRow>> {
-    let mut r =
-        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
-    r.deserialize()
-        .map(|row| row.with_context(|| format!("bad row in {}", path.display())))
-        .collect()
+/// The learning curves of run directories (several: mean and 95 % band) in one figure.
+pub fn runs_png(runs: &[PathBuf], out: &Path) -> Result<()> {
+    let seeds = runs
+        .iter()
+        .map(|r| read_metrics(&r.join(METRICS_FILE)))
+        .collect::<Result<Vec<_>>>()?;
+    learning_curves_png(out, "DDPG learning curves", &[("runs", seeds)])
 }
 
 #[cfg(test)]

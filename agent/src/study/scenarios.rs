@@ -2,13 +2,15 @@
 //! for every ambient. Each is a reduced-state run on the fresh cell per seed; its section
 //! of the report is drawn from the run directories alone, like the rest of the study.
 
-use crate::config::TrainConfig;
-use crate::env::ObsMode;
+use crate::config::{ObsMode, TrainConfig};
 use crate::experiment::{baseline, eval_checkpoint, train_and_report, BaselineKind, EvalStart};
 use crate::plots;
-use crate::selection::policy_dir;
-use crate::study::{num, trajectory, Run, NO_TEMP_VIOLATION_K, NO_VOLTAGE_VIOLATION_V};
-use crate::train::{write_json, RunPaths};
+use crate::run::records::write_json;
+use crate::run::selection::policy_dir;
+use crate::run::train::RunPaths;
+use crate::study::runs::{
+    num, seeds_named, trajectory, Run, NO_TEMP_VIOLATION_K, NO_VOLTAGE_VIOLATION_V,
+};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use serde_json::Value;
@@ -141,11 +143,6 @@ pub async fn trial(
     Ok(())
 }
 
-/// The seeds of `scenario` with a run directory under `out` (none: no section).
-fn seeds_present(out: &Path, scenario: Scenario) -> Result<Vec<u64>> {
-    crate::study::seeds_named(out, &scenario.run_prefix())
-}
-
 fn within_limits(v: f64, t: f64, plating: f64) -> bool {
     v <= NO_VOLTAGE_VIOLATION_V && t <= NO_TEMP_VIOLATION_K && plating <= NO_VOLTAGE_VIOLATION_V
 }
@@ -161,9 +158,10 @@ fn ambient_evals(dir: &Path) -> Result<Vec<Value>> {
 
 /// Appends one section per scenario present under `out` to the report, with its figures.
 pub fn write_sections(md: &mut String, out: &Path) -> Result<()> {
+    // The seeds of each scenario with a run directory under `out` (none: no section).
     let present: Vec<(Scenario, Vec<u64>)> = Scenario::ALL
         .iter()
-        .map(|&s| Ok((s, seeds_present(out, s)?)))
+        .map(|&s| Ok((s, seeds_named(out, &s.run_prefix())?)))
         .collect::<Result<Vec<_>>>()?
         .into_iter()
         .filter(|(_, seeds)| !seeds.is_empty())
@@ -302,7 +300,7 @@ fn ambient_table(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::train::{evaluation_starts, Ambient};
+    use crate::plant::requests::{evaluation_starts, Ambient};
 
     #[test]
     fn the_ambient_runs_select_over_their_range_but_never_at_the_report_ambients() {

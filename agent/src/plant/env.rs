@@ -1,6 +1,7 @@
 //! A pack on the plant server as a vectorised environment, stepped in lock-step over the
 //! `StepStream` stream; observation normalisation and action scaling live here.
 
+use crate::config::{ObsMode, TrainConfig};
 use anyhow::{bail, Context, Result};
 use battery_proto::credentials::Credentials;
 use battery_proto::transport::PlantChannel;
@@ -8,31 +9,6 @@ use battery_proto::v1 as pb;
 use pb::plant_service_client::PlantServiceClient;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
-
-/// Which observation the agent learns from (the server's observation modes).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
-)]
-#[serde(rename_all = "snake_case")]
-pub enum ObsMode {
-    /// SOC and temperature (the paper's simplified state).
-    Reduced,
-    /// SOC, voltage and temperature.
-    Outputs,
-    /// All 61 model states (the paper's full state).
-    Full,
-}
-
-impl ObsMode {
-    /// The protocol's value.
-    pub fn proto(self) -> pb::ObservationMode {
-        match self {
-            Self::Reduced => pb::ObservationMode::Reduced,
-            Self::Outputs => pb::ObservationMode::Outputs,
-            Self::Full => pb::ObservationMode::Full,
-        }
-    }
-}
 
 /// Where each block of a full observation sits and how it is scaled, taken from the model
 /// the server runs: the node counts follow its grid, the maxima its parameter set.
@@ -99,7 +75,7 @@ impl Observer {
     }
 
     /// The observer of a run's packs: its mode, its ambient, and its strings.
-    pub fn for_run(cfg: &crate::config::TrainConfig) -> Self {
+    pub fn for_run(cfg: &TrainConfig) -> Self {
         Self {
             strings: cfg.series > 0,
             ..Self::new(cfg.obs, cfg.observe_ambient())
@@ -352,43 +328,6 @@ impl PackEnv {
         Ok(())
     }
 }
-
-/// Initial conditions drawn as in the authors' training: OCV ~ U(3.5, 3.7) V and, with
-/// `temp_k` (the authors': U(298, 305) K), the start temperature; without it each cell
-/// starts at its ambient.
-pub fn random_ocv_initial(temp_k: Option<(f64, f64)>) -> pb::InitialConditions {
-    pb::InitialConditions {
-        kind: Some(pb::initial_conditions::Kind::Random(pb::RandomInitial {
-            start: Some(pb::random_initial::Start::OcvV(pb::Range {
-                min: AUTHORS_OCV_V.0,
-                max: AUTHORS_OCV_V.1,
-            })),
-            temp_k: temp_k.map(|(min, max)| pb::Range { min, max }),
-        })),
-    }
-}
-
-/// The authors' start open-circuit voltages, V.
-pub const AUTHORS_OCV_V: (f64, f64) = (3.5, 3.7);
-
-/// The authors' start temperatures, K.
-pub const AUTHORS_T0_K: (f64, f64) = (298.0, 305.0);
-
-/// Fixed initial conditions, one `(ocv_v, temp_k)` per cell.
-pub fn fixed_initial(cells: &[(f64, f64)]) -> pb::InitialConditions {
-    pb::InitialConditions {
-        kind: Some(pb::initial_conditions::Kind::Fixed(pb::FixedInitial {
-            cells: cells
-                .iter()
-                .map(|&(v, t)| pb::CellInitial {
-                    start: Some(pb::cell_initial::Start::OcvV(v)),
-                    temp_k: Some(t),
-                })
-                .collect(),
-        })),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,7 +4,8 @@
 //! that policy. The latest networks stay in the run directory too; `--resume` reads `resume/`.
 
 use crate::ddpg::learner::Learner;
-use crate::train::{write_json, Evaluation};
+use crate::run::evaluation::Evaluation;
+use crate::run::records::write_json;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

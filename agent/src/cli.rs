@@ -1,0 +1,333 @@
+//! The command line: the subcommands and their flags, and the flags that override a
+//! training configuration merged onto it.
+
+use crate::config::{CellPreset, ObsMode, TrainConfig};
+use crate::experiment::{BaselineKind, Begin, EvalStart};
+use crate::plant::env::Server;
+use crate::plant::reconnect::RetryPolicy;
+use crate::run::train::RunPaths;
+use crate::study::scenarios::Scenario;
+use anyhow::{Context, Result};
+use battery_proto::credentials::{CredentialFlags, Credentials};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// DDPG fast-charging agent (Park et al.) over the battery.v1 protocol.
+///
+/// Observations are normalised as the authors' code does ([SOC - 0.5, (V - 3.5)/1.2,
+/// (T - 308)/22]); actions in [-1, 1] map onto the pack's current range (charging > 0).
+#[derive(Debug, Parser)]
+#[command(name = "ddpg-agent", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Flags that override the training configuration (file or defaults).
+#[derive(Debug, clap::Args)]
+pub struct TrainFlags {
+    /// Plant server: http://HOST:PORT, https://HOST:PORT or unix:PATH. `train` takes it
+    /// more than once: its training cells (strings) are split contiguously across the
+    /// servers, as evenly as possible (the first servers take one more when it does not
+    /// divide), one pack and one stream each, stepped at once; the evaluation pack and the
+    /// baselines run on the first. Several endpoints turn on --cell-streams, so that the run is the
+    /// one a single server gives with --cell-streams. Other commands take one.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    endpoint: Vec<String>,
+    /// Per-cell random streams for the training cells: each draws its starts, ambients and
+    /// spread from its own stream, so that the run does not depend on how its cells are
+    /// split across servers. Off (one server): the pack's single stream, as runs drew
+    /// before it existed.
+    #[arg(long)]
+    cell_streams: bool,
+    /// The server's CA and the agent's token.
+    #[command(flatten)]
+    credentials: CredentialFlags,
+    /// A TOML file with any TrainConfig fields (see runs/*/config.toml for the full set).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Observation mode.
+    #[arg(long, value_enum)]
+    obs: Option<ObsMode>,
+    /// Training episodes.
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Cells stepped in lock-step.
+    #[arg(long)]
+    cells: Option<u32>,
+    /// Seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Control step, s.
+    #[arg(long)]
+    dt: Option<f64>,
+    /// Cell preset.
+    #[arg(long, value_enum)]
+    cell: Option<CellPreset>,
+    /// Lower limit on the plating overpotential, V (0: plating possible below it); adds
+    /// the plating penalty (`plating_weight_per_v`, default -100 per V) to the reward.
+    #[arg(long)]
+    plating_limit_v: Option<f64>,
+    /// Train over random ambients: each episode draws every cell's ambient from LO,HI (K),
+    /// the cell starts at it, and the policy observes it.
+    #[arg(long, value_parser = parse_range_k)]
+    ambient_k_range: Option<[f64; 2]>,
+    /// Drive series strings of this many cells (one current per string, the policy sees the
+    /// string's BMS view; --cells counts strings). 0: independent cells.
+    #[arg(long)]
+    series: Option<u32>,
+    /// Relative half-width of the cells' solid-diffusivity spread (0.05 = +-5 %).
+    #[arg(long)]
+    diffusivity_spread: Option<f64>,
+    /// Relative half-width of the cells' heat-generation spread.
+    #[arg(long)]
+    heat_spread: Option<f64>,
+    /// Half-width of the cells' film-resistance spread (both electrodes), Ohm m^2.
+    #[arg(long)]
+    film_resistance_spread_ohm_m2: Option<f64>,
+}
+
+fn parse_range_k(s: &str) -> Result<[f64; 2], String> {
+    let bad = || format!("expected LO,HI in K (e.g. 283.15,313.15), got '{s}'");
+    let (lo, hi) = s.split_once(',').ok_or_else(bad)?;
+    let (lo, hi): (f64, f64) = (
+        lo.trim().parse().map_err(|_| bad())?,
+        hi.trim().parse().map_err(|_| bad())?,
+    );
+    Ok([lo, hi])
+}
+
+impl TrainFlags {
+    /// The plant servers, each with the CA and token the flags name.
+    pub fn servers(&self) -> Result<Vec<Server>> {
+        let credentials = Credentials::load(&self.credentials)?;
+        Ok(self
+            .endpoint
+            .iter()
+            .map(|endpoint| Server {
+                endpoint: endpoint.clone(),
+                credentials: credentials.clone(),
+            })
+            .collect())
+    }
+
+    /// The one plant server of a command that uses one.
+    pub fn server(&self) -> Result<Server> {
+        let mut servers = self.servers()?;
+        anyhow::ensure!(
+            servers.len() == 1,
+            "--endpoint given {} times: only `train` splits its cells across several servers",
+            servers.len()
+        );
+        Ok(servers.remove(0))
+    }
+
+    /// The configuration from --config, else the defaults; then the flags on top.
+    pub fn config(&self) -> Result<TrainConfig> {
+        self.config_or(None)
+    }
+
+    /// The configuration from --config, else from `fallback` (a run's config.toml) when it
+    /// exists, else the defaults; then the flags on top.
+    pub fn config_or(&self, fallback: Option<PathBuf>) -> Result<TrainConfig> {
+        let file = self.config.clone().or(fallback.filter(|p| p.exists()));
+        let mut cfg = match &file {
+            Some(p) => toml::from_str(
+                &std::fs::read_to_string(p)
+                    .with_context(|| format!("cannot read {}", p.display()))?,
+            )
+            .with_context(|| format!("bad config {}", p.display()))?,
+            None => TrainConfig::default(),
+        };
+        cfg.obs = self.obs.unwrap_or(cfg.obs);
+        cfg.episodes = self.episodes.unwrap_or(cfg.episodes);
+        cfg.cells = self.cells.unwrap_or(cfg.cells);
+        cfg.seed = self.seed.unwrap_or(cfg.seed);
+        cfg.control_step_s = self.dt.unwrap_or(cfg.control_step_s);
+        cfg.cell = self.cell.unwrap_or(cfg.cell);
+        cfg.plating_limit_v = self.plating_limit_v.or(cfg.plating_limit_v);
+        cfg.ambient_k_range = self.ambient_k_range.or(cfg.ambient_k_range);
+        cfg.series = self.series.unwrap_or(cfg.series);
+        cfg.diffusivity_spread = self.diffusivity_spread.unwrap_or(cfg.diffusivity_spread);
+        cfg.heat_spread = self.heat_spread.unwrap_or(cfg.heat_spread);
+        cfg.film_resistance_spread_ohm_m2 = self
+            .film_resistance_spread_ohm_m2
+            .unwrap_or(cfg.film_resistance_spread_ohm_m2);
+        cfg.cell_streams |= self.cell_streams;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The configuration and paths of a `train` run into `out`; several servers turn
+    /// per-cell random streams on (and say so).
+    pub fn train_run(
+        &self,
+        out: PathBuf,
+        init_from: Option<PathBuf>,
+        resume: bool,
+        retry: RetryPolicy,
+    ) -> Result<(TrainConfig, RunPaths)> {
+        let mut cfg = self.config()?;
+        let servers = self.servers()?;
+        if servers.len() > 1 && !cfg.cell_streams {
+            eprintln!(
+                "ddpg-agent: {} servers: per-cell random streams on (cell_streams = true)",
+                servers.len()
+            );
+            cfg.cell_streams = true;
+        }
+        retry.validate()?;
+        let paths = RunPaths {
+            servers,
+            out,
+            init_from,
+            resume,
+            retry,
+            progress_bar: true,
+        };
+        Ok((cfg, paths))
+    }
+}
+
+/// Where `eval` starts: the validation start, or with `ambient_k` SOC 0.3 at that ambient,
+/// the cell at it; `v0` and `t0_k` set the start's voltage and temperature.
+pub fn eval_start(
+    cfg: &TrainConfig,
+    v0: Option<f64>,
+    t0_k: Option<f64>,
+    ambient_k: Option<f64>,
+) -> Result<EvalStart> {
+    if let Some(k) = ambient_k {
+        let (min_k, max_k) = battery_model::TEMP_RANGE_K;
+        anyhow::ensure!(
+            (min_k..=max_k).contains(&k),
+            "--ambient-k must lie in [{min_k}, {max_k}] K, got {k}"
+        );
+    }
+    let mut start = ambient_k.map_or_else(|| EvalStart::validation(cfg), EvalStart::at_ambient);
+    if let Some(v) = v0 {
+        start.begin = Begin::OcvV(v);
+    }
+    if let Some(t) = t0_k {
+        start.temp_k = t;
+    }
+    Ok(start)
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Train a policy; writes metrics.csv, checkpoints, summary.json and plots to --out.
+    Train {
+        #[command(flatten)]
+        flags: TrainFlags,
+        /// Start the networks from this run directory's checkpoint.
+        #[arg(long)]
+        init_from: Option<PathBuf>,
+        /// Resume the run in --out exactly from its last resume checkpoint (written every
+        /// `checkpoint_every` episodes; see docs/resilience.md).
+        #[arg(long)]
+        resume: bool,
+        /// When the plant server goes away: wait this long before the first reconnection
+        /// attempt, s; each further wait doubles.
+        #[arg(long, default_value_t = 0.25)]
+        reconnect_first_delay_s: f64,
+        /// Longest wait between reconnection attempts, s.
+        #[arg(long, default_value_t = 8.0)]
+        reconnect_max_delay_s: f64,
+        /// Give up reconnecting (and fail) this long after the server went away, s.
+        #[arg(long, default_value_t = 60.0)]
+        reconnect_budget_s: f64,
+        /// Run directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Evaluate a checkpoint without noise from one start (default: the validation start,
+    /// 3.6 V and 27 °C) beside the governor from the same start, limits, ambient and control
+    /// step; ends with one JSON line. The run's config.toml beside the checkpoint is used
+    /// unless --config is given.
+    Eval {
+        #[command(flatten)]
+        flags: TrainFlags,
+        /// Actor checkpoint: runs/NAME/policy/actor.ot (the selected policy) or runs/NAME/actor.ot
+        /// (the latest networks).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Initial open-circuit voltage, V (default 3.6, or SOC 0.3 with --ambient-k).
+        #[arg(long)]
+        v0: Option<f64>,
+        /// Initial temperature, K (default 300.15, or the ambient with --ambient-k).
+        #[arg(long)]
+        t0_k: Option<f64>,
+        /// Ambient temperature, K (default: the plant's, 298.15).
+        #[arg(long)]
+        ambient_k: Option<f64>,
+        /// Also write the trajectory (evaluation.json) and its plot beside the governor's
+        /// (evaluation.png) into this directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run a baseline over the same protocol from the validation start.
+    Baseline {
+        /// cccv or governor.
+        #[arg(value_enum)]
+        which: BaselineKind,
+        #[command(flatten)]
+        flags: TrainFlags,
+    },
+    /// Redraw learning curves from run directories (several: mean and 95 % band).
+    Plot {
+        /// Run directories holding metrics.csv.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The paper's study: reduced and full state over seeds on the fresh cell, each fresh
+    /// policy on the aged cell, and training on from it; writes report.md with its figures.
+    Experiment {
+        #[command(flatten)]
+        flags: TrainFlags,
+        /// Seeds per observation mode.
+        #[arg(long, default_value_t = 5)]
+        seeds: u64,
+        /// Episodes of the ageing (adaptation) runs (default: half the fresh episodes).
+        #[arg(long)]
+        aged_episodes: Option<usize>,
+        /// Trials (a fresh run and its adaptation) run at once, each with its own connection.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Scenarios of the limits that bind to add, each a reduced-state run per seed on
+        /// the fresh cell with its own report section; queued after the paper's trials.
+        #[arg(long, value_enum, value_delimiter = ',')]
+        scenarios: Vec<Scenario>,
+        /// Seeds per scenario (default: --seeds).
+        #[arg(long)]
+        scenario_seeds: Option<u64>,
+        /// Study directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// One trial of the study into a study directory (a fresh run of --obs and --seed, its
+    /// policy on the aged cell and its adaptation; or one --scenario run), as the nodes of
+    /// a cluster run their share; ends with one JSON line naming its run directories.
+    Trial {
+        #[command(flatten)]
+        flags: TrainFlags,
+        /// Episodes of the adaptation run on the aged cell (default: half the fresh episodes).
+        #[arg(long)]
+        aged_episodes: Option<usize>,
+        /// Run this scenario (reduced state, fresh cell) instead of the paper's trial.
+        #[arg(long, value_enum)]
+        scenario: Option<Scenario>,
+        /// Study directory; the trial's run directories go inside it.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Redraw a study's report.md and figures from its run directories.
+    Report {
+        /// Study directory (written by `experiment`).
+        dir: PathBuf,
+    },
+}

@@ -1,0 +1,9 @@
+//! A training run: the loop, its evaluations, the policy it selects, its resume
+//! checkpoints, and the records and progress it writes.
+
+pub mod checkpoint;
+pub mod evaluation;
+pub mod progress;
+pub mod records;
+pub mod selection;
+pub mod train;

@@ -2,14 +2,27 @@
 
 Currents are in amperes and positive when charging. Per-cell results are arrays indexed
 by cell; observations are shaped (num_cells, observation_size).
+
+Closing never hangs the process: `PlantClient.close` ends the client's lock-step streams
+(half-closed, then cancelled if the server does not end them), deletes its packs when it
+owns them (`delete_packs_on_close`), each wait bounded by `CLOSE_TIMEOUT_S` in all, and only
+then closes the channel; it is idempotent. A client still open when the interpreter exits
+is closed so by an `atexit` hook, while grpcio's threads still run; garbage collection
+closes it too, and from the interpreter's finalization (when those threads are gone and a
+wait on them would be forever) nothing is done at all.
 """
 
 from __future__ import annotations
 
+import atexit
 import collections
 import dataclasses
 import os
 import queue
+import sys
+import threading
+import time
+import weakref
 from typing import Iterable, Optional, Sequence
 
 import grpc
@@ -171,44 +184,124 @@ class Pack:
         """A lock-step stream for this pack: `send(currents)` returns the step's result."""
         return LockStepStream(self)
 
-    def delete(self) -> None:
-        """Deletes the pack on the server."""
-        try:
-            self._client._stub.DeletePack(pb.DeletePackRequest(pack_id=self.id))
-        except grpc.RpcError as e:
-            raise _raise(e) from None
+    def delete(self, timeout: Optional[float] = None) -> None:
+        """Deletes the pack on the server (waiting at most `timeout` s, when given)."""
+        self._client._delete_pack(self.id, timeout)
 
+
+CLOSE_TIMEOUT_S = 1.0
+"""How long closing a client (or, at exit, all of them) may wait in all, s: for its streams
+to end and its packs to be deleted; a server that does not answer by then is left to drop
+them itself (its idle timeout)."""
+
+# A half-closed stream normally ends in one round trip; one the server has not ended by then
+# (a step still running, or a server that does not answer) is cancelled.
+_STREAM_GRACE_S = 0.5
+# Cancelling is local: grpcio's channel thread ends the call at once.
+_CANCEL_WAIT_S = 0.2
 
 _CLOSE = object()
+
+
+class _StreamCall:
+    """One StepStream call: the queue its requests are read from (on grpcio's thread), its
+    responses, and whether it has ended. Its client holds it until it has ended, so that
+    closing the client can end it first even when its `LockStepStream` is gone."""
+
+    def __init__(self, client: "PlantClient"):
+        # SimpleQueue's put and get are C: a hand-off through it takes a sixth of one
+        # through Queue, whose Condition is Python.
+        self.requests: queue.SimpleQueue = queue.SimpleQueue()
+        self.ended = threading.Event()
+        self.half_closed = False
+        self.responses = client._step_stream(iter(self.requests.get, _CLOSE))
+        live, ended = client._calls, self.ended
+        live.add(self)
+
+        def on_end(_call, call=self):
+            ended.set()
+            live.discard(call)
+
+        self.responses.add_done_callback(on_end)
+
+    def half_close(self) -> None:
+        """Ends the requests: the server then ends the call. Never blocks."""
+        if not self.half_closed:
+            self.half_closed = True
+            self.requests.put(_CLOSE)
+
+
+def _end_calls(calls: list, grace_s: float) -> bool:
+    """Half-closes the calls, waits up to `grace_s` for the server to end them, cancels those
+    it has not ended and waits (briefly) for that; whether all have ended."""
+    for call in calls:
+        call.half_close()
+    _wait_ended(calls, grace_s)
+    late = [call for call in calls if not call.ended.is_set()]
+    for call in late:
+        call.responses.cancel()
+    return _wait_ended(late, _CANCEL_WAIT_S) and all(call.ended.is_set() for call in calls)
+
+
+def _wait_ended(calls: list, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    return all([call.ended.wait(max(0.0, deadline - time.monotonic())) for call in calls])
 
 
 class LockStepStream:
     """StepStream as a call per step: each `send` writes one request and reads its response."""
 
+    _finalizing = staticmethod(sys.is_finalizing)  # bound here: module globals may be gone by then
+
     def __init__(self, pack: Pack):
         self._pack = pack
-        # grpcio reads the requests on a thread of its own. SimpleQueue's put and get are C:
-        # a hand-off through it takes a sixth of one through Queue, whose Condition is Python.
-        self._requests: queue.SimpleQueue = queue.SimpleQueue()
-        self._responses = pack._client._step_stream(iter(self._requests.get, _CLOSE))
+        self._call = _StreamCall(pack._client)
+        self._interrupted = False
 
     def send(self, charge_current_a) -> StepResult:
         """One lock-step step."""
-        self._requests.put(self._pack._request(charge_current_a))
+        call = self._call
+        if call.half_closed:
+            if self._interrupted:
+                raise BatterySimError(
+                    grpc.StatusCode.CANCELLED,
+                    "this stream was interrupted between a step's request and its response, and is "
+                    "ended; open another with Pack.stream()",
+                )
+            raise ValueError("send on a closed LockStepStream")
+        request = self._pack._request(charge_current_a)
         try:
-            return _step_result(next(self._responses))
+            call.requests.put(request)
+            data = next(call.responses)
         except grpc.RpcError as e:
             raise _raise(e) from None
+        except BaseException:
+            # Interrupted (KeyboardInterrupt) between the request and its response, which
+            # would then answer the next send: the stream is ended instead.
+            self._interrupted = True
+            call.half_close()
+            call.responses.cancel()
+            raise
+        return _step_result(data)
 
-    def close(self) -> None:
-        """Half-closes the stream (the pack stays)."""
-        self._requests.put(_CLOSE)
+    def close(self, timeout: float = _STREAM_GRACE_S) -> None:
+        """Ends the stream (the pack stays): half-closes it, waits up to `timeout` s for the
+        server to end it and cancels it if it has not. Idempotent."""
+        if self._finalizing():
+            return
+        _end_calls([self._call], timeout)
 
     def __enter__(self) -> "LockStepStream":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    def __del__(self) -> None:
+        # Half-closing is a put on a queue: it neither blocks nor takes a lock grpcio holds.
+        call = getattr(self, "_call", None)
+        if call is not None and not self._finalizing():
+            call.half_close()
 
 
 TOKEN_ENV = "BATTERY_SIM_TOKEN"
@@ -268,7 +361,11 @@ class PlantClient:
     dropped), `https://HOST:PORT` for a server started with `--tls-cert` (trusting the CA
     in the PEM file `tls_ca`, else the system's roots), or `unix:PATH` for a server started
     with `--addr unix:PATH`. For a server started with `--tokens`, the token is `token`, else
-    the first line of `token_file`, else the `BATTERY_SIM_TOKEN` environment variable."""
+    the first line of `token_file`, else the `BATTERY_SIM_TOKEN` environment variable.
+    With `delete_packs_on_close`, closing the client (or the process exiting) deletes the
+    packs it created and has not deleted; the environments create their clients so."""
+
+    _finalizing = staticmethod(sys.is_finalizing)  # bound here: module globals may be gone by then
 
     def __init__(
         self,
@@ -278,7 +375,9 @@ class PlantClient:
         tls_ca: Optional[str] = None,
         token: Optional[str] = None,
         token_file: Optional[str] = None,
+        delete_packs_on_close: bool = False,
     ):
+        self._closed = True  # until the channel exists
         tls = address.startswith("https://")
         if tls_ca is not None and not tls:
             raise ValueError(f"tls_ca is given but {address!r} is not https://HOST:PORT (TLS is only over TCP)")
@@ -307,6 +406,13 @@ class PlantClient:
         # Step and StepStream carry bytes both ways, read and written by `_wire`.
         self._step = self._channel.unary_unary(f"/{_SERVICE}/Step")
         self._step_stream = self._channel.stream_stream(f"/{_SERVICE}/StepStream")
+        self._delete_packs_on_close = delete_packs_on_close
+        self._packs: dict = {}  # ids of the packs created and not deleted, in creation order
+        self._calls: set = set()  # the StepStream calls that have not ended
+        self._lock = threading.Lock()
+        self._pid = os.getpid()
+        self._closed = False
+        _OPEN_CLIENTS.add(self)
 
     def server_info(self) -> pb.ServerInfo:
         """Version, parameter sets, limits and observation modes of the server."""
@@ -417,16 +523,87 @@ class PlantClient:
         if ambient_temp_k_range is not None:
             req.ambient_temp_k_range.CopyFrom(pb.Range(min=ambient_temp_k_range[0], max=ambient_temp_k_range[1]))
         try:
-            return Pack(self, self._stub.CreatePack(req))
+            pack = Pack(self, self._stub.CreatePack(req))
         except grpc.RpcError as e:
             raise _raise(e) from None
+        self._packs[pack.id] = None
+        return pack
 
-    def close(self) -> None:
-        """Closes the connection."""
-        self._channel.close()
+    def _delete_pack(self, pack_id: str, timeout: Optional[float]) -> None:
+        try:
+            self._stub.DeletePack(pb.DeletePackRequest(pack_id=pack_id), timeout=timeout)
+        except grpc.RpcError as e:
+            if e.code() == grpc.StatusCode.NOT_FOUND:
+                self._packs.pop(pack_id, None)
+            raise _raise(e) from None
+        self._packs.pop(pack_id, None)
+
+    @property
+    def closed(self) -> bool:
+        """Whether `close` has been called."""
+        return self._closed
+
+    def close(self, timeout: float = CLOSE_TIMEOUT_S) -> None:
+        """Closes the connection: ends the client's streams, deletes its packs if it was made
+        with `delete_packs_on_close`, then closes the channel; it waits `timeout` s at most
+        (a stream or a pack the server has not answered for by then is left to it).
+        Idempotent."""
+        if self._finalizing():  # before any lookup of the module's globals
+            self._closed = True
+            return
+        _close_clients([self], timeout)
+
+    def _take_close(self) -> bool:
+        """Marks the client closed; whether it was open (and so is this caller's to close)."""
+        with self._lock:
+            was_open, self._closed = not self._closed, True
+        return was_open
 
     def __enter__(self) -> "PlantClient":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    def __del__(self) -> None:
+        # Garbage collection, not finalization (see the module's docstring), and not the
+        # copy of a client in a forked child: the packs are the parent's.
+        if not getattr(self, "_closed", True) and not self._finalizing() and self._pid == os.getpid():
+            self.close()
+
+
+# The clients not closed yet, closed at exit (`_close_at_exit`); not those of a forked parent.
+_OPEN_CLIENTS: "weakref.WeakSet[PlantClient]" = weakref.WeakSet()
+os.register_at_fork(after_in_child=_OPEN_CLIENTS.clear)
+
+
+def _close_clients(clients: list, timeout: float) -> None:
+    """Closes the open ones of `clients` in three steps, each bounded: their streams end (all
+    at once), their packs are deleted (those that own them), their channels close (those
+    whose streams have ended: closing a channel waits for its calls to end, on grpcio's
+    channel thread)."""
+    clients = [c for c in clients if c._take_close()]
+    if not clients or sys.is_finalizing():
+        return  # grpcio's threads are gone: a wait for them would be a wait forever
+    deadline = time.monotonic() + timeout
+    calls = {c: list(c._calls) for c in clients}
+    _end_calls([call for cs in calls.values() for call in cs], min(_STREAM_GRACE_S, timeout))
+    for c in clients:
+        if c._delete_packs_on_close:
+            for pack_id in list(c._packs):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                try:
+                    c._delete_pack(pack_id, left)
+                except BatterySimError:  # the server is gone, or did not answer in time
+                    pass
+        if all(call.ended.is_set() for call in calls[c]):
+            c._channel.close()
+
+
+@atexit.register
+def _close_at_exit() -> None:
+    """Closes the clients left open, while grpcio's threads still run (atexit hooks run
+    before the interpreter finalizes), within one `CLOSE_TIMEOUT_S` for them all."""
+    _close_clients(list(_OPEN_CLIENTS), CLOSE_TIMEOUT_S)

@@ -62,7 +62,10 @@ def _observation_space(observation: str, info) -> gym.spaces.Box:
     return gym.spaces.Box(low=lo, high=hi, dtype=np.float64)
 
 
-def _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, options) -> dict:
+def env_pack_options(observation, control_step_s, random_ocv_v, random_temp_k, options) -> dict:
+    """`PlantClient.create_pack`'s options for an environment's arguments: `options` with the
+    observation mode and control step, and the random initial draws unless a fixed start
+    (`soc` or `ocv_v`) is given."""
     opts = dict(options)
     opts.setdefault("observation", observation)
     opts.setdefault("control_step_s", control_step_s)
@@ -72,7 +75,7 @@ def _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, opti
     return opts
 
 
-def _unit_info(measurements: dict, pack, u: int) -> dict:
+def unit_info(measurements: dict, pack, u: int) -> dict:
     """Unit `u`'s measurements: a cell's values, or arrays over a string's cells (and its
     terminal voltage)."""
     if not pack.info.num_strings:
@@ -103,8 +106,10 @@ class ChargingEnv(gym.Env):
         token_file: Optional[str] = None,
         **pack_options: Any,
     ):
-        self._client = PlantClient(address, tls_ca=tls_ca, token=token, token_file=token_file)
-        self._options = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
+        self._client = PlantClient(
+            address, tls_ca=tls_ca, token=token, token_file=token_file, delete_packs_on_close=True
+        )
+        self._options = env_pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
         self._cells = max(1, self._options.get("cells_per_string", 0))
         self._pack = self._client.create_pack(self._cells, **self._options)
         info = self._pack.info
@@ -128,24 +133,21 @@ class ChargingEnv(gym.Env):
             obs, measurements = self._pack.initial_observations, self._pack.initial_measurements
         else:
             obs, measurements = self._pack.reset(**(options or {}))
-        return obs[0].astype(np.float64), _unit_info(measurements, self._pack, 0)
+        return obs[0].astype(np.float64), unit_info(measurements, self._pack, 0)
 
     def step(self, action):
         current = np.asarray(action, dtype=np.float64).reshape(-1)
         # float32 actions at the bounds round past them; NaN stays NaN for the server to refuse.
         current = np.clip(current, *self._limits)
         r = self._pack.step(current)
-        info = _unit_info(r.measurements, self._pack, 0)
+        info = unit_info(r.measurements, self._pack, 0)
         if r.faults:  # the cell's reason; a string's names its faulted cells
             reasons = [why if not self._pack.info.num_strings else f"cell {c}: {why}" for c, why in r.faults.items()]
             info["fault"] = "; ".join(reasons)
         return r.observations[0].astype(np.float64), float(r.rewards[0]), bool(r.terminated[0]), bool(r.truncated[0]), info
 
     def close(self):
-        try:
-            self._pack.delete()
-        except Exception:  # the server may be gone already
-            pass
+        # Deletes the pack and closes the connection, each wait bounded; idempotent.
         self._client.close()
 
 
@@ -172,8 +174,10 @@ class VectorChargingEnv(VectorEnv):
         **pack_options: Any,
     ):
         self.num_envs = num_envs
-        self._client = PlantClient(address, tls_ca=tls_ca, token=token, token_file=token_file)
-        self._options = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
+        self._client = PlantClient(
+            address, tls_ca=tls_ca, token=token, token_file=token_file, delete_packs_on_close=True
+        )
+        self._options = env_pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
         self._options["auto_reset"] = True
         self._open(self._options.get("seed", 0))
         info = self._pack.info
@@ -221,9 +225,7 @@ class VectorChargingEnv(VectorEnv):
         return r.observations, r.rewards, r.terminated, r.truncated, info
 
     def close_extras(self, **kwargs):
-        try:
-            self._stream.close()
-            self._pack.delete()
-        except Exception:  # the server may be gone already
-            pass
+        # Ends the stream, deletes the pack and closes the connection, each wait bounded
+        # (and none from the interpreter's finalization, where Gymnasium < 1.4 closes a
+        # vector env left open); idempotent.
         self._client.close()

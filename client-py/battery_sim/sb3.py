@@ -5,9 +5,8 @@
 SB3's own vectorisation runs one process per environment; here the N environments are the
 cells of one server-side pack, stepped in lock-step over one stream, so a step of N cells
 costs one round trip. Observations are scaled as the authors' code (and the Rust agent)
-does, `[SOC - 0.5, (T - 308) / 22]` for `reduced`, with `(V - 3.5) / 1.2` inserted for
-`outputs` and an observed ambient scaled like T; actions are in [-1, 1], as SB3 recommends,
-and mapped onto the pack's current range. `full` observations are passed on unscaled.
+does (`battery_sim.scaling`); actions are in [-1, 1], as SB3 recommends, and mapped onto
+the pack's current range.
 Finished cells reset on the server (auto-reset); their last observation is in
 `infos[i]["terminal_observation"]`, and `infos[i]["TimeLimit.truncated"]` says whether the
 episode hit the step cap rather than the SOC target.
@@ -22,7 +21,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from battery_sim.client import PlantClient
-from battery_sim.envs import AUTHORS_OCV_V, AUTHORS_TEMP_K, _pack_options, _unit_info
+from battery_sim.envs import AUTHORS_OCV_V, AUTHORS_TEMP_K, env_pack_options, unit_info
 from battery_sim.scaling import authors_scaling
 
 
@@ -47,16 +46,18 @@ class PackVecEnv(VecEnv):
     ):
         if pack_options.get("cells_per_string"):
             raise ValueError("PackVecEnv steps independent cells; VectorChargingEnv takes strings")
-        self._client = PlantClient(address, tls_ca=tls_ca, token=token, token_file=token_file)
-        self._pack_opts = _pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
+        self._client = PlantClient(
+            address, tls_ca=tls_ca, token=token, token_file=token_file, delete_packs_on_close=True
+        )
+        self._pack_opts = env_pack_options(observation, control_step_s, random_ocv_v, random_temp_k, pack_options)
         self._pack_opts["auto_reset"] = True
         self._seed = seed
         self._cells = num_envs
         self._open()
         info = self._pack.info
-        self._offset, self._scale = authors_scaling(observation, info)
+        self._scaled = authors_scaling(observation, info)
         self._limits_a = (info.min_current_a, info.max_current_a)
-        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(info.observation_size,), dtype=np.float32)
+        observation_space = self._scaled.space
         action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.render_mode = None  # SB3 asks the environments for it; cells do not render
         super().__init__(num_envs, observation_space, action_space)
@@ -65,9 +66,6 @@ class PackVecEnv(VecEnv):
     def _open(self) -> None:
         self._pack = self._client.create_pack(self._cells, **{**self._pack_opts, "seed": self._seed})
         self._stream = self._pack.stream()
-
-    def _scaled(self, obs: np.ndarray) -> np.ndarray:
-        return ((obs - self._offset) / self._scale).astype(np.float32)
 
     def current_a(self, actions: np.ndarray) -> np.ndarray:
         """The charging current, A, for actions in [-1, 1] (clipped to it)."""
@@ -100,7 +98,7 @@ class PackVecEnv(VecEnv):
 
     def step_wait(self):
         r = self._stream.send(self.current_a(self._actions))
-        infos = [_unit_info(r.measurements, self._pack, i) for i in range(self.num_envs)]
+        infos = [unit_info(r.measurements, self._pack, i) for i in range(self.num_envs)]
         dones = np.logical_or(r.terminated, r.truncated)
         for k, cell in enumerate(r.reset_cells):
             infos[cell]["terminal_observation"] = self._scaled(r.final_observations[k])
@@ -110,11 +108,8 @@ class PackVecEnv(VecEnv):
         return self._scaled(r.observations), np.asarray(r.rewards, dtype=np.float32), dones, infos
 
     def close(self) -> None:
-        try:
-            self._stream.close()
-            self._pack.delete()
-        except Exception:  # the server may be gone already
-            pass
+        # Ends the stream, deletes the pack and closes the connection, each wait bounded;
+        # idempotent.
         self._client.close()
 
     # SB3 asks these of the environments behind a VecEnv; the cells have no attributes or

@@ -26,7 +26,8 @@ if os.environ.get("CI"):
 else:
     pytest.importorskip("ray")
 
-BIN_DIR = REPO / "target" / "release"
+# The binaries conftest.py takes: $BATTERY_SIM_BIN_DIR, else the release build.
+BIN_DIR = pathlib.Path(os.environ.get("BATTERY_SIM_BIN_DIR", REPO / "target" / "release"))
 # The `ray` command of the interpreter running the tests, whatever is first on PATH.
 RAY = [sys.executable, "-m", "ray.scripts.scripts"]
 

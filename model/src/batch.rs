@@ -26,9 +26,9 @@ pub const CHUNK: usize = 16;
 pub enum Stepper {
     /// One cell at a time, with libm's functions.
     Scalar,
-    /// [`LANE_COUNT`] cells at a time in the lanes of a SIMD vector (a batch of one cell
-    /// steps it with the scalar stepper, which is then cheaper), on the widest instruction
-    /// set the CPU has ([`VectorIsa::best`]).
+    /// [`LANE_COUNT`] cells at a time in the lanes of a SIMD vector (also a batch of one,
+    /// so that a cell's numbers do not depend on its batch's size), on the widest
+    /// instruction set the CPU has ([`VectorIsa::best`]).
     #[default]
     Vector,
     /// [`Stepper::Vector`] on the copy built for one instruction set (the baseline one
@@ -155,13 +155,10 @@ impl Batch {
             assert_eq!(a.len(), self.len(), "one flag per cell");
         }
         let model = &*self.model;
-        // One cell would fill one lane of eight: the scalar stepper is cheaper (and a batch's
-        // results still depend only on its own size and configuration, never on its state).
-        let stepper = if self.len() == 1 {
-            Stepper::Scalar
-        } else {
-            self.stepper
-        };
+        // A batch of one cell steps in the lanes too, though seven of eight are spare: a cell's
+        // numbers are then the same to the bit in a batch of any size (libm's functions,
+        // which the scalar stepper uses, round differently in the last bits).
+        let stepper = self.stepper;
         let n = model.state_len();
         if self.len() <= CHUNK {
             // One chunk: handing it to a pool thread and waiting for it costs two cross-thread

@@ -1,13 +1,14 @@
 //! The command line: the subcommands and their flags, and the flags that override a
 //! training configuration merged onto it.
 
-use crate::config::{CellPreset, ObsMode, TrainConfig};
+use crate::config::{CellPreset, ObsMode, TrainConfig, CONFIG_FILE};
 use crate::experiment::{BaselineKind, Begin, EvalStart};
 use crate::plant::env::Server;
 use crate::plant::reconnect::RetryPolicy;
+use crate::run::source::{Given, Source};
 use crate::run::train::RunPaths;
 use crate::study::scenarios::Scenario;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use battery_proto::credentials::{CredentialFlags, Credentials};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -124,20 +125,14 @@ impl TrainFlags {
 
     /// The configuration from --config, else the defaults; then the flags on top.
     pub fn config(&self) -> Result<TrainConfig> {
-        self.config_or(None)
+        self.config_on(TrainConfig::default())
     }
 
-    /// The configuration from --config, else from `fallback` (a run's config.toml) when it
-    /// exists, else the defaults; then the flags on top.
-    pub fn config_or(&self, fallback: Option<PathBuf>) -> Result<TrainConfig> {
-        let file = self.config.clone().or(fallback.filter(|p| p.exists()));
-        let mut cfg = match &file {
-            Some(p) => toml::from_str(
-                &std::fs::read_to_string(p)
-                    .with_context(|| format!("cannot read {}", p.display()))?,
-            )
-            .with_context(|| format!("bad config {}", p.display()))?,
-            None => TrainConfig::default(),
+    /// The configuration from --config, else `base`; then the flags on top, checked.
+    fn config_on(&self, base: TrainConfig) -> Result<TrainConfig> {
+        let mut cfg = match &self.config {
+            Some(p) => TrainConfig::from_file(p)?,
+            None => base,
         };
         cfg.obs = self.obs.unwrap_or(cfg.obs);
         cfg.episodes = self.episodes.unwrap_or(cfg.episodes);
@@ -158,6 +153,25 @@ impl TrainFlags {
         Ok(cfg)
     }
 
+    /// The configuration for the trained networks of `source`: --config's file, else the
+    /// configuration of the run that trained them; the flags on top; refused where it does
+    /// not fit the networks (another observation, another input size or network size).
+    pub fn config_for(&self, source: &Source) -> Result<TrainConfig> {
+        let base = match &self.config {
+            Some(_) => TrainConfig::default(),
+            None => source.run_config()?.1,
+        };
+        let cfg = self.config_on(base)?;
+        let given = Given {
+            obs: self.obs.is_some(),
+            series: self.series.is_some(),
+            ambient: self.ambient_k_range.is_some(),
+            config: self.config.clone(),
+        };
+        source.check_fits(&cfg, &given)?;
+        Ok(cfg)
+    }
+
     /// The configuration and paths of a `train` run into `out`; several servers turn
     /// per-cell random streams on (and say so).
     pub fn train_run(
@@ -167,7 +181,19 @@ impl TrainFlags {
         resume: bool,
         retry: RetryPolicy,
     ) -> Result<(TrainConfig, RunPaths)> {
-        let mut cfg = self.config()?;
+        // A resumed run goes on with its own configuration, a run started from another's
+        // networks starts from that run's; the flags go on top.
+        let mut cfg = match (&init_from, resume) {
+            (_, true) => {
+                let own = out.join(CONFIG_FILE);
+                self.config_on(match own.is_file() {
+                    true => TrainConfig::from_file(&own)?,
+                    false => TrainConfig::default(),
+                })?
+            }
+            (Some(dir), false) => self.config_for(&Source::run(dir)?)?,
+            (None, false) => self.config()?,
+        };
         let servers = self.servers()?;
         if servers.len() > 1 && !cfg.cell_streams {
             eprintln!(
@@ -221,11 +247,15 @@ pub enum Command {
     Train {
         #[command(flatten)]
         flags: TrainFlags,
-        /// Start the networks from this run directory's checkpoint.
+        /// Start the networks from this run's selected policy (a run directory, or a
+        /// directory of networks such as RUN/policy), with that run's configuration under
+        /// the flags.
         #[arg(long)]
         init_from: Option<PathBuf>,
         /// Resume the run in --out exactly from its last resume checkpoint (written every
-        /// `checkpoint_every` episodes; see docs/resilience.md).
+        /// `checkpoint_every` episodes and at the run's end, so that a finished run goes on
+        /// with a larger --episodes; see docs/resilience.md), with its configuration under
+        /// the flags.
         #[arg(long)]
         resume: bool,
         /// When the plant server goes away: wait this long before the first reconnection
@@ -244,13 +274,14 @@ pub enum Command {
     },
     /// Evaluate a checkpoint without noise from one start (default: the validation start,
     /// 3.6 V and 27 °C) beside the governor from the same start, limits, ambient and control
-    /// step; ends with one JSON line. The run's config.toml beside the checkpoint is used
-    /// unless --config is given.
+    /// step; ends with one JSON line. The run's config.toml (beside the networks, else in the
+    /// run directory above them) is used unless --config is given; the flags go on top, and
+    /// are refused where they would change what the networks observe.
     Eval {
         #[command(flatten)]
         flags: TrainFlags,
-        /// Actor checkpoint: runs/NAME/policy/actor.ot (the selected policy) or runs/NAME/actor.ot
-        /// (the latest networks).
+        /// Actor checkpoint: runs/NAME/policy/actor.ot (the selected policy; runs/NAME or
+        /// its policy/ alone say the same) or runs/NAME/actor.ot (the latest networks).
         #[arg(long)]
         checkpoint: PathBuf,
         /// Initial open-circuit voltage, V (default 3.6, or SOC 0.3 with --ambient-k).

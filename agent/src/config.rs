@@ -119,6 +119,9 @@ pub struct TrainConfig {
     /// How the study's adaptation runs (the aged cell, trained on from each fresh policy)
     /// differ from the fresh run they start from.
     pub adaptation: Adaptation,
+    /// Write TensorBoard event files into `RUN/tensorboard/` (the columns of `metrics.csv`
+    /// and each evaluation interval's costs; see `run/tensorboard.rs`).
+    pub tensorboard: bool,
 }
 
 /// The settings of the study's adaptation runs that differ from the fresh runs' (which
@@ -150,7 +153,29 @@ impl Default for Adaptation {
     }
 }
 
+/// The file of a run directory (and of its `policy/` and checkpoints) that records the
+/// configuration that trained its networks.
+pub const CONFIG_FILE: &str = "config.toml";
+
 impl TrainConfig {
+    /// The settings in TOML file `path` (every field optional, defaults for the rest); a
+    /// file that does not parse is refused in one line, with the place and the reason.
+    pub fn from_file(path: &std::path::Path) -> anyhow::Result<Self> {
+        use anyhow::Context as _;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        toml::from_str(&text).map_err(|e| {
+            let at = e.span().map_or(String::new(), |span| {
+                let before = &text[..span.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let column = before.len() - before.rfind('\n').map_or(0, |k| k + 1) + 1;
+                format!(" (line {line}, column {column})")
+            });
+            let message = e.message().trim().replace('\n', " ");
+            anyhow::anyhow!("bad config {}{at}: {message}", path.display())
+        })
+    }
+
     /// Checks the settings the plant would refuse, so that a run fails before it starts.
     pub fn validate(&self) -> anyhow::Result<()> {
         anyhow::ensure!(
@@ -251,6 +276,7 @@ impl Default for TrainConfig {
             cell_streams: false,
             init_replay: false,
             adaptation: Adaptation::default(),
+            tensorboard: true,
         }
     }
 }

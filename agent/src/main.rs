@@ -5,6 +5,7 @@ mod cli;
 mod config;
 mod ddpg;
 mod experiment;
+mod kernels;
 mod plant;
 mod plots;
 mod run;
@@ -21,6 +22,10 @@ use study::plan::{run_single_trial, run_study, StudyPlan};
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> std::process::ExitCode {
+    // First, before any tensor op: a run's numbers must not depend on the CPU's kernels.
+    if let Err(e) = kernels::pin() {
+        eprintln!("ddpg-agent: warning: {e}; this run's numbers may differ on another CPU");
+    }
     tch::set_num_threads(1);
     let cli = Cli::parse();
     let runtime = match tokio::runtime::Builder::new_current_thread()
@@ -36,7 +41,8 @@ fn main() -> std::process::ExitCode {
     match runtime.block_on(run(cli.command)) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // No libtorch backtrace reaches a user, whichever path its error took.
+            eprintln!("error: {}", ddpg::files::torch_message(&format!("{e:#}")));
             std::process::ExitCode::FAILURE
         }
     }
@@ -71,13 +77,14 @@ async fn run(command: Command) -> Result<()> {
             ambient_k,
             out,
         } => {
-            let cfg = flags.config_or(checkpoint.parent().map(|d| d.join("config.toml")))?;
+            let source = run::source::Source::checkpoint(&checkpoint)?;
+            let cfg = flags.config_for(&source)?;
             let start = cli::eval_start(&cfg, v0, t0_k, ambient_k)?;
             let server = flags.server()?;
             let line = experiment::eval_beside_governor(
                 &cfg,
                 &server,
-                &checkpoint,
+                &source.actor,
                 &start,
                 out.as_deref(),
             )

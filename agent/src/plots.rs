@@ -3,8 +3,11 @@
 use crate::run::records::{read_metrics, EpisodeRow, METRICS_FILE};
 use anyhow::Result;
 use battery_model::Outputs;
-use battery_plant::simulate::plot::{ensure_font, trajectories_png, Series};
+use battery_plant::simulate::plot::{
+    ensure_font, tick_label, ticks, trajectories_png, Legend, Mark, Series, TickedAxis,
+};
 use battery_plant::simulate::{Limits, Sample};
+use plotters::coord::ranged1d::Ranged;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -126,7 +129,54 @@ pub fn band(
         .collect()
 }
 
-/// Learning curves: per episode, mean over seeds with a 95 % band, one colour per label.
+/// One panel of the learning curves: its axis name, the quantity, its physical range, and
+/// whether its axis is logarithmic.
+struct Panel {
+    name: &'static str,
+    pick: fn(&EpisodeRow) -> f64,
+    range: (f64, f64),
+    log: bool,
+}
+
+/// Each quantity with its physical range: returns are never positive (every reward is
+/// <= 0), violations and times never negative. The charge time is on a log axis: before
+/// convergence a seed that idles takes up to the step cap (hundreds of minutes), and on a
+/// linear axis the converged 20 minutes would lie flat on the floor.
+const PANELS: [Panel; 5] = [
+    Panel {
+        name: "(a) train return, 50-ep mean",
+        pick: |r| r.train_return,
+        range: (f64::NEG_INFINITY, 0.0),
+        log: false,
+    },
+    Panel {
+        name: "(b) test return",
+        pick: |r| r.test_return,
+        range: (f64::NEG_INFINITY, 0.0),
+        log: false,
+    },
+    Panel {
+        name: "(c) max V - V_max (V)",
+        pick: |r| r.max_voltage_violation_v,
+        range: (0.0, f64::INFINITY),
+        log: false,
+    },
+    Panel {
+        name: "(d) max T - T_max (K)",
+        pick: |r| r.max_temp_violation_k,
+        range: (0.0, f64::INFINITY),
+        log: false,
+    },
+    Panel {
+        name: "(e) charge time (min, log)",
+        pick: |r| r.charge_time_s / 60.0,
+        range: (0.0, f64::INFINITY),
+        log: true,
+    },
+];
+
+/// Learning curves: per episode, mean over seeds with a 95 % band, one colour per label
+/// (the legend in a strip above the panels).
 pub fn learning_curves_png(
     path: &Path,
     title: &str,
@@ -137,107 +187,160 @@ pub fn learning_curves_png(
         .iter()
         .map(|(l, seeds)| (*l, seeds.iter().map(|s| smooth_train_returns(s)).collect()))
         .collect();
-    let groups = smoothed.as_slice();
-    type Pick = fn(&EpisodeRow) -> f64;
-    // Each quantity with its physical range: returns are never positive (every reward is
-    // <= 0), violations and times never negative.
-    const RETURN: (f64, f64) = (f64::NEG_INFINITY, 0.0);
-    const NON_NEGATIVE: (f64, f64) = (0.0, f64::INFINITY);
-    let panels: [(&str, Pick, (f64, f64)); 5] = [
-        ("(a) train return, 50-ep mean", |r| r.train_return, RETURN),
-        ("(b) test return", |r| r.test_return, RETURN),
-        (
-            "(c) max V - V_max (V)",
-            |r| r.max_voltage_violation_v,
-            NON_NEGATIVE,
-        ),
-        (
-            "(d) max T - T_max (K)",
-            |r| r.max_temp_violation_k,
-            NON_NEGATIVE,
-        ),
-        (
-            "(e) charge time (min)",
-            |r| r.charge_time_s / 60.0,
-            NON_NEGATIVE,
-        ),
-    ];
     let root = BitMapBackend::new(path, (1200, 1300)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 26))?;
-    let areas = root.split_evenly((5, 1));
-    let episodes = groups
+    let entries = smoothed
+        .iter()
+        .enumerate()
+        .map(|(g, (label, _))| (label.to_string(), Mark::Line(COLORS[g % COLORS.len()])))
+        .collect();
+    let legend = Legend::new(&root, entries)?;
+    let (strip, root) = root.split_vertically(legend.height());
+    legend.draw(&strip)?;
+    let episodes = smoothed
         .iter()
         .flat_map(|(_, seeds)| seeds.iter().map(Vec::len))
         .max()
         .unwrap_or(1)
         .max(2);
-    for (k, (area, (name, pick, range))) in areas.iter().zip(panels).enumerate() {
-        let curves: Vec<Vec<BandPoint>> = groups
+    let areas = root.split_evenly((PANELS.len(), 1));
+    for (k, (area, panel)) in areas.iter().zip(&PANELS).enumerate() {
+        let curves: Vec<Vec<BandPoint>> = smoothed
             .iter()
-            .map(|(_, seeds)| band(seeds, episodes, pick, range))
+            .map(|(_, seeds)| band(seeds, episodes, panel.pick, panel.range))
             .collect();
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for c in &curves {
-            for p in c {
-                lo = lo.min(p.lo);
-                hi = hi.max(p.hi);
-            }
-        }
-        if !(lo.is_finite() && hi.is_finite()) {
-            (lo, hi) = (0.0, 1.0);
-        }
-        if hi - lo < 1e-2 {
-            // A flat curve (no violations at all): give the axis a readable span.
-            (lo, hi) = (lo - 5e-3, hi + 5e-3);
-        }
-        let pad = (hi - lo) * 0.05;
-        // Keep the axis inside the quantity's range too (no negative violations).
-        let (lo, hi) = ((lo - pad).max(range.0), (hi + pad).min(range.1));
-        let mut chart = ChartBuilder::on(area)
-            .margin(8)
-            .x_label_area_size(if k == 4 { 40 } else { 20 })
-            .y_label_area_size(70)
-            .build_cartesian_2d(1.0..episodes as f64, lo..hi)?;
-        let mut mesh = chart.configure_mesh();
-        mesh.y_desc(name)
-            .label_style(("sans-serif", 14))
-            .light_line_style(WHITE);
-        if k == 4 {
-            mesh.x_desc("episode");
-        }
-        mesh.draw()?;
-        for (g, c) in curves.iter().enumerate() {
-            let color = COLORS[g % COLORS.len()];
-            if c.iter().any(|p| p.hi > p.lo) {
-                let band: Vec<(f64, f64)> = c
-                    .iter()
-                    .map(|p| (p.episode, p.hi))
-                    .chain(c.iter().rev().map(|p| (p.episode, p.lo)))
-                    .collect();
-                chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled())))?;
-            }
-            let line = chart.draw_series(LineSeries::new(
-                c.iter().map(|p| (p.episode, p.mean)),
-                color.stroke_width(2),
-            ))?;
-            if k == 0 {
-                let label = groups[g].0;
-                line.label(label).legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-            }
-        }
-        if k == 0 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .draw()?;
-        }
+        draw_learning_panel(area, k == PANELS.len() - 1, episodes, panel, &curves)?;
     }
     root.present()?;
+    Ok(())
+}
+
+/// The extent of a panel's axis over `curves`, padded, inside the quantity's range.
+fn linear_extent(curves: &[Vec<BandPoint>], range: (f64, f64)) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in curves.iter().flatten() {
+        lo = lo.min(p.lo);
+        hi = hi.max(p.hi);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        (lo, hi) = (0.0, 1.0);
+    }
+    if hi - lo < 1e-2 {
+        // A flat curve (no violations at all): give the axis a readable span.
+        (lo, hi) = (lo - 5e-3, hi + 5e-3);
+    }
+    let pad = (hi - lo) * 0.05;
+    // Keep the axis inside the quantity's range too (no negative violations).
+    ((lo - pad).max(range.0), (hi + pad).min(range.1))
+}
+
+/// The extent of a log axis over `curves`: from the power of ten below the smallest mean
+/// to a little above the highest band edge.
+fn log_extent(curves: &[Vec<BandPoint>]) -> (f64, f64) {
+    let points = || curves.iter().flatten();
+    let lo = points()
+        .map(|p| p.mean)
+        .filter(|m| *m > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let hi = points().map(|p| p.hi).fold(f64::NEG_INFINITY, f64::max);
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (10.0, 100.0);
+    }
+    let lo = 10f64.powf(lo.log10().floor());
+    (lo, (hi * 1.2).max(lo * 2.0))
+}
+
+/// 1, 2, 3 and 5 times the powers of ten within `lo..=hi`.
+fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let (first, last) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    (first..=last)
+        .flat_map(|e| [1.0, 2.0, 3.0, 5.0].map(|m| m * 10f64.powi(e)))
+        .filter(|v| (lo * (1.0 - 1e-9)..=hi).contains(v))
+        .collect()
+}
+
+/// A panel's vertical axis, and how a value is placed on it and a tick labelled.
+struct Scale {
+    axis: TickedAxis,
+    to_axis: fn(f64) -> f64,
+    label: fn(&f64) -> String,
+}
+
+impl Scale {
+    /// The axis of `panel` over `curves`: linear, or for a log panel log10 of the quantity
+    /// with ticks labelled in the quantity.
+    fn of(panel: &Panel, curves: &[Vec<BandPoint>]) -> Self {
+        if panel.log {
+            let (lo, hi) = log_extent(curves);
+            let ticks = log_ticks(lo, hi).into_iter().map(f64::log10).collect();
+            Self {
+                axis: TickedAxis::new(lo.log10()..hi.log10(), ticks),
+                to_axis: f64::log10,
+                label: |t| tick_label(&10f64.powf(*t)),
+            }
+        } else {
+            let (lo, hi) = linear_extent(curves, panel.range);
+            Self {
+                axis: TickedAxis::new(lo..hi, ticks(lo, hi, 4, 0.0)),
+                to_axis: |v| v,
+                label: tick_label,
+            }
+        }
+    }
+}
+
+/// Draws one panel of learning curves into `area` over `episodes` (the axis named on the
+/// `last` panel): each group's band and mean.
+fn draw_learning_panel(
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    last: bool,
+    episodes: usize,
+    panel: &Panel,
+    curves: &[Vec<BandPoint>],
+) -> Result<()> {
+    let Scale {
+        axis,
+        to_axis: y,
+        label,
+    } = Scale::of(panel, curves);
+    let floor = axis.range().start;
+    let at = |v: f64| y(v).max(floor);
+    let mut chart = ChartBuilder::on(area)
+        .margin(8)
+        // Room for the last tick's label, centred on the right edge.
+        .margin_right(24)
+        .x_label_area_size(if last { 40 } else { 20 })
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            TickedAxis::new(1.0..episodes as f64, ticks(1.0, episodes as f64, 5, 1.0)),
+            axis,
+        )?;
+    let mut mesh = chart.configure_mesh();
+    mesh.y_desc(panel.name)
+        .label_style(("sans-serif", 14))
+        .x_label_formatter(&tick_label)
+        .y_label_formatter(&label)
+        .light_line_style(WHITE);
+    if last {
+        mesh.x_desc("episode");
+    }
+    mesh.draw()?;
+    for (g, c) in curves.iter().enumerate() {
+        let color = COLORS[g % COLORS.len()];
+        if c.iter().any(|p| p.hi > p.lo) {
+            let band: Vec<(f64, f64)> = c
+                .iter()
+                .map(|p| (p.episode, at(p.hi)))
+                .chain(c.iter().rev().map(|p| (p.episode, at(p.lo))))
+                .collect();
+            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled())))?;
+        }
+        chart.draw_series(LineSeries::new(
+            c.iter().map(|p| (p.episode, at(p.mean))),
+            color.stroke_width(2),
+        ))?;
+    }
     Ok(())
 }
 
@@ -263,6 +366,23 @@ mod tests {
         let (m, h) = mean_ci(&[1.0, 2.0, 3.0, 4.0, 5.0]).unwrap();
         assert!((m - 3.0).abs() < 1e-12 && (h - 2.776 * (2.5f64 / 5.0).sqrt()).abs() < 1e-9);
         assert_eq!(mean_ci(&[f64::NAN]), None);
+    }
+
+    #[test]
+    fn the_charge_time_axis_is_logarithmic_with_round_ticks() {
+        let point = |mean: f64, hi: f64| BandPoint {
+            episode: 1.0,
+            mean,
+            lo: 0.0,
+            hi,
+        };
+        let (lo, hi) = log_extent(&[vec![point(21.0, 21.0), point(240.0, 860.0)]]);
+        assert_eq!(lo, 10.0);
+        assert!((hi - 1032.0).abs() < 1e-9);
+        assert_eq!(
+            log_ticks(lo, hi),
+            [10.0, 20.0, 30.0, 50.0, 100.0, 200.0, 300.0, 500.0, 1000.0]
+        );
     }
 
     #[test]

@@ -1,38 +1,10 @@
 //! The real `ddpg-agent` against the real `battery-sim serve`, on loopback.
 
-use battery_e2e::{binary, scratch_dir, Server};
-use std::process::Command;
+mod agent_cli;
 
-fn run_agent(args: &[&str]) -> std::process::Output {
-    Command::new(binary("ddpg-agent"))
-        .args(args)
-        .env("OPENBLAS_NUM_THREADS", "1")
-        .output()
-        .expect("run ddpg-agent")
-}
-
-fn agent(args: &[&str]) -> String {
-    let out = run_agent(args);
-    assert!(
-        out.status.success(),
-        "ddpg-agent {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-/// `ddpg-agent eval` of `checkpoint` with `extra` flags; its JSON line.
-fn eval(endpoint: &str, checkpoint: &std::path::Path, extra: &[&str]) -> String {
-    let mut args = vec![
-        "eval",
-        "--endpoint",
-        endpoint,
-        "--checkpoint",
-        checkpoint.to_str().unwrap(),
-    ];
-    args.extend(extra);
-    agent(&args)
-}
+use agent_cli::events::{assert_events_match_metrics, events, only_run};
+use agent_cli::{agent, agent_fails, eval};
+use battery_e2e::{scratch_dir, Server};
 
 #[test]
 fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
@@ -118,14 +90,14 @@ fn trains_to_a_checkpoint_and_evaluates_it_reproducibly() {
     ] {
         assert!(e.get(key).is_some(), "eval's JSON line lacks {key}: {e}");
     }
+    // TensorBoard, as `tensorboard --logdir RUN` reads it: the run's metrics.
+    assert!(dir
+        .join("tensorboard/events.out.tfevents.ddpg-agent")
+        .exists());
+    if let Some(events) = events(&dir) {
+        assert_events_match_metrics(only_run(&events), &dir);
+    }
     let _ = std::fs::remove_dir_all(dir);
-}
-
-/// Runs ddpg-agent expecting it to fail; returns its stderr.
-fn agent_fails(args: &[&str]) -> String {
-    let out = run_agent(args);
-    assert!(!out.status.success(), "ddpg-agent {args:?} should fail");
-    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 #[test]
@@ -282,6 +254,26 @@ fn a_small_study_writes_every_figure_and_table() {
             report.contains(section),
             "report.md lacks {section}:\n{report}"
         );
+    }
+    // `tensorboard --logdir STUDY` shows every run of every trial, each its metrics.
+    if let Some(events) = events(&dir) {
+        let runs = events.as_object().unwrap();
+        let expected: std::collections::BTreeSet<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.join("metrics.csv").exists())
+            .map(|p| format!("{}/tensorboard", p.file_name().unwrap().to_str().unwrap()))
+            .collect();
+        assert_eq!(expected.len(), 10, "{expected:?}");
+        assert_eq!(
+            runs.keys()
+                .cloned()
+                .collect::<std::collections::BTreeSet<_>>(),
+            expected
+        );
+        for (name, run) in runs {
+            assert_events_match_metrics(run, &dir.join(name.trim_end_matches("/tensorboard")));
+        }
     }
     // A missing run is named, not drawn as an empty band.
     std::fs::remove_dir_all(dir.join("full-seed1-aged")).unwrap();

@@ -1,5 +1,6 @@
 //! DDPG (Lillicrap et al. 2015): target networks, critic regression, policy gradient.
 
+use super::files;
 use super::networks::{Actor, Critic};
 use super::optim::{Adam, FlatParams};
 use super::replay::Batch;
@@ -205,6 +206,17 @@ impl Learner {
         })
     }
 
+    /// The same actions as [`Learner::act`], each computed from its own row alone, so that
+    /// a cell's action is the same to the bit whatever else is in its batch: BLAS sums a
+    /// one-row product in another order than a many-row one (about 1e-14 relative), and an
+    /// evaluation of one start must give what the run's evaluation of many recorded.
+    pub fn act_each(&self, obs: &[f32]) -> Vec<f32> {
+        let dim = self.obs_dim as usize;
+        obs.chunks_exact(dim)
+            .flat_map(|row| self.act(row))
+            .collect()
+    }
+
     /// Updates made so far.
     pub fn updates(&self) -> u64 {
         self.updates
@@ -338,18 +350,17 @@ impl Learner {
         Ok(())
     }
 
-    /// Loads the networks saved by [`Learner::save`] (targets too, when present).
+    /// Loads the networks saved by [`Learner::save`] (targets too, when present), each
+    /// file's shapes checked first (see [`files::load_into`]).
     pub fn load(&mut self, dir: &Path) -> Result<()> {
-        self.actor_vs
-            .load(dir.join("actor.ot"))
-            .with_context(|| format!("cannot load {}/actor.ot", dir.display()))?;
+        files::load_into(&mut self.actor_vs, &dir.join("actor.ot"))?;
         if dir.join("critic.ot").exists() {
-            self.critic_vs.load(dir.join("critic.ot"))?;
+            files::load_into(&mut self.critic_vs, &dir.join("critic.ot"))?;
         }
         match (dir.join("target_actor.ot"), dir.join("target_critic.ot")) {
             (a, c) if a.exists() && c.exists() => {
-                self.target_actor_vs.load(a)?;
-                self.target_critic_vs.load(c)?;
+                files::load_into(&mut self.target_actor_vs, &a)?;
+                files::load_into(&mut self.target_critic_vs, &c)?;
             }
             _ => {
                 self.target_actor_vs.copy(&self.actor_vs)?;
@@ -368,17 +379,14 @@ impl Learner {
 
     /// Restores the optimisers written by [`Learner::save_optimisers`].
     pub fn load_optimisers(&mut self, path: &Path) -> Result<()> {
-        let named =
-            Tensor::load_multi(path).with_context(|| format!("cannot load {}", path.display()))?;
+        let named: Vec<(String, Tensor)> = files::read_tensors(path)?.into_iter().collect();
         self.actor_opt.restore("actor", &named)?;
         self.critic_opt.restore("critic", &named)
     }
 
-    /// Loads only an actor file (for evaluation).
+    /// Loads only an actor file (for evaluation), its shapes checked first.
     pub fn load_actor(&mut self, path: &Path) -> Result<()> {
-        self.actor_vs
-            .load(path)
-            .with_context(|| format!("cannot load actor {}", path.display()))
+        files::load_into(&mut self.actor_vs, path)
     }
 }
 

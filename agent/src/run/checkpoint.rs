@@ -4,17 +4,21 @@
 //!
 //!     resume.json          names the current checkpoint; replaced by rename, last
 //!     resume/ep-E-N/       one checkpoint (E episodes): actor.ot critic.ot target_actor.ot
-//!                          target_critic.ot optimisers.ot replay.bin state.cbor
+//!                          target_critic.ot optimisers.ot replay.bin state.cbor config.toml
+//!       policy/            the run's selection then (policy/ of the run as it was)
 //!
 //! A checkpoint directory is complete before `resume.json` names it, and the previous one
-//! is deleted only after, so a crash at any point leaves a whole checkpoint named.
+//! is deleted only after, so a crash at any point leaves a whole checkpoint named. The
+//! selection is part of it because what a run selects after its checkpoint (at its end,
+//! from evaluations a longer run never makes) must not outlive a resume.
 
-use crate::config::TrainConfig;
+use crate::config::{TrainConfig, CONFIG_FILE};
 use crate::ddpg::learner::{Learner, Probe};
 use crate::ddpg::noise::Noise;
 use crate::ddpg::replay::{OpenEpisodes, ReplayBuffer};
 use crate::plant::reconnect::PackHistory;
 use crate::run::evaluation::Evaluation;
+use crate::run::selection::POLICY_DIR;
 use anyhow::{ensure, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
@@ -99,6 +103,9 @@ pub struct Saved {
     /// Length of `evaluations.csv`, bytes, likewise (0 in checkpoints written before it).
     #[serde(default)]
     pub evaluations_bytes: u64,
+    /// Length of the TensorBoard event file, bytes, likewise (0: none written).
+    #[serde(default)]
+    pub events_bytes: u64,
 }
 
 /// `resume.json`.
@@ -126,6 +133,11 @@ pub fn write(out: &Path, learner: &Learner, buffer: &ReplayBuffer, saved: &Saved
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     learner.save(&dir)?;
     learner.save_optimisers(&dir.join(OPTIMISERS))?;
+    std::fs::write(
+        dir.join(CONFIG_FILE),
+        toml::to_string_pretty(&saved.config)?,
+    )?;
+    copy_files(&out.join(POLICY_DIR), &dir.join(POLICY_DIR))?;
     let mut replay = BufWriter::new(std::fs::File::create(dir.join(REPLAY))?);
     buffer.save(&mut replay)?;
     replay.into_inner()?.sync_all()?;
@@ -150,6 +162,39 @@ pub fn write(out: &Path, learner: &Learner, buffer: &ReplayBuffer, saved: &Saved
         }
     }
     Ok(())
+}
+
+/// Copies the files of directory `from` (when it exists) into a new directory `to`.
+fn copy_files(from: &Path, to: &Path) -> Result<()> {
+    if !from.is_dir() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(to).with_context(|| format!("cannot create {}", to.display()))?;
+    for entry in std::fs::read_dir(from)? {
+        let path = entry?.path();
+        if path.is_file() {
+            let name = path.file_name().context("a file without a name")?;
+            std::fs::copy(&path, to.join(name))
+                .with_context(|| format!("cannot copy {}", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Puts the selection saved in checkpoint directory `dir` back into run directory `out`'s
+/// `policy/`, replacing what was selected after the checkpoint (nothing in a checkpoint
+/// written before selections were saved in it: the run's `policy/` stays).
+fn restore_selection(dir: &Path, out: &Path) -> Result<()> {
+    let saved = dir.join(POLICY_DIR);
+    if !saved.is_dir() {
+        return Ok(());
+    }
+    let policy = out.join(POLICY_DIR);
+    if policy.is_dir() {
+        std::fs::remove_dir_all(&policy)
+            .with_context(|| format!("cannot remove {}", policy.display()))?;
+    }
+    copy_files(&saved, &policy)
 }
 
 /// The current checkpoint directory of run directory `out` and its episodes.
@@ -216,16 +261,22 @@ pub fn restore(
          --resume); the checkpoint's:\n{}",
         toml::to_string_pretty(&saved.config)?
     );
+    ensure!(
+        cfg.episodes >= episodes,
+        "the checkpoint is at episode {episodes}: resume with --episodes {episodes} or more"
+    );
     learner.load(&dir)?;
     learner.load_optimisers(&dir.join(OPTIMISERS))?;
     learner.resume_at(saved.state.updates);
+    restore_selection(&dir, out)?;
     Ok((saved, load_replay(&dir, cfg, obs_dim)?))
 }
 
-/// Cuts `metrics.csv` back to its length at the checkpoint, `bytes`.
-pub fn truncate_metrics(path: &Path, bytes: u64) -> Result<()> {
+/// Cuts a record file of the run (`metrics.csv`, ...) back to its length at the
+/// checkpoint, `bytes`; returns it open for appending.
+pub fn cut_back(path: &Path, bytes: u64) -> Result<std::fs::File> {
     let file = std::fs::OpenOptions::new()
-        .write(true)
+        .append(true)
         .open(path)
         .with_context(|| format!("cannot open {}", path.display()))?;
     let len = file.metadata()?.len();
@@ -235,7 +286,7 @@ pub fn truncate_metrics(path: &Path, bytes: u64) -> Result<()> {
         path.display()
     );
     file.set_len(bytes)?;
-    Ok(())
+    Ok(file)
 }
 
 #[cfg(test)]
@@ -294,6 +345,7 @@ mod tests {
             restarts: 0,
             metrics_bytes: 0,
             evaluations_bytes: 0,
+            events_bytes: 0,
         };
         write(&run, &learner, &buffer, &saved).unwrap();
         let inherited = inherited_replay(&run, &cfg, dim).unwrap();

@@ -111,7 +111,7 @@ pub async fn evaluate(
     while done.iter().any(|d| !d) {
         norm.clear();
         observer.normalise(&raw, &mut norm);
-        let actions = learner.act(&norm);
+        let actions = learner.act_each(&norm);
         let currents: Vec<f64> = (0..n)
             .map(|i| {
                 if done[i] {

@@ -6,4 +6,6 @@ pub mod evaluation;
 pub mod progress;
 pub mod records;
 pub mod selection;
+pub mod source;
+pub mod tensorboard;
 pub mod train;

@@ -3,6 +3,7 @@
 
 use crate::plant::requests::EvalCell;
 use crate::run::evaluation::Evaluation;
+use crate::run::tensorboard::EventWriter;
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::fs::File;
@@ -103,8 +104,11 @@ pub struct Summary {
     /// Training episodes completed when the final policy (the one selected on the held-out
     /// starts, see `selection.rs`) was evaluated.
     pub policy_episode: usize,
-    /// Validation charge time of the last networks, s (NaN if not reached).
+    /// Validation charge time of the last networks (`actor.ot` in the run directory), s
+    /// (NaN if not reached).
     pub last_charge_time_s: f64,
+    /// Validation return of the last networks.
+    pub last_test_return: f64,
     /// Mean return over the evaluation set.
     pub mean_test_return: f64,
     /// Largest voltage excess over the evaluation set, V.
@@ -125,6 +129,52 @@ pub struct Summary {
     pub env_step_ms: f64,
     /// Time in the evaluations, network probes and checkpoints, s.
     pub evaluation_s: f64,
+    /// Time writing TensorBoard's events (within the other times), s.
+    pub tensorboard_s: f64,
+}
+
+impl Summary {
+    /// The selected policy's figures as a Markdown table (for TensorBoard's text tab).
+    pub fn markdown(&self) -> String {
+        let min = |s: f64| format!("{:.1} min", s / 60.0);
+        let rows = [
+            ("selected at episode", self.policy_episode.to_string()),
+            ("validation charge", min(self.charge_time_s)),
+            ("validation return", format!("{:.3}", self.test_return)),
+            (
+                "mean return over the evaluation set",
+                format!("{:.3}", self.mean_test_return),
+            ),
+            (
+                "largest voltage excess",
+                format!("{:.1} mV", self.max_voltage_violation_v * 1e3),
+            ),
+            (
+                "largest temperature excess",
+                format!("{:.2} K", self.max_temp_violation_k),
+            ),
+            (
+                "largest plating excess",
+                format!("{:.1} mV", self.max_plating_violation_v * 1e3),
+            ),
+            (
+                "latest networks' validation charge",
+                min(self.last_charge_time_s),
+            ),
+            ("episodes", self.episodes.to_string()),
+            ("gradient updates", self.updates.to_string()),
+            ("one update", format!("{:.3} ms", self.update_ms)),
+            (
+                "one step of the training pack",
+                format!("{:.3} ms", self.env_step_ms),
+            ),
+        ];
+        let mut md = String::from("| the run's policy | |\n|---|---|\n");
+        for (name, value) in rows {
+            md.push_str(&format!("| {name} | {value} |\n"));
+        }
+        md
+    }
 }
 
 /// The file of a run with a row per training episode (see [`EpisodeRow`]).
@@ -133,20 +183,51 @@ pub const METRICS_FILE: &str = "metrics.csv";
 /// The file of a run with every evaluation's outcome start by start (see [`StartRow`]).
 pub const EVALUATIONS_FILE: &str = "evaluations.csv";
 
-/// A run's CSV files as the training loop appends to them.
+/// A run's record files as the training loop appends to them: the CSV files and, when
+/// the run writes them, TensorBoard's events.
 pub struct Records {
     metrics_path: PathBuf,
     /// `metrics.csv`.
-    pub metrics: csv::Writer<File>,
+    metrics: csv::Writer<File>,
     evaluations_path: PathBuf,
     /// `evaluations.csv`.
     pub evaluations: csv::Writer<File>,
+    /// `tensorboard/events.out.tfevents.*`: every column of `metrics.csv` but the wall
+    /// time as scalars, and the costs of each evaluation's interval.
+    pub events: Option<EventWriter>,
+}
+
+/// The lengths of a run's record files, bytes (0: a file not written).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lengths {
+    /// `metrics.csv`.
+    pub metrics: u64,
+    /// `evaluations.csv`.
+    pub evaluations: u64,
+    /// The event file.
+    pub events: u64,
+}
+
+/// What the steps of the training pack and the updates cost, in ms each, on average over
+/// an interval between two evaluations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntervalCosts {
+    /// One gradient update.
+    pub update_ms: f64,
+    /// One step of the training pack over gRPC.
+    pub env_step_ms: f64,
 }
 
 impl Records {
     /// The CSV files of run directory `out`: new, or continued where `appending_metrics` and
-    /// `appending_evaluations` say so (a resumed run whose checkpoint recorded them).
-    pub fn open(out: &Path, appending_metrics: bool, appending_evaluations: bool) -> Result<Self> {
+    /// `appending_evaluations` say so (a resumed run whose checkpoint recorded them); and
+    /// the event file `events`, if the run writes one.
+    pub fn open(
+        out: &Path,
+        appending_metrics: bool,
+        appending_evaluations: bool,
+        events: Option<EventWriter>,
+    ) -> Result<Self> {
         let metrics_path = out.join(METRICS_FILE);
         let metrics = csv_writer(&metrics_path, appending_metrics)?;
         let evaluations_path = out.join(EVALUATIONS_FILE);
@@ -156,22 +237,72 @@ impl Records {
             metrics,
             evaluations_path,
             evaluations,
+            events,
         })
     }
 
-    /// Writes out both files' buffered rows.
-    pub fn flush(&mut self) -> Result<()> {
-        self.metrics.flush()?;
-        self.evaluations.flush()?;
+    /// Writes an episode's row; with `evaluated` (the costs since the previous
+    /// evaluation), the episode is also an evaluation's, whose columns go to the events.
+    pub fn episode(&mut self, row: &EpisodeRow, evaluated: Option<IntervalCosts>) -> Result<()> {
+        self.metrics.serialize(row)?;
+        let Some(events) = &mut self.events else {
+            return Ok(());
+        };
+        events.scalars(
+            row.episode,
+            &[
+                ("episode/train_return", row.train_return),
+                (
+                    "episode/train_charge_time_min",
+                    row.train_charge_time_s / 60.0,
+                ),
+                ("episode/cut_episodes", row.cut_episodes as f64),
+            ],
+        )?;
+        if let Some(costs) = evaluated {
+            events.scalars(
+                row.episode,
+                &[
+                    ("eval/test_return", row.test_return),
+                    ("eval/validation_return", row.validation_return),
+                    ("eval/charge_time_min", row.charge_time_s / 60.0),
+                    ("eval/max_voltage_violation_v", row.max_voltage_violation_v),
+                    ("eval/max_temp_violation_k", row.max_temp_violation_k),
+                    ("eval/max_plating_violation_v", row.max_plating_violation_v),
+                    ("learner/critic_loss", row.critic_loss),
+                    ("learner/q_mean", row.q_mean),
+                    ("learner/dq_da_mean", row.dq_da_mean),
+                    ("learner/pre_tanh_mean", row.pre_tanh_mean),
+                    ("learner/saturated_frac", row.saturated_frac),
+                    ("cost/update_ms", costs.update_ms),
+                    ("cost/env_step_ms", costs.env_step_ms),
+                ],
+            )?;
+        }
         Ok(())
     }
 
-    /// The lengths of `metrics.csv` and `evaluations.csv`, bytes.
-    pub fn lengths(&self) -> Result<(u64, u64)> {
-        Ok((
-            self.metrics_path.metadata()?.len(),
-            self.evaluations_path.metadata()?.len(),
-        ))
+    /// Writes out every file's buffered rows.
+    pub fn flush(&mut self) -> Result<()> {
+        self.metrics.flush()?;
+        self.evaluations.flush()?;
+        if let Some(events) = &mut self.events {
+            events.flush()?;
+        }
+        Ok(())
+    }
+
+    /// The files' lengths, bytes, their buffered rows written out first.
+    pub fn lengths(&mut self) -> Result<Lengths> {
+        self.flush()?;
+        Ok(Lengths {
+            metrics: self.metrics_path.metadata()?.len(),
+            evaluations: self.evaluations_path.metadata()?.len(),
+            events: match &mut self.events {
+                Some(events) => events.len()?,
+                None => 0,
+            },
+        })
     }
 }
 

@@ -3,6 +3,7 @@
 //! did best on the held-out evaluation starts, the validation start excluded, and reports
 //! that policy. The latest networks stay in the run directory too; `--resume` reads `resume/`.
 
+use crate::config::{TrainConfig, CONFIG_FILE};
 use crate::ddpg::learner::Learner;
 use crate::run::evaluation::Evaluation;
 use crate::run::records::write_json;
@@ -11,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The subdirectory of a run that holds the selected policy's networks.
-const POLICY_DIR: &str = "policy";
+pub const POLICY_DIR: &str = "policy";
 
 /// Where a run's selected networks are: `run/policy/`, or `run/` itself for a run written
 /// before selection existed.
@@ -55,15 +56,19 @@ impl Score {
 /// The file beside the selected networks that holds their score.
 const SCORE_FILE: &str = "selected.json";
 
-/// The best policy so far, saved under `run/policy/` with its score in `selected.json`.
+/// The best policy so far, saved under `run/policy/` with its score in `selected.json` and
+/// the run's `config.toml`, so that `policy/` evaluates on its own (also copied elsewhere).
 pub struct Selection {
     dir: PathBuf,
     best: Option<Score>,
+    /// The run's configuration, as `config.toml` holds it.
+    config_toml: String,
 }
 
 impl Selection {
-    /// The selection of the run in `run`: empty, or when `resume`, the one saved there.
-    pub fn open(run: &Path, resume: bool) -> Result<Self> {
+    /// The selection of the run in `run` with configuration `cfg`: empty, or when `resume`,
+    /// the one saved there.
+    pub fn open(run: &Path, resume: bool, cfg: &TrainConfig) -> Result<Self> {
         let dir = run.join(POLICY_DIR);
         std::fs::create_dir_all(&dir)?;
         let saved = dir.join(SCORE_FILE);
@@ -76,20 +81,25 @@ impl Selection {
         } else {
             None
         };
-        Ok(Self { dir, best })
+        Ok(Self {
+            dir,
+            best,
+            config_toml: toml::to_string_pretty(cfg)?,
+        })
     }
 
     /// Offers the learner's current policy, evaluated as `ev`: keeps it when it ranks at
-    /// least as high as the best so far (a NaN return never does).
-    pub fn offer(&mut self, learner: &Learner, ev: &Evaluation, episode: usize) -> Result<()> {
+    /// least as high as the best so far (a NaN return never does); says whether it did.
+    pub fn offer(&mut self, learner: &Learner, ev: &Evaluation, episode: usize) -> Result<bool> {
         let score = Score::of(ev, episode);
         if score.held_out_return.is_nan() || self.best.is_some_and(|b| !score.at_least(&b)) {
-            return Ok(());
+            return Ok(false);
         }
         learner.save(&self.dir)?;
+        std::fs::write(self.dir.join(CONFIG_FILE), &self.config_toml)?;
         write_json(&self.dir.join(SCORE_FILE), &score)?;
         self.best = Some(score);
-        Ok(())
+        Ok(true)
     }
 
     /// The selected policy's score (None when no evaluation gave a return).

@@ -1,7 +1,7 @@
 //! The training loop, in the order the paper writes it: act with noise, step the pack,
 //! store transitions, update from random minibatches; evaluate without noise on a schedule.
 
-use crate::config::TrainConfig;
+use crate::config::{TrainConfig, CONFIG_FILE};
 use crate::ddpg::learner::Learner;
 use crate::ddpg::optim::FlushSubnormals;
 use crate::ddpg::replay::{Batch, ReplayBuffer, Transition};
@@ -12,9 +12,11 @@ use crate::run::checkpoint::{self, LoopState, Saved};
 use crate::run::evaluation::{evaluate_on_plant, Evaluation};
 use crate::run::progress::Progress;
 use crate::run::records::{
-    write_json, EpisodeRow, Records, StartRow, Summary, EVALUATIONS_FILE, METRICS_FILE,
+    write_json, EpisodeRow, IntervalCosts, Records, StartRow, Summary, EVALUATIONS_FILE,
+    METRICS_FILE,
 };
 use crate::run::selection::{policy_dir, Selection};
+use crate::run::tensorboard::{EventWriter, EVENTS_FILE, TENSORBOARD_DIR};
 use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
 use std::path::{Path, PathBuf};
@@ -66,12 +68,40 @@ pub async fn train(cfg: &TrainConfig, paths: &RunPaths) -> Result<(Summary, Eval
 struct Costs {
     /// In gradient updates.
     update_s: f64,
+    /// Gradient updates made (by this process: a resumed run counts from its resume).
+    updates: u64,
     /// In steps of the training pack.
     env_s: f64,
     /// Steps of the training pack.
     env_steps: u64,
     /// In evaluations, network probes and checkpoints.
     evaluation_s: f64,
+    /// `update_s`, `updates`, `env_s` and `env_steps` at the latest evaluation.
+    at_evaluation: (f64, u64, f64, u64),
+}
+
+impl Costs {
+    /// The mean costs since the previous call (the previous evaluation); starts the next
+    /// interval.
+    fn interval(&mut self) -> IntervalCosts {
+        let (update_s, updates, env_s, env_steps) = self.at_evaluation;
+        let mean_ms = |s: f64, n: u64| if n > 0 { s / n as f64 * 1e3 } else { f64::NAN };
+        let costs = IntervalCosts {
+            update_ms: mean_ms(self.update_s - update_s, self.updates - updates),
+            env_step_ms: mean_ms(self.env_s - env_s, self.env_steps - env_steps),
+        };
+        self.at_evaluation = (self.update_s, self.updates, self.env_s, self.env_steps);
+        costs
+    }
+}
+
+/// The loop's state between two steps, as a checkpoint saves it: taken before a step that
+/// may end the run, it becomes the run's last checkpoint.
+struct Snapshot {
+    state: LoopState,
+    raw: Vec<f64>,
+    /// Currents in the training packs' history then.
+    currents: usize,
 }
 
 /// A training run under way: the plant, the learner and its replay memory, the loop's
@@ -136,8 +166,8 @@ impl<'a> Training<'a> {
             }
             _ => None,
         };
-        let selection = Selection::open(&paths.out, paths.resume)?;
-        std::fs::write(paths.out.join("config.toml"), toml::to_string_pretty(cfg)?)?;
+        let selection = Selection::open(&paths.out, paths.resume, cfg)?;
+        std::fs::write(paths.out.join(CONFIG_FILE), toml::to_string_pretty(cfg)?)?;
 
         let (history, restarts) = resumed.as_ref().map_or_else(
             || {
@@ -180,6 +210,7 @@ impl<'a> Training<'a> {
         };
         let appending = saved.as_ref().is_some_and(|s| s.metrics_bytes > 0);
         let appending_evaluations = saved.as_ref().is_some_and(|s| s.evaluations_bytes > 0);
+        let events = event_writer(cfg, &paths.out, saved.as_ref())?;
         let state = saved.map_or_else(|| LoopState::fresh(cfg, n), |s| s.state);
         Ok(Self {
             cfg,
@@ -191,7 +222,7 @@ impl<'a> Training<'a> {
             state,
             raw,
             selection,
-            records: Records::open(&paths.out, appending, appending_evaluations)?,
+            records: Records::open(&paths.out, appending, appending_evaluations, events)?,
             starts: evaluation_starts(cfg),
             units: n,
             cells_per_unit,
@@ -210,11 +241,24 @@ impl<'a> Training<'a> {
 
     /// One step of the loop: collect a transition from every unit, ending the episodes that
     /// finished (with an evaluation when one is due), then learn; then a checkpoint when one
-    /// is due.
+    /// is due. The step that ends the run is not whole (the units after the last episode's
+    /// are not stored, and the run's end evaluates and selects as a longer run would not):
+    /// the state before it is the run's last checkpoint instead, from which a resumed run
+    /// with more episodes goes on as if it had been given them from the start.
     async fn step(&mut self) -> Result<()> {
+        let before = (self.state.episodes + self.units >= self.cfg.episodes
+            && !self.plant.restart_pending())
+        .then(|| self.snapshot());
         let Some((r, actions)) = self.act_and_step().await? else {
             return Ok(());
         };
+        let ending = (0..self.units)
+            .filter(|&i| r.terminated[i] || r.truncated[i])
+            .count();
+        let ends_run = self.state.episodes + ending >= self.cfg.episodes;
+        if let Some(before) = before.filter(|_| ends_run) {
+            self.checkpoint(before)?;
+        }
         let m = r
             .measurements
             .as_ref()
@@ -232,8 +276,8 @@ impl<'a> Training<'a> {
         self.raw = r.observations;
         // At a step's end, between two steps, the state is whole; a pack created again in
         // an evaluation has not yet been handed over, so that checkpoint waits a step.
-        if self.checkpoint_due && !self.plant.restart_pending() {
-            self.checkpoint()?;
+        if self.checkpoint_due && !self.plant.restart_pending() && !ends_run {
+            self.checkpoint(self.snapshot())?;
         }
         Ok(())
     }
@@ -313,7 +357,8 @@ impl<'a> Training<'a> {
         } else {
             f64::NAN
         };
-        if episodes % cfg.eval_every == 0 || episodes == cfg.episodes {
+        let evaluated = episodes % cfg.eval_every == 0 || episodes == cfg.episodes;
+        if evaluated {
             self.evaluate().await?;
         }
         let state = &mut self.state;
@@ -336,7 +381,8 @@ impl<'a> Training<'a> {
             wall_s: self.started.elapsed().as_secs_f64(),
             cut_episodes: state.cut_episodes,
         };
-        self.records.metrics.serialize(&row)?;
+        let interval = evaluated.then(|| self.costs.interval());
+        self.records.episode(&row, interval)?;
         self.progress.show(&row);
         state.episode_return[i] = 0.0;
         state.noise.reset(i);
@@ -379,28 +425,45 @@ impl<'a> Training<'a> {
                 let t0 = Instant::now();
                 let losses = self.learner.update(&self.batch, &mut self.state.rng);
                 self.costs.update_s += t0.elapsed().as_secs_f64();
+                self.costs.updates += 1;
                 self.state.critic_loss_sum += losses.critic;
                 self.state.critic_losses += 1;
             }
         }
     }
 
-    /// Writes a resume checkpoint, the run's CSV files flushed first.
-    fn checkpoint(&mut self) -> Result<()> {
+    /// The loop's state now, between two steps.
+    fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            state: self.state.clone(),
+            raw: self.raw.clone(),
+            currents: self.plant.history().currents_a.len(),
+        }
+    }
+
+    /// Writes a resume checkpoint of `at` (the state now, or before the step under way;
+    /// the networks, the replay memory and the record files are as they were then), the
+    /// run's record files flushed first.
+    fn checkpoint(&mut self, at: Snapshot) -> Result<()> {
         let t0 = Instant::now();
-        self.records.flush()?;
+        let mut state = at.state;
         // Counted by the learner, which a resumed run's restore set to it.
-        self.state.updates = self.learner.updates();
-        let (metrics_bytes, evaluations_bytes) = self.records.lengths()?;
+        state.updates = self.learner.updates();
+        let lengths = self.records.lengths()?;
+        let history = self.plant.history();
         let saved = Saved {
             format: checkpoint::FORMAT,
             config: self.cfg.clone(),
-            state: self.state.clone(),
-            raw: self.raw.clone(),
-            history: self.plant.history().clone(),
+            state,
+            raw: at.raw,
+            history: PackHistory {
+                seed: history.seed,
+                currents_a: history.currents_a[..at.currents].to_vec(),
+            },
             restarts: self.plant.restarts(),
-            metrics_bytes,
-            evaluations_bytes,
+            metrics_bytes: lengths.metrics,
+            evaluations_bytes: lengths.evaluations,
+            events_bytes: lengths.events,
         };
         checkpoint::write(&self.paths.out, &self.learner, &self.buffer, &saved)?;
         self.checkpoint_due = false;
@@ -415,15 +478,16 @@ impl<'a> Training<'a> {
         self.progress.finish();
         self.records.flush()?;
         let last_eval = evaluate_on_plant(&mut self.plant, &self.learner, &self.observer).await?;
-        self.selection.offer(&self.learner, &last_eval, episodes)?;
+        let kept = self.selection.offer(&self.learner, &last_eval, episodes)?;
         self.learner.save(&paths.out)?;
         let policy = self
             .selection
             .best()
             .context("no evaluation gave a return")?;
         // Evaluation is deterministic: the selected networks, run again, give the evaluation
-        // they were selected on.
-        let final_eval = if policy.episode == episodes {
+        // they were selected on. Those of an evaluation earlier in the last episode are not
+        // the learner's now (it has learned since), so they are evaluated again.
+        let final_eval = if kept {
             last_eval.clone()
         } else {
             let mut selected = Learner::new(cfg.learner, self.observer.dim(), cfg.seed)?;
@@ -439,6 +503,7 @@ impl<'a> Training<'a> {
             test_return: final_eval.returns.first().copied().unwrap_or(f64::NAN),
             policy_episode: policy.episode,
             last_charge_time_s: last_eval.charge_time_s,
+            last_test_return: last_eval.returns.first().copied().unwrap_or(f64::NAN),
             mean_test_return: final_eval.mean_return,
             max_voltage_violation_v: final_eval.max_voltage_violation_v,
             max_temp_violation_k: final_eval.max_temp_violation_k,
@@ -446,8 +511,8 @@ impl<'a> Training<'a> {
             episodes,
             wall_s: self.started.elapsed().as_secs_f64(),
             updates,
-            update_ms: if updates > 0 {
-                costs.update_s / updates as f64 * 1e3
+            update_ms: if costs.updates > 0 {
+                costs.update_s / costs.updates as f64 * 1e3
             } else {
                 f64::NAN
             },
@@ -457,9 +522,39 @@ impl<'a> Training<'a> {
                 f64::NAN
             },
             evaluation_s: costs.evaluation_s,
+            tensorboard_s: self
+                .records
+                .events
+                .as_ref()
+                .map_or(0.0, EventWriter::busy_s),
         };
         write_json(&paths.out.join("summary.json"), &summary)?;
+        if let Some(events) = &mut self.records.events {
+            events.text(episodes, "policy", &summary.markdown())?;
+            events.flush()?;
+        }
         Ok((summary, final_eval))
+    }
+}
+
+/// The event file of a run into `out` when `cfg` writes one: new, or for a run resumed from
+/// `saved`, continued from its length at the checkpoint. A new run without one removes the
+/// event file an earlier run left in `out`.
+fn event_writer(
+    cfg: &TrainConfig,
+    out: &Path,
+    saved: Option<&Saved>,
+) -> Result<Option<EventWriter>> {
+    match (cfg.tensorboard, saved) {
+        (true, Some(saved)) => Ok(Some(EventWriter::resume(out, saved.events_bytes)?)),
+        (true, None) => Ok(Some(EventWriter::create(out)?)),
+        (false, _) => {
+            let stale = out.join(TENSORBOARD_DIR).join(EVENTS_FILE);
+            if saved.is_none() && stale.exists() {
+                std::fs::remove_file(&stale)?;
+            }
+            Ok(None)
+        }
     }
 }
 
@@ -485,9 +580,9 @@ fn resume_files(
         saved.history.currents_a.len() / units,
         resuming.elapsed().as_secs_f64()
     );
-    checkpoint::truncate_metrics(&out.join(METRICS_FILE), saved.metrics_bytes)?;
+    checkpoint::cut_back(&out.join(METRICS_FILE), saved.metrics_bytes)?;
     if saved.evaluations_bytes > 0 {
-        checkpoint::truncate_metrics(&out.join(EVALUATIONS_FILE), saved.evaluations_bytes)?;
+        checkpoint::cut_back(&out.join(EVALUATIONS_FILE), saved.evaluations_bytes)?;
     }
     Ok(())
 }

@@ -6,7 +6,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-cargo build --release -p battery-sim -p ddpg-agent
+# The same build as scripts/test.sh's (every binary of the workspace, the same features), so
+# that the test suite after the main job compiles nothing again.
+cargo build --release --workspace --bins
 export OPENBLAS_NUM_THREADS=1   # one BLAS thread: more only contend with the server
 out=${1:-runs/main}
 source scripts/serve-loopback.sh "$out"

@@ -20,6 +20,9 @@ fi
 # The Python client with its test dependencies (grpcio-tools pinned: it regenerates the
 # committed stubs in the drift test).
 python3 -m pip install -q "./client-py[dev]"
+# TensorBoard's own reader of event files, for the agent's end-to-end tests
+# (tests/python/tfevents.py).
+python3 -c 'import tensorboard' 2>/dev/null || python3 -m pip install -q "tensorboard>=2.14"
 if ! command -v cargo >/dev/null 2>&1; then
   echo "cargo not found: install Rust with rustup (https://rustup.rs) first" >&2
   exit 1

@@ -8,5 +8,7 @@ export OPENBLAS_NUM_THREADS=1  # see README: one BLAS thread for the agent
 # only the binaries of packages that have integration tests).
 cargo build --release --workspace --bins
 cargo test --release --workspace
-# The Python client against the release server built above.
-python3 -m pytest -q client-py/tests
+# The Python client against the release server built above, in fresh virtual environments
+# with the newest releases and with the lowest versions client-py/pyproject.toml allows.
+bash scripts/python-versions.sh newest
+bash scripts/python-versions.sh lowest

@@ -81,7 +81,7 @@ def write_trials_csv(path: pathlib.Path, rows: list) -> None:
 
 
 def write_timing(study: pathlib.Path, reported: list, started_unix_s: float, total_s: float, jobs: int, nodes: int):
-    """timing.json in the format `ddpg-agent report` reads (`Timing` in agent/src/study.rs)."""
+    """timing.json in the format `ddpg-agent report` reads (`Timing` in agent/src/study/runs.rs)."""
     paper = [m["finished_unix_s"] - started_unix_s for m in reported if m["args"][0] != "--scenario"]
     # As `ddpg-agent experiment` has it: until the last paper trial, when scenarios follow.
     scenarios = any(m["args"][0] == "--scenario" for m in reported)

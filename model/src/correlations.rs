@@ -6,11 +6,18 @@
 use super::lanes::Real;
 use serde::Deserialize;
 
-/// A table of points `(x, y)` with strictly increasing `x`, interpolated linearly.
+/// A table of points `(x, y)` with strictly increasing `x`, interpolated linearly; beyond
+/// its ends constant (the project's own tables) or extended linearly (BPX's, as PyBaMM
+/// reads them).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Table {
     x: Vec<f64>,
     y: Vec<f64>,
+    /// `1 / spacing` when the points are equally spaced (tables sampled from an expression):
+    /// the interval is then found by one multiplication instead of a search.
+    inv_spacing: Option<f64>,
+    /// Whether values beyond the ends follow the end intervals' lines.
+    extrapolate: bool,
 }
 
 impl Table {
@@ -37,21 +44,93 @@ impl Table {
                 x[i]
             ));
         }
-        Ok(Self { x, y })
+        Ok(Self {
+            x,
+            y,
+            inv_spacing: None,
+            extrapolate: false,
+        })
     }
 
-    /// Linear interpolation, constant beyond the first and last points.
+    /// A table of `y` at `y.len()` equally spaced points from `x0` to `x1`.
+    pub fn uniform(x0: f64, x1: f64, y: Vec<f64>) -> Result<Self, String> {
+        let n = y.len();
+        if n < 2 || !(x0.is_finite() && x1.is_finite() && x1 > x0) {
+            return Err(format!(
+                "a sampled table needs two points over x0 < x1, got [{x0}, {x1}]"
+            ));
+        }
+        let h = (x1 - x0) / (n - 1) as f64;
+        let x = (0..n).map(|i| x0 + i as f64 * h).collect();
+        let mut t = Self::new(x, y)?;
+        t.inv_spacing = Some(1.0 / h);
+        Ok(t)
+    }
+
+    /// The same table, extended linearly beyond its ends instead of held constant.
+    pub fn extrapolated(mut self) -> Self {
+        self.extrapolate = true;
+        self
+    }
+
+    /// The abscissae.
+    pub fn x(&self) -> &[f64] {
+        &self.x
+    }
+
+    /// The values.
+    pub fn y(&self) -> &[f64] {
+        &self.y
+    }
+
+    /// Whether the table extends linearly beyond its ends.
+    pub fn extrapolates(&self) -> bool {
+        self.extrapolate
+    }
+
+    /// Linear interpolation, constant (or linear, see [`Table::extrapolated`]) beyond the
+    /// first and last points.
     pub fn eval(&self, at: f64) -> f64 {
         let n = self.x.len();
-        if at <= self.x[0] {
-            return self.y[0];
-        }
-        if at >= self.x[n - 1] {
-            return self.y[n - 1];
-        }
-        let hi = self.x.partition_point(|&v| v <= at);
+        let hi = if at <= self.x[0] {
+            if !self.extrapolate {
+                return self.y[0];
+            }
+            1
+        } else if at >= self.x[n - 1] {
+            if !self.extrapolate {
+                return self.y[n - 1];
+            }
+            n - 1
+        } else if let Some(inv) = self.inv_spacing {
+            // Within the table: the interval from the spacing, kept inside [1, n - 1].
+            (((at - self.x[0]) * inv) as usize + 1).clamp(1, n - 1)
+        } else {
+            self.x.partition_point(|&v| v <= at)
+        };
         let (x0, x1, y0, y1) = (self.x[hi - 1], self.x[hi], self.y[hi - 1], self.y[hi]);
         y0 + (y1 - y0) * (at - x0) / (x1 - x0)
+    }
+}
+
+/// A function of stoichiometry that is not an OCP: a constant or a table (entropic
+/// coefficients, V/K; stoichiometry-dependent solid diffusivities, m^2/s).
+#[derive(Debug, Clone, PartialEq)]
+pub enum StoichiometryFunction {
+    /// The same value at every stoichiometry.
+    Constant(f64),
+    /// A table of stoichiometry (-) against the value.
+    Table(Table),
+}
+
+impl StoichiometryFunction {
+    /// The value at stoichiometry `theta`.
+    #[inline(always)]
+    pub fn at<R: Real>(&self, theta: R) -> R {
+        match self {
+            Self::Constant(v) => R::splat(*v),
+            Self::Table(t) => theta.map(|x| t.eval(x)),
+        }
     }
 }
 
@@ -129,6 +208,8 @@ pub enum ElectrolyteProperty {
     ThermodynamicFactorValoenReimers,
     /// User table of concentration (mol/m^3) against the value at the reference temperature.
     Table(Table),
+    /// The same value at every concentration and temperature (before any Arrhenius factor).
+    Constant(f64),
 }
 
 impl ElectrolyteProperty {
@@ -171,6 +252,7 @@ impl ElectrolyteProperty {
                     / (1.0 - t_plus)
             }
             Self::Table(t) => c_mol_m3.map(|x| t.eval(x)),
+            Self::Constant(v) => k(*v),
         }
     }
 }
@@ -201,6 +283,8 @@ impl PropertyKind {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(untagged)]
 pub enum CorrelationSpec {
+    /// A constant (electrolyte properties only).
+    Constant(f64),
     /// A built-in correlation's name.
     Named(String),
     /// An OCP table.
@@ -209,6 +293,13 @@ pub enum CorrelationSpec {
         stoichiometry: Vec<f64>,
         /// Potential against Li/Li+, V.
         potential_v: Vec<f64>,
+    },
+    /// A table of another function of stoichiometry (entropic coefficient, diffusivity).
+    StoichiometryTable {
+        /// Stoichiometry, strictly increasing.
+        stoichiometry: Vec<f64>,
+        /// The value, in the field's unit.
+        value: Vec<f64>,
     },
     /// An electrolyte property table.
     PropertyTable {

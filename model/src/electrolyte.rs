@@ -74,14 +74,14 @@ impl ElectrolyteOperator {
         intervals: [usize; 3],
         thickness_m: [f64; 3],
         porosity: [f64; 3],
-        brug: f64,
+        brug: [f64; 3],
     ) -> Self {
         assert!(
             intervals.iter().all(|&n| n >= 3),
             "each electrolyte region needs >= 3 intervals"
         );
         let spacing_m = [0, 1, 2].map(|r| thickness_m[r] / intervals[r] as f64);
-        let bruggeman_factor = porosity.map(|e| e.powf(brug));
+        let bruggeman_factor = [0, 1, 2].map(|r| porosity[r].powf(brug[r]));
         let total = intervals.iter().sum::<usize>();
         let boundary_nodes = [0, intervals[0], intervals[0] + intervals[1], total];
         let mut interior_of = vec![usize::MAX; total + 1];
@@ -258,6 +258,18 @@ impl ElectrolyteOperator {
         averages
     }
 
+    /// Trapezoidal average of `f(c)` over region `r` (0 anode, 1 separator, 2 cathode), from
+    /// the full profile: the average [`Self::region_averages`] takes of `c` itself.
+    #[inline(always)]
+    pub fn region_average_of<R: Real>(&self, full: &[R], r: usize, f: impl Fn(R) -> R) -> R {
+        let (a, b) = (self.boundary_nodes[r], self.boundary_nodes[r + 1]);
+        let mut inner = R::splat(-0.0);
+        for &c in &full[a + 1..b] {
+            inner += f(c);
+        }
+        (inner + (f(full[a]) + f(full[b])) * 0.5) / (b - a) as f64
+    }
+
     /// Salt per unit plate area, mol/m^2: `sum w_i c_i`, the inventory the scheme conserves.
     ///
     /// `w_i` is the pore volume node `i` stands for: `eps h`, and `1.5 eps h` next to a
@@ -412,7 +424,7 @@ mod tests {
             [10, 5, 10],
             [84.0e-6, 15.4e-6, 77.5e-6],
             [0.24, 0.41, 0.23],
-            1.8,
+            [1.8; 3],
         )
     }
 

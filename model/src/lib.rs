@@ -6,11 +6,13 @@
 
 pub mod ageing;
 pub mod batch;
+pub mod bpx;
 pub mod cancel;
 pub mod correlations;
 pub mod coupling;
 pub mod electrolyte;
 mod exp_table;
+pub mod forms;
 pub mod isa;
 pub mod lanes;
 pub mod outputs;

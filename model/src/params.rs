@@ -3,7 +3,10 @@
 //! The built-in set `nmc-pouch` is the file `model/params/nmc-pouch.toml`, compiled in;
 //! a user's cell is a file of the same shape. Every field name carries its SI unit.
 
-use super::correlations::{CorrelationSpec, ElectrolyteProperty, Ocp, PropertyKind, Table};
+use super::correlations::{
+    CorrelationSpec, ElectrolyteProperty, Ocp, PropertyKind, StoichiometryFunction, Table,
+};
+use super::forms::ModelForm;
 use serde::Deserialize;
 
 /// Faraday's constant, C/mol.
@@ -75,6 +78,8 @@ struct FileSet {
     electrolyte: FileElectrolyte,
     #[serde(default)]
     reference_code_defects: ReferenceCodeDefects,
+    #[serde(default)]
+    model_form: ModelForm,
 }
 
 /// Known defects of the widely copied SPMeT reference code (`shared/reference/spmet.md`,
@@ -108,7 +113,7 @@ pub struct CellParams {
     pub mass_kg: f64,
     /// Specific heat capacity, J/(kg K).
     pub heat_capacity_j_kg_k: f64,
-    /// Thermal resistance to ambient, K/W.
+    /// Thermal resistance to ambient, K/W (`inf`: adiabatic).
     pub thermal_resistance_k_w: f64,
     /// Reference temperature of the Arrhenius laws, K.
     pub reference_temp_k: f64,
@@ -116,6 +121,9 @@ pub struct CellParams {
     pub charge_transfer_coefficient: f64,
     /// The current that this set calls 1C, A.
     pub one_c_current_a: f64,
+    /// Contact resistance of the cell's tabs and collectors, Ohm (0: none).
+    #[serde(default)]
+    pub contact_resistance_ohm: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -135,6 +143,17 @@ struct FileElectrode {
     #[serde(default)]
     film_resistance_ohm_m2: f64,
     ocp: CorrelationSpec,
+    /// D(theta) at the reference temperature, replacing `diffusivity_ref_m2_s`.
+    #[serde(default)]
+    diffusivity_m2_s: Option<CorrelationSpec>,
+    #[serde(default)]
+    entropic_coefficient_v_k: Option<CorrelationSpec>,
+    #[serde(default)]
+    bruggeman: Option<f64>,
+    #[serde(default)]
+    solid_conductivity_s_m: Option<f64>,
+    #[serde(default)]
+    solid_bruggeman: f64,
 }
 
 /// Separator parameters.
@@ -145,6 +164,9 @@ pub struct SeparatorParams {
     pub thickness_m: f64,
     /// Electrolyte volume fraction, -.
     pub electrolyte_fraction: f64,
+    /// Bruggeman exponent of the separator's electrolyte (default: the electrolyte's).
+    #[serde(default)]
+    pub bruggeman: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -188,14 +210,45 @@ pub struct ElectrodeParams {
     pub stoich_soc1: f64,
     /// SEI film resistance, Ohm m^2.
     pub film_resistance_ohm_m2: f64,
-    /// Open-circuit potential.
+    /// Open-circuit potential at the reference temperature.
     pub ocp: Ocp,
+    /// Solid diffusivity as a function of stoichiometry at the reference temperature, m^2/s,
+    /// in place of `diffusivity_ref_m2_s` (evaluated at the particle's bulk stoichiometry).
+    pub diffusivity_of_stoichiometry: Option<StoichiometryFunction>,
+    /// dU/dT of the OCP, V/K, as a function of stoichiometry: U(theta, T) = U(theta) +
+    /// (T - T_ref) dU/dT(theta). `None`: no entropic term (the paper's cell).
+    pub entropic_coefficient_v_k: Option<StoichiometryFunction>,
+    /// Bruggeman exponent of this electrode's electrolyte (default: the electrolyte's).
+    pub bruggeman: Option<f64>,
+    /// Electronic conductivity of the solid phase, S/m, before its Bruggeman factor;
+    /// `None`: the solid phase has no ohmic drop (the paper's SPMeT).
+    pub solid_conductivity_s_m: Option<f64>,
+    /// Bruggeman exponent on `1 - electrolyte_fraction` for the solid conductivity (0: the
+    /// conductivity is already effective, as BPX gives it).
+    pub solid_bruggeman: f64,
 }
 
 impl ElectrodeParams {
     /// Specific interfacial area a = 3 eps_s / R_s, 1/m.
     pub fn specific_area_1_m(&self) -> f64 {
         3.0 * self.solid_fraction / self.particle_radius_m
+    }
+
+    /// Open-circuit potential at stoichiometry `theta` and temperature `temp_k`, V: the
+    /// reference OCP plus the entropic term about `ref_temp_k`, when there is one.
+    #[inline(always)]
+    pub fn ocp_v<R: crate::lanes::Real>(&self, theta: R, temp_k: R, ref_temp_k: f64) -> R {
+        let u = self.ocp.potential_v(theta);
+        match &self.entropic_coefficient_v_k {
+            None => u,
+            Some(du_dt) => u + (temp_k - ref_temp_k) * du_dt.at(theta),
+        }
+    }
+
+    /// The effective electronic conductivity of the solid phase, S/m, if it has one.
+    pub fn effective_solid_conductivity_s_m(&self) -> Option<f64> {
+        self.solid_conductivity_s_m
+            .map(|s| s * (1.0 - self.electrolyte_fraction).powf(self.solid_bruggeman))
     }
 }
 
@@ -206,7 +259,7 @@ pub struct ElectrolyteParams {
     pub initial_concentration_mol_m3: f64,
     /// Cation transference number t+, -.
     pub transference_number: f64,
-    /// Bruggeman exponent, -.
+    /// Bruggeman exponent, -, of every region that gives none of its own.
     pub bruggeman: f64,
     /// Salt diffusivity, m^2/s.
     pub diffusivity: ElectrolyteProperty,
@@ -239,6 +292,8 @@ pub struct ParameterSet {
     pub electrolyte: ElectrolyteParams,
     /// Defects of the copied reference code to re-introduce (none by default).
     pub reference_code_defects: ReferenceCodeDefects,
+    /// Which form each output equation takes (the paper's SPMeT by default).
+    pub model_form: ModelForm,
 }
 
 impl ParameterSet {
@@ -267,6 +322,7 @@ impl ParameterSet {
             cathode: electrode(file.cathode, "cathode")?,
             electrolyte: electrolyte(file.electrolyte)?,
             reference_code_defects: file.reference_code_defects,
+            model_form: file.model_form,
         };
         set.validate()?;
         Ok(set)
@@ -277,6 +333,29 @@ impl ParameterSet {
         let text = std::fs::read_to_string(path)
             .map_err(|e| ParamError::Syntax(format!("cannot read {}: {e}", path.display())))?;
         Self::from_toml(&text)
+    }
+
+    /// The Bruggeman exponent of each region's electrolyte: anode, separator, cathode.
+    pub fn bruggeman_exponents(&self) -> [f64; 3] {
+        let b = self.electrolyte.bruggeman;
+        [
+            self.anode.bruggeman.unwrap_or(b),
+            self.separator.bruggeman.unwrap_or(b),
+            self.cathode.bruggeman.unwrap_or(b),
+        ]
+    }
+
+    /// Reads a parameter set from a file: BPX JSON when its name ends in `.json`, else the
+    /// project's TOML.
+    pub fn from_any_file(path: &std::path::Path) -> Result<Self, ParamError> {
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+        {
+            Self::from_bpx_file(path)
+        } else {
+            Self::from_file(path)
+        }
     }
 
     /// Capacity of the anode stoichiometry window, A h.
@@ -297,7 +376,16 @@ impl ParameterSet {
         positive("cell.lithium_inventory_mol", c.lithium_inventory_mol)?;
         positive("cell.mass_kg", c.mass_kg)?;
         positive("cell.heat_capacity_j_kg_k", c.heat_capacity_j_kg_k)?;
-        positive("cell.thermal_resistance_k_w", c.thermal_resistance_k_w)?;
+        if c.thermal_resistance_k_w.is_nan() || c.thermal_resistance_k_w <= 0.0 {
+            return Err(invalid(
+                "cell.thermal_resistance_k_w",
+                format!(
+                    "must be > 0 (inf for an adiabatic cell), got {}",
+                    c.thermal_resistance_k_w
+                ),
+            ));
+        }
+        non_negative("cell.contact_resistance_ohm", c.contact_resistance_ohm)?;
         positive("cell.reference_temp_k", c.reference_temp_k)?;
         positive("cell.one_c_current_a", c.one_c_current_a)?;
         fraction(
@@ -305,6 +393,9 @@ impl ParameterSet {
             c.charge_transfer_coefficient,
         )?;
         positive("separator.thickness_m", self.separator.thickness_m)?;
+        if let Some(b) = self.separator.bruggeman {
+            positive("separator.bruggeman", b)?;
+        }
         fraction(
             "separator.electrolyte_fraction",
             self.separator.electrolyte_fraction,
@@ -341,6 +432,30 @@ impl ParameterSet {
                 ));
             }
             non_negative(&f("film_resistance_ohm_m2"), e.film_resistance_ohm_m2)?;
+            if let Some(b) = e.bruggeman {
+                positive(&f("bruggeman"), b)?;
+            }
+            if let Some(sigma) = e.solid_conductivity_s_m {
+                positive(&f("solid_conductivity_s_m"), sigma)?;
+            }
+            non_negative(&f("solid_bruggeman"), e.solid_bruggeman)?;
+            if let Some(d) = &e.diffusivity_of_stoichiometry {
+                let values = match d {
+                    StoichiometryFunction::Constant(v) => std::slice::from_ref(v),
+                    StoichiometryFunction::Table(t) => t.y(),
+                };
+                if let Some(&bad) = values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                    return Err(invalid(
+                        &f("diffusivity_m2_s"),
+                        format!("must be a finite number > 0 everywhere, got {bad}"),
+                    ));
+                }
+            }
+            if let Some(StoichiometryFunction::Constant(v)) = &e.entropic_coefficient_v_k {
+                if !v.is_finite() {
+                    return Err(invalid(&f("entropic_coefficient_v_k"), "is not finite"));
+                }
+            }
         }
         let el = &self.electrolyte;
         positive(
@@ -408,7 +523,36 @@ fn fraction(field: &str, v: f64) -> Result<(), ParamError> {
     }
 }
 
+/// A function of stoichiometry from a parameter file: a number or a table `{ stoichiometry,
+/// value }`.
+fn stoichiometry_function(
+    spec: CorrelationSpec,
+    field: &str,
+) -> Result<StoichiometryFunction, ParamError> {
+    match spec {
+        CorrelationSpec::Constant(v) => Ok(StoichiometryFunction::Constant(v)),
+        CorrelationSpec::StoichiometryTable {
+            stoichiometry,
+            value,
+        } => Ok(StoichiometryFunction::Table(
+            Table::new(stoichiometry, value).map_err(|r| invalid(field, r))?,
+        )),
+        _ => Err(invalid(
+            field,
+            "expected a number or a table `{ stoichiometry = [...], value = [...] }`",
+        )),
+    }
+}
+
 fn electrode(e: FileElectrode, name: &str) -> Result<ElectrodeParams, ParamError> {
+    let diffusivity_of_stoichiometry = e
+        .diffusivity_m2_s
+        .map(|d| stoichiometry_function(d, &format!("{name}.diffusivity_m2_s")))
+        .transpose()?;
+    let entropic_coefficient_v_k = e
+        .entropic_coefficient_v_k
+        .map(|d| stoichiometry_function(d, &format!("{name}.entropic_coefficient_v_k")))
+        .transpose()?;
     let field = format!("{name}.ocp");
     let ocp = match e.ocp {
         CorrelationSpec::Named(n) => Ocp::named(&n).ok_or_else(|| {
@@ -424,10 +568,10 @@ fn electrode(e: FileElectrode, name: &str) -> Result<ElectrodeParams, ParamError
             stoichiometry,
             potential_v,
         } => Ocp::Table(Table::new(stoichiometry, potential_v).map_err(|r| invalid(&field, r))?),
-        CorrelationSpec::PropertyTable { .. } => {
+        _ => {
             return Err(invalid(
                 &field,
-                "an OCP table has `stoichiometry` and `potential_v`",
+                "an OCP is a built-in name or a table with `stoichiometry` and `potential_v`",
             ))
         }
     };
@@ -445,6 +589,11 @@ fn electrode(e: FileElectrode, name: &str) -> Result<ElectrodeParams, ParamError
         stoich_soc1: e.stoich_soc1,
         film_resistance_ohm_m2: e.film_resistance_ohm_m2,
         ocp,
+        diffusivity_of_stoichiometry,
+        entropic_coefficient_v_k,
+        bruggeman: e.bruggeman,
+        solid_conductivity_s_m: e.solid_conductivity_s_m,
+        solid_bruggeman: e.solid_bruggeman,
     })
 }
 
@@ -469,9 +618,10 @@ fn property(
         } => Ok(ElectrolyteProperty::Table(
             Table::new(concentration_mol_m3, value).map_err(|r| invalid(field, r))?,
         )),
-        CorrelationSpec::OcpTable { .. } => Err(invalid(
+        CorrelationSpec::Constant(v) => Ok(ElectrolyteProperty::Constant(v)),
+        _ => Err(invalid(
             field,
-            "a property table has `concentration_mol_m3` and `value`",
+            "a property is a number, a built-in name or a table with `concentration_mol_m3` and `value`",
         )),
     }
 }

@@ -433,7 +433,7 @@ fn electrolyte_salt_is_conserved_over_cycling(stepper: Stepper) {
             m.params().separator.electrolyte_fraction,
             m.params().cathode.electrolyte_fraction,
         ],
-        m.params().electrolyte.bruggeman,
+        m.params().bruggeman_exponents(),
     );
     let salt = |s: &[f64]| op.salt_per_area(&s[n_solid..n_solid + op.len()]);
     let before = salt(&s);

@@ -6,6 +6,7 @@ use crate::{
     CellStart, InitialSpec, InvalidRequest, Measurements, Noise, ObservationMode, PackConfig,
     SeriesStrings, Start, StepResult, StringObservation, StringTermination, Variation,
 };
+use battery_model::forms::ModelForm;
 use battery_model::{Ageing, Grid, Model, ParameterSet};
 use battery_proto::v1 as pb;
 use std::sync::Arc;
@@ -172,6 +173,65 @@ pub fn num_cells(req: &pb::CreatePackRequest) -> Result<usize, InvalidRequest> {
     Ok(num_cells)
 }
 
+/// The model form a request asks for; `None`: the parameter set's own.
+pub fn model_form(value: i32) -> Result<Option<ModelForm>, InvalidRequest> {
+    match pb::ModelForm::try_from(value) {
+        Ok(pb::ModelForm::Unspecified) => Ok(None),
+        Ok(pb::ModelForm::Paper) => Ok(Some(ModelForm::PAPER)),
+        Ok(pb::ModelForm::PybammSpme) => Ok(Some(ModelForm::PYBAMM_SPME)),
+        Err(_) => Err(invalid(format!("model_form: unknown value {value}"))),
+    }
+}
+
+/// The protocol's name of a model form (UNSPECIFIED for a mix of terms that is no preset).
+pub fn model_form_value(form: &ModelForm) -> pb::ModelForm {
+    match form.preset_name() {
+        Some("paper") => pb::ModelForm::Paper,
+        Some("pybamm-spme") => pb::ModelForm::PybammSpme,
+        _ => pb::ModelForm::Unspecified,
+    }
+}
+
+/// The parameter set's name and the model of a create request, on the grid of its form:
+/// the shared `nmc_pouch` when it asks for the built-in set in the paper's form.
+fn model(
+    req: &pb::CreatePackRequest,
+    nmc_pouch: &Arc<Model>,
+) -> Result<(String, Arc<Model>), InvalidRequest> {
+    use pb::create_pack_request::Parameters;
+    let form = model_form(req.model_form)?;
+    let (name, mut params) = match &req.parameters {
+        None => ("nmc-pouch".to_string(), None),
+        Some(Parameters::ParameterSet(name)) if name == "nmc-pouch" || name.is_empty() => {
+            ("nmc-pouch".to_string(), None)
+        }
+        Some(Parameters::ParameterSet(name)) => {
+            let params =
+                ParameterSet::builtin(name).map_err(|e| invalid(format!("parameter_set: {e}")))?;
+            (name.clone(), Some(params))
+        }
+        Some(Parameters::ParametersToml(text)) => {
+            let params = ParameterSet::from_toml(text)
+                .map_err(|e| invalid(format!("parameters_toml: {e}")))?;
+            (params.name.clone(), Some(params))
+        }
+        Some(Parameters::ParametersBpxJson(text)) => {
+            let params = ParameterSet::from_bpx_json(text)
+                .map_err(|e| invalid(format!("parameters_bpx_json: {e}")))?;
+            (params.name.clone(), Some(params))
+        }
+    };
+    if params.is_none() && matches!(form, None | Some(ModelForm::PAPER)) {
+        return Ok((name, nmc_pouch.clone()));
+    }
+    let mut params = params.take().unwrap_or_else(ParameterSet::nmc_pouch);
+    if let Some(form) = form {
+        params.model_form = form;
+    }
+    let grid = Grid::for_form(&params.model_form);
+    Ok((name, Arc::new(Model::new(params, grid).map_err(invalid)?)))
+}
+
 /// A validated pack configuration from a create request; `nmc_pouch` is the built-in
 /// model, shared by every pack that names it (or names none).
 pub fn pack_config(
@@ -179,30 +239,7 @@ pub fn pack_config(
     nmc_pouch: &Arc<Model>,
 ) -> Result<PackConfig, InvalidRequest> {
     let num_cells = num_cells(req)?;
-    let (name, model) = match &req.parameters {
-        None => ("nmc-pouch".to_string(), nmc_pouch.clone()),
-        Some(pb::create_pack_request::Parameters::ParameterSet(name))
-            if name == "nmc-pouch" || name.is_empty() =>
-        {
-            ("nmc-pouch".to_string(), nmc_pouch.clone())
-        }
-        Some(pb::create_pack_request::Parameters::ParameterSet(name)) => {
-            let params =
-                ParameterSet::builtin(name).map_err(|e| invalid(format!("parameter_set: {e}")))?;
-            (
-                name.clone(),
-                Arc::new(Model::new(params, Grid::default()).map_err(invalid)?),
-            )
-        }
-        Some(pb::create_pack_request::Parameters::ParametersToml(text)) => {
-            let params = ParameterSet::from_toml(text)
-                .map_err(|e| invalid(format!("parameters_toml: {e}")))?;
-            (
-                params.name.clone(),
-                Arc::new(Model::new(params, Grid::default()).map_err(invalid)?),
-            )
-        }
-    };
+    let (name, model) = model(req, nmc_pouch)?;
     let mut cfg = PackConfig::new(model, &name, num_cells);
     if let Some(t) = req.ambient_temp_k {
         cfg.ambient_temp_k = t;
@@ -294,6 +331,8 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
         topology: cfg.strings.as_ref().map(topology_value),
         num_strings: cfg.strings.map_or(0, |_| cfg.num_units() as u32),
         first_cell_index: cfg.first_cell_index.map(|i| i as u32),
+        model_form: model_form_value(&cfg.model.params().model_form) as i32,
+        state_size: cfg.model.state_len() as u32,
     }
 }
 

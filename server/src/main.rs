@@ -20,6 +20,9 @@ enum Command {
     Simulate(cli::simulate::SimulateArgs),
     /// Serve the battery.v1 gRPC plant: packs of cells stepped for many clients.
     Serve(cli::serve::ServeArgs),
+    /// Parameter sets as files: export any set (the built-in nmc-pouch included) as BPX.
+    #[command(subcommand)]
+    Params(cli::params::ParamsCommand),
     /// Load-test a running server: cell-steps per second and step latency.
     Bench(cli::bench::BenchArgs),
     /// The echo peer of `bench`'s raw ping-pong (started by `bench` itself).
@@ -33,6 +36,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => cli::simulate::run(args),
         Command::Serve(args) => cli::serve::run(args),
         Command::Bench(args) => cli::bench::run(args),
+        Command::Params(command) => cli::params::run(command),
         Command::RawEcho(args) => cli::pingpong::raw_echo(args),
     };
     match result {

@@ -176,7 +176,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             sometimes(any::<u32>()),
             enum_value(),
             any::<bool>(),
-            (any::<u64>(), sometimes(any::<u32>())),
+            (any::<u64>(), sometimes(any::<u32>()), enum_value()),
             sometimes(range()),
             any::<bool>(),
             sometimes((0..6u32, enum_value(), enum_value(), wild()).prop_map(
@@ -201,7 +201,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
                 max_steps,
                 observation,
                 auto_reset,
-                (seed, first_cell_index),
+                (seed, first_cell_index, model_form),
                 ambient_temp_k_range,
                 observe_ambient,
                 topology,
@@ -227,6 +227,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             observe_ambient,
             topology,
             first_cell_index,
+            model_form,
         },
     )
 }
@@ -438,21 +439,27 @@ fn edits() -> impl Strategy<Value = Vec<Edit>> {
     proptest::collection::vec(edit, 1..4)
 }
 
-/// `text` with `edits` applied in turn.
+/// `text` (a TOML file) with `edits` applied in turn.
 fn mutate(text: &str, edits: &[Edit]) -> String {
+    mutate_lines(text, edits, " = ")
+}
+
+/// `text` with `edits` applied in turn, `separator` splitting a line into key and value.
+fn mutate_lines(text: &str, edits: &[Edit], separator: &str) -> String {
     let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
     for edit in edits {
         let n = lines.len().max(1);
         match edit {
             Edit::Value(i, v) => {
-                if let Some((key, _)) = lines.get(i % n).and_then(|l| l.split_once(" = ")) {
-                    lines[i % n] = format!("{key} = {v}");
+                if let Some((key, _)) = lines.get(i % n).and_then(|l| l.split_once(separator)) {
+                    lines[i % n] = format!("{key}{separator}{v}");
                 }
             }
             Edit::Scale(i, k) => {
-                if let Some((key, old)) = lines.get(i % n).and_then(|l| l.split_once(" = ")) {
-                    if let Ok(x) = old.trim().parse::<f64>() {
-                        lines[i % n] = format!("{key} = {:e}", x * 10f64.powi(*k));
+                if let Some((key, old)) = lines.get(i % n).and_then(|l| l.split_once(separator)) {
+                    let (number, rest) = old.split_at(old.find(',').unwrap_or(old.len()));
+                    if let Ok(x) = number.trim().parse::<f64>() {
+                        lines[i % n] = format!("{key}{separator}{:e}{rest}", x * 10f64.powi(*k));
                     }
                 }
             }
@@ -501,4 +508,53 @@ fn mutated_parameter_files_get_a_clean_answer() {
             ],
         )
     });
+}
+
+/// A BPX cell (Chen2020's values, our own export of PyBaMM's set), the base of the BPX
+/// mutations.
+const CHEN2020_BPX: &str = include_str!("../../model/tests/data/chen2020_bpx.json");
+
+/// Expressions an attacker might send: deep nesting, long chains, huge numbers, calls the
+/// model does not allow, and plain junk.
+fn hostile_expression() -> impl Strategy<Value = String> {
+    prop_oneof![
+        (1..200_000usize).prop_map(|n| format!("{}x{}", "(".repeat(n), ")".repeat(n))),
+        (1..200_000usize).prop_map(|n| format!("{}x", "-".repeat(n))),
+        (1..20_000usize).prop_map(|n| vec!["x"; n].join("**")),
+        (1..20_000usize).prop_map(|n| vec!["exp(x)"; n].join("*")),
+        Just("1e400 * x".to_string()),
+        Just("x / (x - x)".to_string()),
+        Just("sqrt(x)".to_string()),
+        Just("__import__('os')".to_string()),
+        "[ -~]{0,64}",
+    ]
+}
+
+#[test]
+fn mutated_bpx_files_get_a_clean_answer() {
+    let value = prop_oneof![
+        4 => edits().prop_map(|e| (e, None)),
+        1 => hostile_expression().prop_map(|x| (vec![], Some(x))),
+    ];
+    fuzz(
+        400,
+        (value, 1..4u32, 0.0..12.0f64),
+        |c, ((edits, expression), num_cells, current)| {
+            let mut text = mutate_lines(CHEN2020_BPX, &edits, ": ");
+            if let Some(x) = expression {
+                // The negative electrode's OCP, an expression in the file, becomes `x`.
+                let mut bpx: serde_json::Value =
+                    serde_json::from_str(CHEN2020_BPX).expect("the fixture is JSON");
+                bpx["Parameterisation"]["Negative electrode"]["OCP [V]"] = x.into();
+                text = bpx.to_string();
+            }
+            let req = pb::CreatePackRequest {
+                num_cells,
+                parameters: Some(pb::create_pack_request::Parameters::ParametersBpxJson(text)),
+                control_step_s: Some(30.0),
+                ..Default::default()
+            };
+            exercise(c, req, vec![Op::StepAll(current), Op::Reset(vec![], None)])
+        },
+    );
 }

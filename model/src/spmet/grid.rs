@@ -23,6 +23,22 @@ impl Default for Grid {
 }
 
 impl Grid {
+    /// The grid a model form is meant for: the paper's 61 states for the paper's SPMeT; for
+    /// any PyBaMM term, 40 radial intervals and 40 | 20 | 40 across the cell, which agrees
+    /// with PyBaMM's SPMe on a fine mesh to a fraction of a millivolt at 1C (its 20-point
+    /// default is itself 1-3 mV from its own converged answer; docs/fidelity.md).
+    pub fn for_form(form: &crate::forms::ModelForm) -> Self {
+        if *form == crate::forms::ModelForm::PAPER {
+            Self::default()
+        } else {
+            Self {
+                particle_n: 40,
+                particle_p: 40,
+                electrolyte: [40, 20, 40],
+            }
+        }
+    }
+
     /// Checks the grid can be built, naming the field that cannot.
     pub fn validate(&self) -> Result<(), String> {
         for (name, n) in [

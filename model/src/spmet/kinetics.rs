@@ -2,6 +2,7 @@
 //! exchange current density.
 
 use super::{CellConstants, Model};
+use crate::correlations::StoichiometryFunction;
 use crate::lanes::Real;
 use crate::params::{FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R_GAS};
 
@@ -12,16 +13,30 @@ impl Model {
         ((R::splat(inv_ref) - R::splat(1.0) / temp_k) * (activation_j_mol / R_GAS)).exp()
     }
 
+    /// The solid diffusivities (anode, cathode) at `temp_k`, m^2/s; a set that gives them as
+    /// functions of stoichiometry has them at the particles' bulk stoichiometries
+    /// `theta_bulk`, uniform over the radius.
     #[inline(always)]
-    pub(super) fn solid_diffusivities<R: Real>(&self, k: &CellConstants<R>, temp_k: R) -> (R, R) {
+    pub(super) fn solid_diffusivities<R: Real>(
+        &self,
+        k: &CellConstants<R>,
+        temp_k: R,
+        theta_bulk: [R; 2],
+    ) -> (R, R) {
         let p = &self.params;
+        let dn_ref = reference_diffusivity(
+            &p.anode.diffusivity_of_stoichiometry,
+            theta_bulk[0],
+            p.anode.diffusivity_ref_m2_s,
+        );
+        let dp_ref = reference_diffusivity(
+            &p.cathode.diffusivity_of_stoichiometry,
+            theta_bulk[1],
+            self.cathode_diffusivity_ref_m2_s,
+        );
         (
-            k.d_scale
-                * p.anode.diffusivity_ref_m2_s
-                * self.arrhenius(p.anode.diffusivity_activation_j_mol, temp_k),
-            k.d_scale
-                * self.cathode_diffusivity_ref_m2_s
-                * self.arrhenius(p.cathode.diffusivity_activation_j_mol, temp_k),
+            k.d_scale * dn_ref * self.arrhenius(p.anode.diffusivity_activation_j_mol, temp_k),
+            k.d_scale * dp_ref * self.arrhenius(p.cathode.diffusivity_activation_j_mol, temp_k),
         )
     }
 
@@ -57,5 +72,19 @@ impl Model {
             x.powf(alpha)
         };
         self.arrhenius(e_act, temp_k) * kref * pow
+    }
+}
+
+/// A solid diffusivity at the reference temperature: `of` at `theta` when the set gives a
+/// function of stoichiometry, else `constant`.
+#[inline(always)]
+fn reference_diffusivity<R: Real>(
+    of: &Option<StoichiometryFunction>,
+    theta: R,
+    constant: f64,
+) -> R {
+    match of {
+        None => R::splat(constant),
+        Some(f) => f.at(theta),
     }
 }

@@ -68,7 +68,7 @@ struct StateTerms<R> {
     surface_of_modes: [R; 2],
     /// Bulk stoichiometries (anode, cathode), -.
     theta_bulk: [R; 2],
-    /// Open-circuit voltage at the bulk stoichiometries, V.
+    /// Open-circuit voltage at the bulk stoichiometries and the reference temperature, V.
     ocv_v: R,
     /// Region-average electrolyte concentrations, mol/m^3.
     ce_avg: [R; 3],
@@ -77,6 +77,9 @@ struct StateTerms<R> {
     /// ln of the concentration ratios across anode, separator and cathode, and from the
     /// anode's mean to its separator side.
     ln_ratios: [R; 4],
+    /// With the electrode-average electrolyte form: ln c from the anode's average of ln c to
+    /// its separator side, and from the cathode's separator side to its average of ln c.
+    ln_to_electrode_means: [R; 2],
 }
 
 /// An SPMeT model: a parameter set on a grid. Immutable; shared by every cell of a batch.
@@ -95,6 +98,12 @@ pub struct Model {
     /// -1 m^2 for the copied code's `+R_el I`. Resolved once here so that the voltage costs
     /// the same whether or not the defect is on, and is bit for bit unchanged when it is off.
     ohmic_divisor_m2: f64,
+    /// The concentration at which the `pybamm-initial` transport form evaluates the
+    /// electrolyte's conductivity and thermodynamic factor, mol/m^3.
+    transport_ce_mol_m3: f64,
+    /// The solid phases' ohmic resistance per plate area, Ohm m^2: L / (3 sigma_eff) of each
+    /// electrode that has a conductivity (0 when neither has).
+    solid_resistance_ohm_m2: f64,
 }
 
 impl Model {
@@ -115,7 +124,7 @@ impl Model {
                 params.separator.electrolyte_fraction,
                 params.cathode.electrolyte_fraction,
             ],
-            params.electrolyte.bruggeman,
+            params.bruggeman_exponents(),
         );
         let defects = params.reference_code_defects;
         let cathode_diffusivity_ref_m2_s = if defects.cathode_uses_anode_diffusivity {
@@ -128,6 +137,14 @@ impl Model {
         } else {
             params.cell.area_m2
         };
+        let transport_ce_mol_m3 = pybamm_transport_concentration(&params);
+        let solid_resistance_ohm_m2 = [&params.anode, &params.cathode]
+            .iter()
+            .filter_map(|e| {
+                e.effective_solid_conductivity_s_m()
+                    .map(|sigma| e.thickness_m / (3.0 * sigma))
+            })
+            .sum();
         Ok(Self {
             params,
             grid,
@@ -137,6 +154,8 @@ impl Model {
             max_substep_s: DEFAULT_MAX_SUBSTEP_S,
             cathode_diffusivity_ref_m2_s,
             ohmic_divisor_m2,
+            transport_ce_mol_m3,
+            solid_resistance_ohm_m2,
         })
     }
 
@@ -230,4 +249,19 @@ impl Model {
             ambient_k: cfg.ambient_temp_k,
         }
     }
+}
+
+/// `c_e0 avg(1/eps) avg(eps)` over the cell's thickness: where PyBaMM 26's SPMe evaluates
+/// the electrolyte's conductivity and thermodynamic factor (see
+/// [`crate::forms::TransportConcentration::PybammInitial`]).
+fn pybamm_transport_concentration(p: &ParameterSet) -> f64 {
+    let regions = [
+        (p.anode.thickness_m, p.anode.electrolyte_fraction),
+        (p.separator.thickness_m, p.separator.electrolyte_fraction),
+        (p.cathode.thickness_m, p.cathode.electrolyte_fraction),
+    ];
+    let length: f64 = regions.iter().map(|r| r.0).sum();
+    let mean_inverse: f64 = regions.iter().map(|(l, e)| l / e).sum::<f64>() / length;
+    let mean: f64 = regions.iter().map(|(l, e)| l * e).sum::<f64>() / length;
+    p.electrolyte.initial_concentration_mol_m3 * mean_inverse * mean
 }

@@ -96,6 +96,16 @@ impl Model {
                 + eps_p * p.cathode.thickness_m * self.cathode.bulk(zp))
     }
 
+    /// Bulk stoichiometries of both particles (anode, cathode) of a state.
+    #[inline(always)]
+    pub(super) fn bulk_stoichiometries<R: crate::lanes::Real>(&self, state: &[R]) -> [R; 2] {
+        let (zn, zp, _, _) = self.split(state);
+        [
+            self.anode.bulk(zn) / self.params.anode.max_concentration_mol_m3,
+            self.cathode.bulk(zp) / self.params.cathode.max_concentration_mol_m3,
+        ]
+    }
+
     /// The state as physical quantities: solid nodal concentrations (anode, cathode),
     /// electrolyte interior nodes, temperature; the same length as the state.
     pub fn physical_state(&self, state: &[f64], out: &mut [f64]) {

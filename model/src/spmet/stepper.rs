@@ -129,7 +129,7 @@ impl Model {
         let mut terms = StateTerms::default();
         for _ in 0..substeps as usize {
             let temp_k = state[last];
-            let (dn, dp) = self.solid_diffusivities(k, temp_k);
+            let (dn, dp) = self.solid_diffusivities(k, temp_k, self.bulk_stoichiometries(state));
             {
                 let (zn, zp, ce, _) = self.split_mut(state);
                 self.anode.advance(zn, dn, jn, h);
@@ -148,7 +148,7 @@ impl Model {
                 );
             }
             terms = self.state_terms(state, scratch);
-            let o = self.outputs_at(&terms, k, i_a, temp_k, (dn, dp));
+            let o = self.outputs_at(&terms, &scratch.full_ce, k, i_a, temp_k, (dn, dp));
             state[last] = (temp_k + (o.heat_w + k.ambient_k / r_th) * (h / heat_capacity))
                 / (1.0 + h / (heat_capacity * r_th));
             if self.check(state, &o, faults) {
@@ -158,7 +158,8 @@ impl Model {
         // Re-evaluate at the final temperature: the loop's outputs used the sub-step's start.
         // Only the temperature has moved since, so the state's terms stand.
         let temp_k = state[last];
-        let o = self.outputs_at(&terms, k, i_a, temp_k, self.solid_diffusivities(k, temp_k));
+        let d = self.solid_diffusivities(k, temp_k, terms.theta_bulk);
+        let o = self.outputs_at(&terms, &scratch.full_ce, k, i_a, temp_k, d);
         self.check(state, &o, faults);
         self.restore_faulted(state, &scratch.backup, faults, o)
     }

@@ -3,6 +3,9 @@
 
 use super::{CellConstants, Model, Scratch, StateTerms};
 use crate::ageing::CellConfig;
+use crate::forms::{
+    ElectrolytePotentialForm, HeatForm, ReactionOverpotentialForm, TransportConcentration,
+};
 use crate::lanes::Real;
 use crate::outputs::Outputs;
 use crate::params::{FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R_GAS};
@@ -29,7 +32,8 @@ impl Model {
     ) -> Outputs<R> {
         let temp_k = state[state.len() - 1];
         let terms = self.state_terms(state, scratch);
-        self.outputs_at(&terms, k, i_a, temp_k, self.solid_diffusivities(k, temp_k))
+        let d = self.solid_diffusivities(k, temp_k, terms.theta_bulk);
+        self.outputs_at(&terms, &scratch.full_ce, k, i_a, temp_k, d)
     }
 
     /// What the outputs take from the state alone, whatever the temperature.
@@ -47,7 +51,16 @@ impl Model {
         ];
         let bnd = self.electrolyte.full_profile(ce, &mut scratch.full_ce);
         let avg = self.electrolyte.region_averages(&scratch.full_ce);
+        let ln_to_electrode_means = match p.model_form.electrolyte_potential {
+            ElectrolytePotentialForm::Collectors => [R::splat(0.0); 2],
+            ElectrolytePotentialForm::ElectrodeAverages => {
+                let full = &scratch.full_ce;
+                let mean_ln = |r| self.electrolyte.region_average_of(full, r, |c: R| c.ln());
+                [bnd[1].ln() - mean_ln(0), mean_ln(2) - bnd[2].ln()]
+            }
+        };
         StateTerms {
+            ln_to_electrode_means,
             surface_of_modes: [
                 self.anode.surface_of_modes(zn),
                 self.cathode.surface_of_modes(zp),
@@ -66,12 +79,14 @@ impl Model {
         }
     }
 
-    /// The outputs from a state's [`StateTerms`] at `temp_k`, where the solid diffusivities
-    /// are `(dn, dp)` (the caller may have them already).
+    /// The outputs from a state's [`StateTerms`] and its electrolyte profile `full_ce` (every
+    /// node) at `temp_k`, where the solid diffusivities are `(dn, dp)` (the caller may have
+    /// them already). Each term takes the set's [`crate::forms::ModelForm`].
     #[inline(always)]
     pub(super) fn outputs_at<R: Real>(
         &self,
         terms: &StateTerms<R>,
+        full_ce: &[R],
         k: &CellConstants<R>,
         i_a: R,
         temp_k: R,
@@ -99,24 +114,47 @@ impl Model {
 
         let alpha = p.cell.charge_transfer_coefficient;
         let rt_f = temp_k * R_GAS / F;
-        let i0_n = self.exchange_current_density(
-            p.anode.rate_constant_ref,
-            p.anode.rate_activation_j_mol,
-            avg[0],
-            css_n,
-            cmax_n,
-            temp_k,
-        );
-        let i0_p = self.exchange_current_density(
-            p.cathode.rate_constant_ref,
-            p.cathode.rate_activation_j_mol,
-            avg[2],
-            css_p,
-            cmax_p,
-            temp_k,
-        );
-        let eta_n = rt_f / alpha * (i_a / (k.a_n * 2.0 * area * ln * i0_n)).asinh();
-        let eta_p = rt_f / alpha * (-i_a / (k.a_p * 2.0 * area * lp * i0_p)).asinh();
+        let form = p.model_form;
+        let (eta_n, eta_p) = match form.reaction_overpotential {
+            ReactionOverpotentialForm::RegionAverage => {
+                let i0_n = self.exchange_current_density(
+                    p.anode.rate_constant_ref,
+                    p.anode.rate_activation_j_mol,
+                    avg[0],
+                    css_n,
+                    cmax_n,
+                    temp_k,
+                );
+                let i0_p = self.exchange_current_density(
+                    p.cathode.rate_constant_ref,
+                    p.cathode.rate_activation_j_mol,
+                    avg[2],
+                    css_p,
+                    cmax_p,
+                    temp_k,
+                );
+                (
+                    rt_f / alpha * (i_a / (k.a_n * 2.0 * area * ln * i0_n)).asinh(),
+                    rt_f / alpha * (-i_a / (k.a_p * 2.0 * area * lp * i0_p)).asinh(),
+                )
+            }
+            ReactionOverpotentialForm::NodeAverage => (
+                self.node_average_overpotential(
+                    full_ce,
+                    0,
+                    i_a / (k.a_n * 2.0 * area * ln),
+                    css_n,
+                    temp_k,
+                ),
+                self.node_average_overpotential(
+                    full_ce,
+                    2,
+                    -i_a / (k.a_p * 2.0 * area * lp),
+                    css_p,
+                    temp_k,
+                ),
+            ),
+        };
 
         let t_plus = el.transference_number;
         let t_ref = p.cell.reference_temp_k;
@@ -125,24 +163,51 @@ impl Model {
         // Loops, not array maps: their bodies must inline into the vector stepper's copies.
         let (mut kappa_eff, mut tdf) = ([c(0.0); 3], [c(0.0); 3]);
         for r in 0..3 {
-            kappa_eff[r] = el.conductivity.eval(avg[r], temp_k, t_plus, t_ref) * kappa_arr * bf[r];
-            tdf[r] = el.thermodynamic_factor.eval(avg[r], temp_k, t_plus, t_ref);
+            let at = match form.transport_concentration {
+                TransportConcentration::RegionAverages => avg[r],
+                TransportConcentration::PybammInitial => c(self.transport_ce_mol_m3),
+            };
+            kappa_eff[r] = el.conductivity.eval(at, temp_k, t_plus, t_ref) * kappa_arr * bf[r];
+            tdf[r] = el.thermodynamic_factor.eval(at, temp_k, t_plus, t_ref);
         }
-        let r_el =
-            c(ln) / (kappa_eff[0] * 2.0) + c(ls) / kappa_eff[1] + c(lp) / (kappa_eff[2] * 2.0);
         let conc_factor = rt_f * 2.0 * (1.0 - t_plus);
-        let conc = conc_factor * (tdf[0] * lr[0] + tdf[1] * lr[1] + tdf[2] * lr[2]);
+        let (r_el, conc) = match form.electrolyte_potential {
+            ElectrolytePotentialForm::Collectors => (
+                c(ln) / (kappa_eff[0] * 2.0) + c(ls) / kappa_eff[1] + c(lp) / (kappa_eff[2] * 2.0),
+                conc_factor * (tdf[0] * lr[0] + tdf[1] * lr[1] + tdf[2] * lr[2]),
+            ),
+            ElectrolytePotentialForm::ElectrodeAverages => {
+                let [to_sep, from_sep] = terms.ln_to_electrode_means;
+                (
+                    c(ln) / (kappa_eff[0] * 3.0)
+                        + c(ls) / kappa_eff[1]
+                        + c(lp) / (kappa_eff[2] * 3.0),
+                    conc_factor * (tdf[0] * to_sep + tdf[1] * lr[1] + tdf[2] * from_sep),
+                )
+            }
+        };
 
-        let u_n_ss = p.anode.ocp.potential_v(th_ss_n);
+        let u_n_ss = p.anode.ocp_v(th_ss_n, temp_k, t_ref);
+        let u_p_ss = p.cathode.ocp_v(th_ss_p, temp_k, t_ref);
         let film_drop_n = k.film_n / (k.a_n * ln * area) * i_a;
         let film_drop = film_drop_n + k.film_p / (k.a_p * lp * area) * i_a;
-        let voltage = eta_p - eta_n + p.cathode.ocp.potential_v(th_ss_p)
-            - u_n_ss
-            - film_drop
-            - r_el * i_a / self.ohmic_divisor_m2
-            + conc;
-        let ocv = terms.ocv_v;
-        let heat = k.heat_factor * (i_a * (voltage - ocv)).abs();
+        let mut voltage =
+            eta_p - eta_n + u_p_ss - u_n_ss - film_drop - r_el * i_a / self.ohmic_divisor_m2 + conc;
+        // Only where the set has them, so that the paper's voltage keeps its bits.
+        if self.solid_resistance_ohm_m2 > 0.0 {
+            voltage -= i_a * (self.solid_resistance_ohm_m2 / area);
+        }
+        if p.cell.contact_resistance_ohm > 0.0 {
+            voltage -= i_a * p.cell.contact_resistance_ohm;
+        }
+        let ocv = terms.ocv_v + self.entropic_ocv_shift(th_b_n, th_b_p, temp_k);
+        let heat = match form.heat {
+            HeatForm::Paper => k.heat_factor * (i_a * (voltage - ocv)).abs(),
+            HeatForm::PybammLumped => {
+                let reversible = self.entropic_ocv_slope(th_ss_n, th_ss_p) * temp_k;
+                k.heat_factor * (i_a * (u_p_ss - u_n_ss - voltage) - i_a * reversible)
+            }
+        };
 
         // phi_s - phi_e at the anode|separator side. The SPMeT reaction overpotential refers to
         // the anode's mean electrolyte potential; with a uniform reaction the ionic current
@@ -171,5 +236,60 @@ impl Model {
             ce_cathode_collector_mol_m3: bnd[3],
             plating_overpotential_v: plating,
         }
+    }
+
+    /// An electrode's reaction overpotential as PyBaMM's SPMe has it: the trapezoidal average
+    /// over region `r`'s electrolyte nodes of (RT / alpha F) asinh(`x` / i0), with i0 at each
+    /// node's concentration and the particle's surface concentration `css`, V. `x` is the
+    /// current density over twice the reacting area, A/m^2.
+    #[inline(always)]
+    fn node_average_overpotential<R: Real>(
+        &self,
+        full_ce: &[R],
+        r: usize,
+        x: R,
+        css: R,
+        temp_k: R,
+    ) -> R {
+        let p = &self.params;
+        let e = if r == 0 { &p.anode } else { &p.cathode };
+        let cmax = e.max_concentration_mol_m3;
+        let alpha = p.cell.charge_transfer_coefficient;
+        let rate = self.arrhenius(e.rate_activation_j_mol, temp_k) * e.rate_constant_ref;
+        let surface = (R::splat(cmax) - css) * css;
+        let mean = self.electrolyte.region_average_of(full_ce, r, |ce: R| {
+            let product = ce.max_f64(0.0) * surface;
+            let pow = if alpha == 0.5 {
+                product.sqrt()
+            } else {
+                product.powf(alpha)
+            };
+            (x / (rate * pow)).asinh()
+        });
+        temp_k * (R_GAS / F) / alpha * mean
+    }
+
+    /// How far the entropic terms move the OCV at bulk stoichiometries `th_n`, `th_p` away
+    /// from its reference-temperature value, V (0 for a set without them).
+    #[inline(always)]
+    fn entropic_ocv_shift<R: Real>(&self, th_n: R, th_p: R, temp_k: R) -> R {
+        let p = &self.params;
+        if p.anode.entropic_coefficient_v_k.is_none()
+            && p.cathode.entropic_coefficient_v_k.is_none()
+        {
+            return R::splat(0.0);
+        }
+        (temp_k - p.cell.reference_temp_k) * self.entropic_ocv_slope(th_n, th_p)
+    }
+
+    /// dOCV/dT = dU_p/dT - dU_n/dT at stoichiometries `th_n`, `th_p`, V/K.
+    #[inline(always)]
+    fn entropic_ocv_slope<R: Real>(&self, th_n: R, th_p: R) -> R {
+        let p = &self.params;
+        let slope = |e: &crate::params::ElectrodeParams, th: R| match &e.entropic_coefficient_v_k {
+            None => R::splat(0.0),
+            Some(f) => f.at(th),
+        };
+        slope(&p.cathode, th_p) - slope(&p.anode, th_n)
     }
 }

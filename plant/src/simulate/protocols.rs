@@ -90,6 +90,12 @@ pub enum Protocol {
     Governor,
     /// A piecewise-constant current profile: `(start time s, charging current A)`.
     Profile(Vec<(f64, f64)>),
+    /// Constant discharge at the limits' largest current until the lowest cell's voltage
+    /// falls to `cutoff_v` (the SOC target plays no part).
+    Discharge {
+        /// Lower voltage cut-off, V.
+        cutoff_v: f64,
+    },
 }
 
 /// Why a simulation ended.
@@ -99,6 +105,8 @@ pub enum StopReason {
     SocTarget,
     /// The voltage limit was reached (CC only).
     VoltageLimit,
+    /// A discharge reached its lower voltage cut-off.
+    VoltageCutoff,
     /// The profile ran out.
     ProfileEnd,
     /// The CV phase current fell to the cut-off before the SOC target.
@@ -114,6 +122,7 @@ impl std::fmt::Display for StopReason {
         match self {
             Self::SocTarget => write!(f, "soc-target"),
             Self::VoltageLimit => write!(f, "voltage-limit"),
+            Self::VoltageCutoff => write!(f, "voltage-cutoff"),
             Self::ProfileEnd => write!(f, "profile-end"),
             Self::CurrentCutoff => write!(f, "current-cutoff"),
             Self::TimeLimit => write!(f, "time-limit"),
@@ -356,6 +365,7 @@ impl<'a> Runner<'a> {
                     let until = points[k].0;
                     (points[k - 1].1, (until - t).min(dt_s), Bound::Current)
                 }
+                Protocol::Discharge { .. } => (-limits.max_current_a, dt_s, Bound::Current),
             };
             if samples.is_empty() {
                 let now = self.evaluate(current);
@@ -376,8 +386,15 @@ impl<'a> Runner<'a> {
                     }
                     bounds.push(bound);
                     let view = StringView::of(now);
-                    let is_profile = matches!(protocol, Protocol::Profile(_));
-                    if !is_profile && view.soc(self.termination) >= limits.soc_target {
+                    if let Protocol::Discharge { cutoff_v } = protocol {
+                        let lowest_v = now.iter().map(|o| o.voltage_v).fold(f64::MAX, f64::min);
+                        if lowest_v <= *cutoff_v {
+                            break StopReason::VoltageCutoff;
+                        }
+                    }
+                    let charging =
+                        !matches!(protocol, Protocol::Profile(_) | Protocol::Discharge { .. });
+                    if charging && view.soc(self.termination) >= limits.soc_target {
                         break StopReason::SocTarget;
                     }
                     if matches!(protocol, Protocol::ConstantCurrent)

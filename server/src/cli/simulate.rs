@@ -1,6 +1,7 @@
 //! `battery-sim simulate`: one cell, one protocol, no network.
 
 use anyhow::{bail, Context, Result};
+use battery_model::forms::ModelForm;
 use battery_model::{spmet, Ageing, CellConfig, Grid, Model, ParameterSet};
 use battery_plant::config::{MAX_CONTROL_STEP_S, PLATING_LIMIT_RANGE_V};
 use battery_plant::simulate::{csv_io, plot, Limits, Protocol, Runner, Trajectory};
@@ -23,6 +24,8 @@ pub enum ProtocolArg {
     Governor,
     /// Play the time/current CSV given by --profile.
     Profile,
+    /// Discharge at --c-rate until the voltage falls to --v-min.
+    Discharge,
 }
 
 /// Flags of `battery-sim simulate`.
@@ -46,6 +49,9 @@ pub struct SimulateArgs {
     /// Terminal-voltage limit, V.
     #[arg(long, default_value_t = 4.2)]
     pub v_max: f64,
+    /// Lower voltage cut-off of --protocol discharge, V.
+    #[arg(long, default_value_t = 2.5)]
+    pub v_min: f64,
     /// Temperature limit, K (47 °C).
     #[arg(long, default_value_t = 320.15)]
     pub t_max_k: f64,
@@ -65,7 +71,8 @@ pub struct SimulateArgs {
     /// Current profile for --protocol profile: CSV with columns t_s,current_a (A, charging > 0).
     #[arg(long)]
     pub profile: Option<PathBuf>,
-    /// Parameter set as a TOML file (default: the built-in nmc-pouch).
+    /// Parameter set: a TOML file of the project's own shape, or a BPX JSON file (`.json`)
+    /// [default: the built-in nmc-pouch].
     #[arg(long)]
     pub params: Option<PathBuf>,
     /// Extra anode film resistance (ageing), Ohm m^2.
@@ -74,6 +81,19 @@ pub struct SimulateArgs {
     /// Heat-generation factor (ageing), 1 = nominal.
     #[arg(long, default_value_t = 1.0)]
     pub heat_factor: f64,
+    /// The form of the model's output equations: `paper` (the paper's SPMeT) or
+    /// `pybamm-spme` (PyBaMM 26's SPMe with lumped thermal); without it, the parameter
+    /// file's own `[model_form]`, which is the paper's unless the file says otherwise.
+    #[arg(long)]
+    pub model_form: Option<String>,
+    /// Radial intervals of each particle [default: the model form's grid: 20 for the
+    /// paper's, 40 with any PyBaMM term].
+    #[arg(long)]
+    pub particle_intervals: Option<usize>,
+    /// Electrolyte intervals in anode, separator and cathode, A,S,C [default: the model
+    /// form's grid: 10,5,10 for the paper's, 40,20,40 with any PyBaMM term].
+    #[arg(long, value_parser = parse_intervals)]
+    pub electrolyte_intervals: Option<[usize; 3]>,
     /// Largest internal sub-step of the solver, s.
     #[arg(long, default_value_t = battery_model::spmet::DEFAULT_MAX_SUBSTEP_S)]
     pub max_substep_s: f64,
@@ -111,6 +131,20 @@ pub struct SimulateArgs {
     /// Seed of the cells' spread.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+/// Parses `A,S,C` interval counts.
+fn parse_intervals(s: &str) -> Result<[usize; 3], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let bad = || format!("expected three counts A,S,C (e.g. 10,5,10), got '{s}'");
+    if parts.len() != 3 {
+        return Err(bad());
+    }
+    let mut out = [0; 3];
+    for (o, p) in out.iter_mut().zip(parts) {
+        *o = p.trim().parse().map_err(|_| bad())?;
+    }
+    Ok(out)
 }
 
 /// Refuses `--name v` unless `v` is finite and `ok`; `expected` says what is allowed.
@@ -173,6 +207,12 @@ fn check_args(a: &SimulateArgs) -> Result<()> {
         "must lie in [0, 1]",
     )?;
     check("v-max", a.v_max, a.v_max > 0.0, "must be > 0 V")?;
+    check(
+        "v-min",
+        a.v_min,
+        a.v_min > 0.0 && a.v_min < a.v_max,
+        "must lie in (0, --v-max) V",
+    )?;
     check("t-max-k", a.t_max_k, a.t_max_k > 0.0, "must be > 0 K")?;
     let (lo_t, hi_t) = spmet::TEMP_RANGE_K;
     let temps = format!("must lie in [{lo_t}, {hi_t}] K");
@@ -194,11 +234,22 @@ fn check_args(a: &SimulateArgs) -> Result<()> {
 
 /// The model, the cell, the protocol and the limits the command line asks for.
 fn setting(a: &SimulateArgs) -> Result<(Model, CellConfig, Protocol, Limits)> {
-    let params = match &a.params {
-        Some(p) => ParameterSet::from_file(p)?,
+    let mut params = match &a.params {
+        Some(p) => ParameterSet::from_any_file(p)?,
         None => ParameterSet::nmc_pouch(),
     };
-    let model = Model::new(params, Grid::default())
+    if let Some(form) = &a.model_form {
+        params.model_form =
+            ModelForm::preset(form).map_err(|e| anyhow::anyhow!("--model-form: {e}"))?;
+    }
+    let form_grid = Grid::for_form(&params.model_form);
+    let particle = a.particle_intervals.unwrap_or(form_grid.particle_n);
+    let grid = Grid {
+        particle_n: particle,
+        particle_p: particle,
+        electrolyte: a.electrolyte_intervals.unwrap_or(form_grid.electrolyte),
+    };
+    let model = Model::new(params, grid)
         .map_err(anyhow::Error::msg)?
         .with_max_substep_s(a.max_substep_s);
     let ageing = Ageing {
@@ -222,6 +273,7 @@ fn setting(a: &SimulateArgs) -> Result<(Model, CellConfig, Protocol, Limits)> {
                 .context("--protocol profile needs --profile FILE")?;
             Protocol::Profile(csv_io::read_profile(path)?)
         }
+        ProtocolArg::Discharge => Protocol::Discharge { cutoff_v: a.v_min },
     };
     let limits = Limits {
         max_current_a: a.c_rate * model.one_c_a(),

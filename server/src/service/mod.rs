@@ -228,6 +228,10 @@ impl PlantService for PlantServer {
             .collect(),
             full_state_size: self.registry.nmc_pouch.state_len() as u32,
             protocol: "battery.v1".to_string(),
+            model_forms: vec![
+                pb::ModelForm::Paper as i32,
+                pb::ModelForm::PybammSpme as i32,
+            ],
         }))
     }
 

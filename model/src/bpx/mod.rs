@@ -90,6 +90,14 @@ use crate::correlations::Table;
 use crate::params::{ParamError, ParameterSet};
 use serde_json::Value;
 
+/// The error of a field of a file or a set, with the reason.
+fn invalid(field: &str, reason: impl Into<String>) -> ParamError {
+    ParamError::Invalid {
+        field: field.to_string(),
+        reason: reason.into(),
+    }
+}
+
 /// `User-defined` key of the electrolyte's thermodynamic factor: a number, table or
 /// expression in the concentration (mol/m^3).
 pub const USER_THERMODYNAMIC_FACTOR: &str = "battery-sim: thermodynamic factor";

@@ -38,7 +38,7 @@ fn batch(model: &Arc<Model>, stepper: Stepper, cells: usize) -> Batch {
 fn the_paper_form_is_the_default_and_the_pybamm_form_its_own_grid() {
     assert_eq!(ParameterSet::nmc_pouch().model_form, ModelForm::PAPER);
     assert_eq!(Grid::for_form(&ModelForm::PAPER), Grid::default());
-    assert_eq!(nmc_pouch_pybamm().state_len(), 39 + 39 + 97 + 1);
+    assert_eq!(nmc_pouch_pybamm().state_len(), 79 + 79 + 197 + 1);
 }
 
 #[test]

@@ -24,17 +24,19 @@ impl Default for Grid {
 
 impl Grid {
     /// The grid a model form is meant for: the paper's 61 states for the paper's SPMeT; for
-    /// any PyBaMM term, 40 radial intervals and 40 | 20 | 40 across the cell, which agrees
-    /// with PyBaMM's SPMe on a fine mesh to a fraction of a millivolt at 1C (its 20-point
-    /// default is itself 1-3 mV from its own converged answer; docs/fidelity.md).
+    /// any PyBaMM term, 80 radial intervals and 80 | 40 | 80 across the cell. That is the
+    /// coarsest grid measured to meet the PyBaMM cross-check's targets with margin on every
+    /// cell and protocol (docs/fidelity.md): on Chen2020 at 2C charge, the hard case, it is
+    /// 0.66 mV RMS and -0.26 % end of charge from PyBaMM's converged SPMe, where 40 and
+    /// 40 | 20 | 40 were 1.97 mV and -1.12 % against targets of 2 mV and 0.5 %.
     pub fn for_form(form: &crate::forms::ModelForm) -> Self {
         if *form == crate::forms::ModelForm::PAPER {
             Self::default()
         } else {
             Self {
-                particle_n: 40,
-                particle_p: 40,
-                electrolyte: [40, 20, 40],
+                particle_n: 80,
+                particle_p: 80,
+                electrolyte: [80, 40, 80],
             }
         }
     }

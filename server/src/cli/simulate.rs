@@ -87,11 +87,11 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub model_form: Option<String>,
     /// Radial intervals of each particle [default: the model form's grid: 20 for the
-    /// paper's, 40 with any PyBaMM term].
+    /// paper's, 80 with any PyBaMM term].
     #[arg(long)]
     pub particle_intervals: Option<usize>,
     /// Electrolyte intervals in anode, separator and cathode, A,S,C [default: the model
-    /// form's grid: 10,5,10 for the paper's, 40,20,40 with any PyBaMM term].
+    /// form's grid: 10,5,10 for the paper's, 80,40,80 with any PyBaMM term].
     #[arg(long, value_parser = parse_intervals)]
     pub electrolyte_intervals: Option<[usize; 3]>,
     /// Largest internal sub-step of the solver, s.

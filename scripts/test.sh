@@ -12,3 +12,5 @@ cargo test --release --workspace
 # with the newest releases and with the lowest versions client-py/pyproject.toml allows.
 bash scripts/python-versions.sh newest
 bash scripts/python-versions.sh lowest
+# battery-sim's pybamm-spme form against PyBaMM's SPMe and DFN on BPX cells (docs/fidelity.md).
+bash scripts/pybamm-check.sh

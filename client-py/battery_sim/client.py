@@ -49,6 +49,10 @@ STRING_OBSERVATIONS = {
     "bms": pb.STRING_OBSERVATION_BMS,
     "every_cell": pb.STRING_OBSERVATION_EVERY_CELL,
 }
+MODEL_FORMS = {
+    "paper": pb.MODEL_FORM_PAPER,
+    "pybamm-spme": pb.MODEL_FORM_PYBAMM_SPME,
+}
 
 
 class BatterySimError(RuntimeError):
@@ -429,6 +433,8 @@ class PlantClient:
         control_step_s: Optional[float] = None,
         parameter_set: Optional[str] = None,
         parameters_toml: Optional[str] = None,
+        parameters_bpx_json: Optional[str] = None,
+        model_form: Optional[str] = None,
         soc: Optional[float] = None,
         ocv_v: Optional[float] = None,
         temp_k: Optional[float] = None,
@@ -457,6 +463,10 @@ class PlantClient:
         first_cell_index: Optional[int] = None,
     ) -> Pack:
         """Creates a pack; every option not given takes the server's default (the paper's).
+
+        A cell of your own comes as `parameters_toml` (the project's format) or
+        `parameters_bpx_json` (the text of a BPX file); `model_form` (`"paper"` or
+        `"pybamm-spme"`) chooses the form of the output equations, by default the set's own.
 
         `ambient_temp_k_range=(lo, hi)` draws each cell's ambient (K) at every reset, and a
         cell without a start temperature starts at it; `observe_ambient` appends the
@@ -496,6 +506,12 @@ class PlantClient:
             req.parameter_set = parameter_set
         if parameters_toml is not None:
             req.parameters_toml = parameters_toml
+        if parameters_bpx_json is not None:
+            req.parameters_bpx_json = parameters_bpx_json
+        if model_form is not None:
+            if model_form not in MODEL_FORMS:
+                raise ValueError(f"model_form must be one of {sorted(MODEL_FORMS)}, got {model_form!r}")
+            req.model_form = MODEL_FORMS[model_form]
         init = _initial(soc, ocv_v, temp_k, random_ocv_v, random_soc, random_temp_k)
         if init is not None:
             req.initial.CopyFrom(init)

@@ -240,3 +240,29 @@ def test_packs_over_consecutive_cell_ranges_draw_what_one_pack_draws(server):
         plain = c.create_pack(4, **start)
         assert not plain.info.HasField("first_cell_index")
         assert not np.array_equal(plain.initial_observations, whole.initial_observations[2:])
+
+
+def test_a_bpx_cell_in_pybamms_form(server):
+    """A BPX file's text and PyBaMM's SPMe form reach the server: the pack reports the form
+    and the state count of its finer grid, its full observation has that many entries, and a
+    charge raises the SOC; an unknown form is refused before anything is sent."""
+    from pathlib import Path
+
+    import grpc
+
+    from battery_sim.client import pb
+
+    bpx = (Path(__file__).resolve().parents[2] / "model/tests/data/chen2020_bpx.json").read_text()
+    with PlantClient(server) as c:
+        pack = c.create_pack(2, parameters_bpx_json=bpx, model_form="pybamm-spme", observation="full")
+        assert pack.info.model_form == pb.MODEL_FORM_PYBAMM_SPME
+        assert pack.observation_size == pack.info.state_size > 61
+        soc0 = pack.initial_measurements["soc"]
+        r = pack.step([5.0, 5.0])
+        assert np.all(r.measurements["soc"] > soc0)
+        assert np.all(np.isfinite(r.observations))
+        with pytest.raises(ValueError, match="model_form"):
+            c.create_pack(1, model_form="dfn")
+        with pytest.raises(BatterySimError) as e:
+            c.create_pack(1, parameters_bpx_json="{}")
+        assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT

@@ -272,23 +272,6 @@ pub fn restore(
     Ok((saved, load_replay(&dir, cfg, obs_dim)?))
 }
 
-/// Cuts a record file of the run (`metrics.csv`, ...) back to its length at the
-/// checkpoint, `bytes`; returns it open for appending.
-pub fn cut_back(path: &Path, bytes: u64) -> Result<std::fs::File> {
-    let file = std::fs::OpenOptions::new()
-        .append(true)
-        .open(path)
-        .with_context(|| format!("cannot open {}", path.display()))?;
-    let len = file.metadata()?.len();
-    ensure!(
-        len >= bytes,
-        "{} holds {len} bytes, fewer than the {bytes} of the checkpoint",
-        path.display()
-    );
-    file.set_len(bytes)?;
-    Ok(file)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

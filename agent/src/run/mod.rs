@@ -3,6 +3,7 @@
 
 pub mod checkpoint;
 pub mod evaluation;
+pub mod files;
 pub mod progress;
 pub mod records;
 pub mod selection;

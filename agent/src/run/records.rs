@@ -320,14 +320,6 @@ fn csv_writer(path: &Path, appending: bool) -> Result<csv::Writer<File>> {
         .from_writer(file))
 }
 
-/// Writes JSON atomically (write, then rename); NaN becomes null.
-pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(value)?)?;
-    std::fs::rename(&tmp, path)?;
-    Ok(())
-}
-
 /// Reads `metrics.csv` back into rows (by column name; a value that is not a number is NaN).
 pub fn read_metrics(path: &Path) -> Result<Vec<EpisodeRow>> {
     let mut r =

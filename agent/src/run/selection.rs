@@ -6,7 +6,7 @@
 use crate::config::{TrainConfig, CONFIG_FILE};
 use crate::ddpg::learner::Learner;
 use crate::run::evaluation::Evaluation;
-use crate::run::records::write_json;
+use crate::run::files::write_json;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

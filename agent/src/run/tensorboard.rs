@@ -6,7 +6,7 @@
 //! run cuts it back to its length at the checkpoint, as `metrics.csv`, and appends: no step
 //! is written twice.
 
-use crate::run::checkpoint::cut_back;
+use crate::run::files::cut_back;
 use anyhow::{Context, Result};
 use prost::Message;
 use std::fs::File;

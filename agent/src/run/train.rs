@@ -10,10 +10,10 @@ use crate::plant::reconnect::{PackHistory, Plant, RetryPolicy, Stepped};
 use crate::plant::requests::{evaluation_packs, evaluation_starts, training_pack, EvalCell};
 use crate::run::checkpoint::{self, LoopState, Saved};
 use crate::run::evaluation::{evaluate_on_plant, Evaluation};
+use crate::run::files::{self, write_json};
 use crate::run::progress::Progress;
 use crate::run::records::{
-    write_json, EpisodeRow, IntervalCosts, Records, StartRow, Summary, EVALUATIONS_FILE,
-    METRICS_FILE,
+    EpisodeRow, IntervalCosts, Records, StartRow, Summary, EVALUATIONS_FILE, METRICS_FILE,
 };
 use crate::run::selection::{policy_dir, Selection};
 use crate::run::tensorboard::{EventWriter, EVENTS_FILE, TENSORBOARD_DIR};
@@ -580,9 +580,9 @@ fn resume_files(
         saved.history.currents_a.len() / units,
         resuming.elapsed().as_secs_f64()
     );
-    checkpoint::cut_back(&out.join(METRICS_FILE), saved.metrics_bytes)?;
+    files::cut_back(&out.join(METRICS_FILE), saved.metrics_bytes)?;
     if saved.evaluations_bytes > 0 {
-        checkpoint::cut_back(&out.join(EVALUATIONS_FILE), saved.evaluations_bytes)?;
+        files::cut_back(&out.join(EVALUATIONS_FILE), saved.evaluations_bytes)?;
     }
     Ok(())
 }

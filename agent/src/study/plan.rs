@@ -6,7 +6,7 @@ use crate::config::{CellPreset, ObsMode, TrainConfig};
 use crate::experiment::{eval_checkpoint, train_and_report, EvalStart};
 use crate::plant::env::Server;
 use crate::plant::reconnect::RetryPolicy;
-use crate::run::records::write_json;
+use crate::run::files::write_json;
 use crate::run::selection::policy_dir;
 use crate::run::train::RunPaths;
 use crate::study::report::write_report;

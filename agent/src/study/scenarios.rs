@@ -5,7 +5,7 @@
 use crate::config::{ObsMode, TrainConfig};
 use crate::experiment::{baseline, eval_checkpoint, train_and_report, BaselineKind, EvalStart};
 use crate::plots;
-use crate::run::records::write_json;
+use crate::run::files::write_json;
 use crate::run::selection::policy_dir;
 use crate::run::train::RunPaths;
 use crate::study::runs::{

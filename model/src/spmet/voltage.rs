@@ -93,14 +93,8 @@ impl Model {
         (dn, dp): (R, R),
     ) -> Outputs<R> {
         let p = &self.params;
-        let c = R::splat;
         let area = p.cell.area_m2;
-        let el = &p.electrolyte;
-        let (ln, ls, lp) = (
-            p.anode.thickness_m,
-            p.separator.thickness_m,
-            p.cathode.thickness_m,
-        );
+        let (ln, lp) = (p.anode.thickness_m, p.cathode.thickness_m);
         let (jn, jp) = self.fluxes(k, i_a);
         let (cmax_n, cmax_p) = (
             p.anode.max_concentration_mol_m3,
@@ -112,80 +106,17 @@ impl Model {
         let [th_b_n, th_b_p] = terms.theta_bulk;
         let (avg, bnd, lr) = (terms.ce_avg, terms.ce_bnd, terms.ln_ratios);
 
-        let alpha = p.cell.charge_transfer_coefficient;
-        let rt_f = temp_k * R_GAS / F;
         let form = p.model_form;
-        let (eta_n, eta_p) = match form.reaction_overpotential {
-            ReactionOverpotentialForm::RegionAverage => {
-                let i0_n = self.exchange_current_density(
-                    p.anode.rate_constant_ref,
-                    p.anode.rate_activation_j_mol,
-                    avg[0],
-                    css_n,
-                    cmax_n,
-                    temp_k,
-                );
-                let i0_p = self.exchange_current_density(
-                    p.cathode.rate_constant_ref,
-                    p.cathode.rate_activation_j_mol,
-                    avg[2],
-                    css_p,
-                    cmax_p,
-                    temp_k,
-                );
-                (
-                    rt_f / alpha * (i_a / (k.a_n * 2.0 * area * ln * i0_n)).asinh(),
-                    rt_f / alpha * (-i_a / (k.a_p * 2.0 * area * lp * i0_p)).asinh(),
-                )
-            }
-            ReactionOverpotentialForm::NodeAverage => (
-                self.node_average_overpotential(
-                    full_ce,
-                    0,
-                    i_a / (k.a_n * 2.0 * area * ln),
-                    css_n,
-                    temp_k,
-                ),
-                self.node_average_overpotential(
-                    full_ce,
-                    2,
-                    -i_a / (k.a_p * 2.0 * area * lp),
-                    css_p,
-                    temp_k,
-                ),
-            ),
-        };
-
-        let t_plus = el.transference_number;
+        let (eta_n, eta_p) =
+            self.reaction_overpotentials(full_ce, k, i_a, temp_k, [css_n, css_p], avg);
         let t_ref = p.cell.reference_temp_k;
-        let kappa_arr = self.arrhenius(el.conductivity_activation_j_mol, temp_k);
-        let bf = self.electrolyte.bruggeman_factor;
-        // Loops, not array maps: their bodies must inline into the vector stepper's copies.
-        let (mut kappa_eff, mut tdf) = ([c(0.0); 3], [c(0.0); 3]);
-        for r in 0..3 {
-            let at = match form.transport_concentration {
-                TransportConcentration::RegionAverages => avg[r],
-                TransportConcentration::PybammInitial => c(self.transport_ce_mol_m3),
-            };
-            kappa_eff[r] = el.conductivity.eval(at, temp_k, t_plus, t_ref) * kappa_arr * bf[r];
-            tdf[r] = el.thermodynamic_factor.eval(at, temp_k, t_plus, t_ref);
-        }
-        let conc_factor = rt_f * 2.0 * (1.0 - t_plus);
-        let (r_el, conc) = match form.electrolyte_potential {
-            ElectrolytePotentialForm::Collectors => (
-                c(ln) / (kappa_eff[0] * 2.0) + c(ls) / kappa_eff[1] + c(lp) / (kappa_eff[2] * 2.0),
-                conc_factor * (tdf[0] * lr[0] + tdf[1] * lr[1] + tdf[2] * lr[2]),
-            ),
-            ElectrolytePotentialForm::ElectrodeAverages => {
-                let [to_sep, from_sep] = terms.ln_to_electrode_means;
-                (
-                    c(ln) / (kappa_eff[0] * 3.0)
-                        + c(ls) / kappa_eff[1]
-                        + c(lp) / (kappa_eff[2] * 3.0),
-                    conc_factor * (tdf[0] * to_sep + tdf[1] * lr[1] + tdf[2] * from_sep),
-                )
-            }
-        };
+        let Electrolyte {
+            kappa_eff,
+            tdf,
+            r_el,
+            conc,
+            conc_factor,
+        } = self.electrolyte_terms(terms, temp_k);
 
         let u_n_ss = p.anode.ocp_v(th_ss_n, temp_k, t_ref);
         let u_p_ss = p.cathode.ocp_v(th_ss_p, temp_k, t_ref);
@@ -235,6 +166,124 @@ impl Model {
             ce_separator_cathode_mol_m3: bnd[2],
             ce_cathode_collector_mol_m3: bnd[3],
             plating_overpotential_v: plating,
+        }
+    }
+
+    /// Each electrode's reaction overpotential (V) at the surface concentrations `css` and
+    /// the region averages `avg` of the electrolyte, in the set's form.
+    #[inline(always)]
+    fn reaction_overpotentials<R: Real>(
+        &self,
+        full_ce: &[R],
+        k: &CellConstants<R>,
+        i_a: R,
+        temp_k: R,
+        [css_n, css_p]: [R; 2],
+        avg: [R; 3],
+    ) -> (R, R) {
+        let p = &self.params;
+        let area = p.cell.area_m2;
+        let (ln, lp) = (p.anode.thickness_m, p.cathode.thickness_m);
+        let (cmax_n, cmax_p) = (
+            p.anode.max_concentration_mol_m3,
+            p.cathode.max_concentration_mol_m3,
+        );
+        let alpha = p.cell.charge_transfer_coefficient;
+        let rt_f = temp_k * R_GAS / F;
+        match self.params.model_form.reaction_overpotential {
+            ReactionOverpotentialForm::RegionAverage => {
+                let i0_n = self.exchange_current_density(
+                    p.anode.rate_constant_ref,
+                    p.anode.rate_activation_j_mol,
+                    avg[0],
+                    css_n,
+                    cmax_n,
+                    temp_k,
+                );
+                let i0_p = self.exchange_current_density(
+                    p.cathode.rate_constant_ref,
+                    p.cathode.rate_activation_j_mol,
+                    avg[2],
+                    css_p,
+                    cmax_p,
+                    temp_k,
+                );
+                (
+                    rt_f / alpha * (i_a / (k.a_n * 2.0 * area * ln * i0_n)).asinh(),
+                    rt_f / alpha * (-i_a / (k.a_p * 2.0 * area * lp * i0_p)).asinh(),
+                )
+            }
+            ReactionOverpotentialForm::NodeAverage => (
+                self.node_average_overpotential(
+                    full_ce,
+                    0,
+                    i_a / (k.a_n * 2.0 * area * ln),
+                    css_n,
+                    temp_k,
+                ),
+                self.node_average_overpotential(
+                    full_ce,
+                    2,
+                    -i_a / (k.a_p * 2.0 * area * lp),
+                    css_p,
+                    temp_k,
+                ),
+            ),
+        }
+    }
+
+    /// The electrolyte's effective conductivities, thermodynamic factors, ohmic resistance
+    /// (times area) and concentration overpotential, in the set's form.
+    #[inline(always)]
+    fn electrolyte_terms<R: Real>(&self, terms: &StateTerms<R>, temp_k: R) -> Electrolyte<R> {
+        let p = &self.params;
+        let c = R::splat;
+        let el = &p.electrolyte;
+        let form = p.model_form;
+        let (ln, ls, lp) = (
+            p.anode.thickness_m,
+            p.separator.thickness_m,
+            p.cathode.thickness_m,
+        );
+        let (avg, lr) = (terms.ce_avg, terms.ln_ratios);
+        let rt_f = temp_k * R_GAS / F;
+        let t_plus = el.transference_number;
+        let t_ref = p.cell.reference_temp_k;
+        let kappa_arr = self.arrhenius(el.conductivity_activation_j_mol, temp_k);
+        let bf = self.electrolyte.bruggeman_factor;
+        // Loops, not array maps: their bodies must inline into the vector stepper's copies.
+        let (mut kappa_eff, mut tdf) = ([c(0.0); 3], [c(0.0); 3]);
+        for r in 0..3 {
+            let at = match form.transport_concentration {
+                TransportConcentration::RegionAverages => avg[r],
+                TransportConcentration::PybammInitial => c(self.transport_ce_mol_m3),
+            };
+            kappa_eff[r] = el.conductivity.eval(at, temp_k, t_plus, t_ref) * kappa_arr * bf[r];
+            tdf[r] = el.thermodynamic_factor.eval(at, temp_k, t_plus, t_ref);
+        }
+        let conc_factor = rt_f * 2.0 * (1.0 - t_plus);
+        let (r_el, conc) = match form.electrolyte_potential {
+            ElectrolytePotentialForm::Collectors => (
+                c(ln) / (kappa_eff[0] * 2.0) + c(ls) / kappa_eff[1] + c(lp) / (kappa_eff[2] * 2.0),
+                conc_factor * (tdf[0] * lr[0] + tdf[1] * lr[1] + tdf[2] * lr[2]),
+            ),
+            ElectrolytePotentialForm::ElectrodeAverages => {
+                let [to_sep, from_sep] = terms.ln_to_electrode_means;
+                (
+                    c(ln) / (kappa_eff[0] * 3.0)
+                        + c(ls) / kappa_eff[1]
+                        + c(lp) / (kappa_eff[2] * 3.0),
+                    conc_factor * (tdf[0] * to_sep + tdf[1] * lr[1] + tdf[2] * from_sep),
+                )
+            }
+        };
+
+        Electrolyte {
+            kappa_eff,
+            tdf,
+            r_el,
+            conc,
+            conc_factor,
         }
     }
 
@@ -292,4 +341,18 @@ impl Model {
         };
         slope(&p.cathode, th_p) - slope(&p.anode, th_n)
     }
+}
+
+/// The electrolyte's terms of the voltage (see `Model::electrolyte_terms`).
+struct Electrolyte<R> {
+    /// Effective conductivity of each region, S/m.
+    kappa_eff: [R; 3],
+    /// Thermodynamic factor of each region.
+    tdf: [R; 3],
+    /// Ohmic resistance times area, Ohm m^2.
+    r_el: R,
+    /// Concentration overpotential, V.
+    conc: R,
+    /// 2 RT/F (1 - t+), V.
+    conc_factor: R,
 }

@@ -3,7 +3,7 @@
 
 use super::function::{constant_table, function, required_function, Function};
 use super::json::{activation, Obj};
-use super::layout::{layout_hint, Layout};
+use super::layout::{layout_hint, Layout, HYSTERESIS_KEYS};
 use crate::bpx::functions::{Domain, Quantity};
 use crate::bpx::invalid;
 use crate::correlations::{Ocp, StoichiometryFunction, Table};
@@ -21,12 +21,6 @@ const PARTICLE_KEYS: [&str; 14] = [
     "Entropic change coefficient [V.K-1]",
     "Reaction rate constant [mol.m-2.s-1]",
     "Reaction rate constant activation energy [J.mol-1]",
-    "OCP (lithiation) [V]",
-    "OCP (delithiation) [V]",
-    "OCP hysteresis decay constant",
-];
-/// The particle fields of BPX 1.x only.
-pub(super) const HYSTERESIS_KEYS: [&str; 3] = [
     "OCP (lithiation) [V]",
     "OCP (delithiation) [V]",
     "OCP hysteresis decay constant",

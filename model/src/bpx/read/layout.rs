@@ -1,8 +1,14 @@
 //! The two layouts of a BPX file (0.x and 1.x), the hints for a field of the other one, and
 //! the conversion of a 0.x file to the 1.x layout.
 
-use super::electrode::HYSTERESIS_KEYS;
 use serde_json::{Map, Value};
+
+/// The particle fields of BPX 1.x only.
+pub(super) const HYSTERESIS_KEYS: [&str; 3] = [
+    "OCP (lithiation) [V]",
+    "OCP (delithiation) [V]",
+    "OCP hysteresis decay constant",
+];
 
 /// The two layouts of a BPX file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -177,6 +177,11 @@ def own_server(battery_sim_bin):
         server.stop()
 
 
+def _default_sigint() -> None:
+    """In the child, before exec: SIGINT back to its default action."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _run(script: str, server: Server, action: str, limit_s: float) -> tuple:
     """Runs the script; at its EVENT line does `action`; returns (exit code, seconds from
     the event to the end, its stdout, its stderr). A script still running `limit_s` after
@@ -188,6 +193,10 @@ def _run(script: str, server: Server, action: str, limit_s: float) -> tuple:
             stderr=err,
             text=True,
             env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"},
+            # The script is a user's interpreter, whose Ctrl-C raises KeyboardInterrupt: a
+            # test run started in the background (nohup, `cmd &` in a script) ignores SIGINT,
+            # children inherit that, and Python then installs no handler of its own.
+            preexec_fn=_default_sigint,
         )
         try:
             before = []

@@ -140,6 +140,15 @@ def _initial(
     return pb.InitialConditions(fixed=pb.FixedInitial(cells=[cell]))
 
 
+def _as_interrupt(e: BaseException) -> BaseException:
+    """`e`, or the KeyboardInterrupt behind it: CPython can deliver Ctrl-C inside
+    `threading.Condition.wait` after it released its lock, and grpc's `with condition:` then
+    fails with "cannot release un-acquired lock", the interrupt as its context."""
+    if isinstance(e, RuntimeError) and isinstance(e.__context__, KeyboardInterrupt):
+        return e.__context__
+    return e
+
+
 class Pack:
     """A pack of cells on the server; create it with `PlantClient.create_pack`. Its units
     (one current, reward and observation each) are its cells, or its series strings."""
@@ -279,13 +288,13 @@ class LockStepStream:
             data = next(call.responses)
         except grpc.RpcError as e:
             raise _raise(e) from None
-        except BaseException:
+        except BaseException as e:
             # Interrupted (KeyboardInterrupt) between the request and its response, which
             # would then answer the next send: the stream is ended instead.
             self._interrupted = True
             call.half_close()
             call.responses.cancel()
-            raise
+            raise _as_interrupt(e)
         return _step_result(data)
 
     def close(self, timeout: float = _STREAM_GRACE_S) -> None:

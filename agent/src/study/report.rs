@@ -2,7 +2,7 @@
 //! so that `ddpg-agent report DIR` redraws it and fails on any run that is missing; one
 //! function per section.
 
-use crate::config::{ObsMode, TrainConfig};
+use crate::config::{ObsMode, TrainConfig, CONFIG_FILE};
 use crate::plots::{self, mean_ci};
 use crate::run::records::EpisodeRow;
 use crate::study::runs::{
@@ -49,10 +49,7 @@ struct Study {
 impl Study {
     /// Reads the study directory `out`, failing by name on anything missing.
     fn read(out: &Path) -> Result<Self> {
-        let base: TrainConfig = toml::from_str(
-            &std::fs::read_to_string(out.join("config.toml"))
-                .with_context(|| format!("missing {}/config.toml", out.display()))?,
-        )?;
+        let base = TrainConfig::from_file(&out.join(CONFIG_FILE))?;
         let timing: Option<Timing> = std::fs::read_to_string(out.join("timing.json"))
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok());

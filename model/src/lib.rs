@@ -10,6 +10,7 @@ pub mod bpx;
 pub mod cancel;
 pub mod correlations;
 pub mod coupling;
+pub mod degradation;
 pub mod electrolyte;
 mod exp_table;
 pub mod forms;

@@ -43,6 +43,10 @@ pub struct Outputs<R = f64> {
     /// Lithium-plating overpotential at the anode|separator side (phi_s - phi_e vs Li/Li+), V.
     /// Plating is thermodynamically possible where it is below zero.
     pub plating_overpotential_v: R,
+    /// phi_s - phi_e at the anode's particle surface, the film's drop included, against the
+    /// anode's mean electrolyte potential (PyBaMM's x-averaged "surface potential
+    /// difference"), V: what drives the side reactions.
+    pub anode_surface_potential_v: R,
 }
 
 impl<R: Real> Outputs<R> {
@@ -66,6 +70,7 @@ impl<R: Real> Outputs<R> {
             ce_separator_cathode_mol_m3: self.ce_separator_cathode_mol_m3.lane(i),
             ce_cathode_collector_mol_m3: self.ce_cathode_collector_mol_m3.lane(i),
             plating_overpotential_v: self.plating_overpotential_v.lane(i),
+            anode_surface_potential_v: self.anode_surface_potential_v.lane(i),
         }
     }
 }

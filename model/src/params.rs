@@ -7,6 +7,7 @@ use super::correlations::{
     CorrelationSpec, ElectrolyteProperty, Ocp, PropertyKind, StoichiometryFunction, Table,
 };
 use super::forms::ModelForm;
+use crate::degradation::DegradationParams;
 use serde::Deserialize;
 
 /// Faraday's constant, C/mol.
@@ -80,6 +81,8 @@ struct FileSet {
     reference_code_defects: ReferenceCodeDefects,
     #[serde(default)]
     model_form: ModelForm,
+    #[serde(default)]
+    degradation: DegradationParams,
 }
 
 /// Known defects of the widely copied SPMeT reference code (`shared/reference/spmet.md`,
@@ -294,6 +297,8 @@ pub struct ParameterSet {
     pub reference_code_defects: ReferenceCodeDefects,
     /// Which form each output equation takes (the paper's SPMeT by default).
     pub model_form: ModelForm,
+    /// Side reactions that age the cell as it runs (off by default).
+    pub degradation: DegradationParams,
 }
 
 impl ParameterSet {
@@ -323,6 +328,7 @@ impl ParameterSet {
             electrolyte: electrolyte(file.electrolyte)?,
             reference_code_defects: file.reference_code_defects,
             model_form: file.model_form,
+            degradation: file.degradation,
         };
         set.validate()?;
         Ok(set)
@@ -371,6 +377,9 @@ impl ParameterSet {
     }
 
     fn validate(&self) -> Result<(), ParamError> {
+        self.degradation
+            .validate()
+            .map_err(|(field, reason)| invalid(&format!("degradation.{field}"), reason))?;
         let c = &self.cell;
         positive("cell.area_m2", c.area_m2)?;
         positive("cell.lithium_inventory_mol", c.lithium_inventory_mol)?;

@@ -9,15 +9,18 @@
 mod faults;
 mod grid;
 mod kinetics;
+mod side_reactions;
 mod state;
 mod stepper;
 mod voltage;
 
 pub use faults::TEMP_RANGE_K;
 pub use grid::Grid;
+pub use side_reactions::DegradationState;
 pub use stepper::{LaneOutcome, LaneStep, DEFAULT_MAX_SUBSTEP_S};
 
 use super::ageing::CellConfig;
+use super::degradation::{DegradationParams, DEGRADATION_STATES};
 use super::electrolyte::ElectrolyteOperator;
 use super::lanes::{Lanes, Real};
 use super::params::ParameterSet;
@@ -104,6 +107,9 @@ pub struct Model {
     /// The solid phases' ohmic resistance per plate area, Ohm m^2: L / (3 sigma_eff) of each
     /// electrode that has a conductivity (0 when neither has).
     solid_resistance_ohm_m2: f64,
+    /// The side reactions, when the set turns any on: then each cell carries
+    /// [`DEGRADATION_STATES`] more states after its temperature.
+    degradation: Option<DegradationParams>,
 }
 
 impl Model {
@@ -145,7 +151,9 @@ impl Model {
                     .map(|sigma| e.thickness_m / (3.0 * sigma))
             })
             .sum();
+        let degradation = params.degradation.is_on().then_some(params.degradation);
         Ok(Self {
+            degradation,
             params,
             grid,
             anode,
@@ -181,9 +189,19 @@ impl Model {
         self.grid
     }
 
-    /// Number of states of one cell (61 on the default grid).
+    /// Number of states of one cell (61 on the default grid, 3 more with degradation on).
     pub fn state_len(&self) -> usize {
-        self.anode.len() + self.cathode.len() + self.electrolyte.len() + 1
+        let ageing = if self.degradation.is_some() {
+            DEGRADATION_STATES
+        } else {
+            0
+        };
+        self.temp_index() + 1 + ageing
+    }
+
+    /// Where a state holds the cell's temperature: after the particles and the electrolyte.
+    pub fn temp_index(&self) -> usize {
+        self.anode.len() + self.cathode.len() + self.electrolyte.len()
     }
 
     /// The current this parameter set calls 1C, A.

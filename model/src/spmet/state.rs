@@ -114,6 +114,7 @@ impl Model {
         self.anode.nodes(zn, &mut out[..nn]);
         self.cathode.nodes(zp, &mut out[nn..nn + np]);
         out[nn + np..nn + np + ce.len()].copy_from_slice(ce);
-        out[nn + np + ce.len()] = t;
+        out[nn + np + ce.len()..].copy_from_slice(&state[self.temp_index()..]);
+        debug_assert_eq!(out[nn + np + ce.len()], t);
     }
 }

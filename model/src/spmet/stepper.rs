@@ -124,11 +124,16 @@ impl Model {
         let heat_capacity = self.heat_capacity_j_per_k();
         let r_th = p.cell.thermal_resistance_k_w;
         let t_ref = p.cell.reference_temp_k;
-        let last = state.len() - 1;
+        let last = self.temp_index();
         scratch.backup.copy_from_slice(state);
         let mut terms = StateTerms::default();
+        let mut k_now = *k;
         for _ in 0..substeps as usize {
             let temp_k = state[last];
+            if let Some(d) = &self.degradation {
+                k_now = self.with_film_growth(k, d, state);
+            }
+            let k = &k_now;
             let (dn, dp) = self.solid_diffusivities(k, temp_k, self.bulk_stoichiometries(state));
             {
                 let (zn, zp, ce, _) = self.split_mut(state);
@@ -154,7 +159,11 @@ impl Model {
             if self.check(state, &o, faults) {
                 return self.restore_faulted(state, &scratch.backup, faults, o);
             }
+            if let Some(d) = &self.degradation {
+                self.take_side_reactions(d, state, k, terms.ce_avg[0], &o, i_a, h);
+            }
         }
+        let k = &k_now;
         // Re-evaluate at the final temperature: the loop's outputs used the sub-step's start.
         // Only the temperature has moved since, so the state's terms stand.
         let temp_k = state[last];

@@ -30,7 +30,7 @@ impl Model {
         i_a: R,
         scratch: &mut Scratch<R>,
     ) -> Outputs<R> {
-        let temp_k = state[state.len() - 1];
+        let temp_k = state[self.temp_index()];
         let terms = self.state_terms(state, scratch);
         let d = self.solid_diffusivities(k, temp_k, terms.theta_bulk);
         self.outputs_at(&terms, &scratch.full_ce, k, i_a, temp_k, d)
@@ -166,6 +166,7 @@ impl Model {
             ce_separator_cathode_mol_m3: bnd[2],
             ce_cathode_collector_mol_m3: bnd[3],
             plating_overpotential_v: plating,
+            anode_surface_potential_v: u_n_ss + eta_n + film_drop_n,
         }
     }
 

@@ -158,6 +158,8 @@ fn sample_of(v: [f64; NUMBERS]) -> Sample {
             ce_separator_cathode_mol_m3: v[15],
             ce_cathode_collector_mol_m3: v[16],
             plating_overpotential_v: v[17],
+            // Not a column of the trajectory CSV; nothing reads it back from one.
+            ..Outputs::default()
         },
     }
 }

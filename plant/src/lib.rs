@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod convert;
+pub mod cycle;
 pub mod pack;
 pub mod reward;
 pub mod simulate;

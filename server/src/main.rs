@@ -18,6 +18,8 @@ struct Cli {
 enum Command {
     /// Charge one cell offline with a protocol and write its trajectory (no network).
     Simulate(cli::simulate::SimulateArgs),
+    /// Cycle cells through charge, rest, discharge and rest, ageing as they go (no network).
+    Cycle(cli::cycle::CycleArgs),
     /// Serve the battery.v1 gRPC plant: packs of cells stepped for many clients.
     Serve(cli::serve::ServeArgs),
     /// Parameter sets as files: export any set (the built-in nmc-pouch included) as BPX.
@@ -34,6 +36,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => cli::simulate::run(args),
+        Command::Cycle(args) => cli::cycle::run(args),
         Command::Serve(args) => cli::serve::run(args),
         Command::Bench(args) => cli::bench::run(args),
         Command::Params(command) => cli::params::run(command),

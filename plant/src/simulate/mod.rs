@@ -4,6 +4,8 @@
 #[cfg(feature = "io")]
 pub mod csv_io;
 #[cfg(feature = "io")]
+pub mod cycle_plot;
+#[cfg(feature = "io")]
 pub mod plot;
 pub mod protocols;
 

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_in_process;
+pub mod cycle;
 pub mod params;
 pub mod pingpong;
 pub mod serve;

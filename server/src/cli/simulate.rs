@@ -148,7 +148,7 @@ fn parse_intervals(s: &str) -> Result<[usize; 3], String> {
 }
 
 /// Refuses `--name v` unless `v` is finite and `ok`; `expected` says what is allowed.
-fn check(name: &str, v: f64, ok: bool, expected: &str) -> Result<()> {
+pub(crate) fn check(name: &str, v: f64, ok: bool, expected: &str) -> Result<()> {
     if !v.is_finite() || !ok {
         bail!("--{name} {v} is out of range: {expected}");
     }

@@ -6,8 +6,8 @@
 //! takes leaves the anode's particles; nothing else enters the cyclable inventory, so
 //! lithium in particles + SEI + plated + dead is constant (`tests/degradation.rs`).
 
+use crate::constants::{FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R_GAS};
 use crate::lanes::Real;
-use crate::params::{FARADAY_C_MOL as F, GAS_CONSTANT_J_MOL_K as R_GAS};
 use serde::Deserialize;
 
 /// How the SEI grows.

@@ -8,6 +8,7 @@ pub mod ageing;
 pub mod batch;
 pub mod bpx;
 pub mod cancel;
+pub mod constants;
 pub mod correlations;
 pub mod coupling;
 pub mod degradation;

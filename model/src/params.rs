@@ -10,10 +10,7 @@ use super::forms::ModelForm;
 use crate::degradation::DegradationParams;
 use serde::Deserialize;
 
-/// Faraday's constant, C/mol.
-pub const FARADAY_C_MOL: f64 = 96485.3329;
-/// Gas constant, J/(mol K).
-pub const GAS_CONSTANT_J_MOL_K: f64 = 8.314472;
+pub use crate::constants::{FARADAY_C_MOL, GAS_CONSTANT_J_MOL_K};
 
 const NMC_POUCH_TOML: &str = include_str!("../params/nmc-pouch.toml");
 

@@ -6,7 +6,8 @@
 //! Throughput is reported as elements/s where one element is one simulated cell-second,
 //! i.e. criterion's "elem/s" reads as cell-s/s.
 
-use battery_model::{Batch, CellConfig, Model, Stepper, VectorIsa};
+use battery_model::degradation::{DegradationParams, PlatingLaw, SeiLaw};
+use battery_model::{Batch, CellConfig, Grid, Model, ParameterSet, Stepper, VectorIsa};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::sync::Arc;
 
@@ -71,5 +72,40 @@ fn bench_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_step);
+/// The vector stepper with the side reactions on (reaction-limited SEI, partially reversible
+/// plating) against the same cells without them, 64 cells at the cycler's 10 s step.
+fn bench_degradation(c: &mut Criterion) {
+    let mut group = c.benchmark_group("degradation");
+    group.sample_size(20);
+    let (cells, dt_s) = (64usize, 10.0);
+    group.throughput(Throughput::Elements((cells as f64 * dt_s) as u64));
+    for (name, on) in [("off", false), ("on", true)] {
+        let mut p = ParameterSet::nmc_pouch();
+        if on {
+            p.degradation = DegradationParams {
+                sei: SeiLaw::ReactionLimited,
+                plating: PlatingLaw::PartiallyReversible,
+                ..DegradationParams::default()
+            };
+        }
+        let model = Arc::new(Model::new(p, Grid::default()).unwrap());
+        let one_c = model.one_c_a();
+        let (up, down) = (vec![one_c; cells], vec![-one_c; cells]);
+        let mut batch = batch_of(&model, cells, Stepper::Vector);
+        let mut flip = false;
+        group.bench_function(
+            BenchmarkId::new(format!("vector_{name}_dt10s"), cells),
+            |b| {
+                b.iter(|| {
+                    flip = !flip;
+                    batch.step(if flip { &up } else { &down }, dt_s);
+                })
+            },
+        );
+        assert!(batch.faults().iter().all(Option::is_none));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_step, bench_degradation);
 criterion_main!(benches);

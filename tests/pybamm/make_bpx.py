@@ -151,7 +151,9 @@ def tree_to_bpx(sym: pybamm.Symbol) -> str:
 
 
 def _value(v) -> float:
-    return float(v.evaluate()) if isinstance(v, pybamm.Symbol) else float(v)
+    # An interpolant evaluates to a 1x1 array, an expression to a scalar.
+    x = v.evaluate() if isinstance(v, pybamm.Symbol) else v
+    return float(np.asarray(x).reshape(-1)[0]) if np.size(x) == 1 else float(x)
 
 
 def function_to_bpx(fn, args_after_x, x_grid, notes: list[str], what: str, table=False):

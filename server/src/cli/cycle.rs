@@ -1,10 +1,10 @@
 //! `battery-sim cycle`: cells charged, rested, discharged and rested for hundreds of cycles,
 //! ageing as they go; one CSV row per cycle and cell.
 
-use super::simulate::check;
+use super::simulate::{check, parameter_set};
 use anyhow::{bail, Context, Result};
 use battery_model::degradation::{PlatingLaw, PlatingSite, SeiLaw};
-use battery_model::{spmet, Ageing, CellConfig, Grid, Model, ParameterSet};
+use battery_model::{spmet, Ageing, CellConfig, Grid, Model};
 use battery_plant::config::{MAX_CONTROL_STEP_S, PLATING_LIMIT_RANGE_V};
 use battery_plant::cycle::{cycle_cells, CellLife, Charge, CycleProtocol};
 use battery_plant::simulate::{csv_io, cycle_plot};
@@ -112,6 +112,10 @@ pub struct CycleArgs {
     /// built-in nmc-pouch].
     #[arg(long)]
     pub params: Option<PathBuf>,
+    /// The form of the model's output equations: `paper` or `pybamm-spme` (PyBaMM 26's
+    /// SPMe with lumped thermal, on its finer grid) [default: the parameter file's own].
+    #[arg(long)]
+    pub model_form: Option<String>,
     /// Relative half-width of the cells' solid-diffusivity spread (e.g. 0.05 = +-5 %).
     #[arg(long, default_value_t = 0.0)]
     pub diffusivity_spread: f64,
@@ -356,10 +360,7 @@ fn check_args(a: &CycleArgs) -> Result<()> {
 
 /// The model: the parameter set with the side reactions the flags ask for.
 fn model_of(a: &CycleArgs) -> Result<Model> {
-    let mut params = match &a.params {
-        Some(p) => ParameterSet::from_any_file(p)?,
-        None => ParameterSet::nmc_pouch(),
-    };
+    let mut params = parameter_set(a.params.as_deref(), a.model_form.as_deref())?;
     let d = &mut params.degradation;
     if !a.degradation.is_empty() {
         d.sei = SeiLaw::None;

@@ -234,14 +234,7 @@ fn check_args(a: &SimulateArgs) -> Result<()> {
 
 /// The model, the cell, the protocol and the limits the command line asks for.
 fn setting(a: &SimulateArgs) -> Result<(Model, CellConfig, Protocol, Limits)> {
-    let mut params = match &a.params {
-        Some(p) => ParameterSet::from_any_file(p)?,
-        None => ParameterSet::nmc_pouch(),
-    };
-    if let Some(form) = &a.model_form {
-        params.model_form =
-            ModelForm::preset(form).map_err(|e| anyhow::anyhow!("--model-form: {e}"))?;
-    }
+    let params = parameter_set(a.params.as_deref(), a.model_form.as_deref())?;
     let form_grid = Grid::for_form(&params.model_form);
     let particle = a.particle_intervals.unwrap_or(form_grid.particle_n);
     let grid = Grid {
@@ -283,6 +276,23 @@ fn setting(a: &SimulateArgs) -> Result<(Model, CellConfig, Protocol, Limits)> {
         soc_target: a.soc_target,
     };
     Ok((model, cfg, protocol, limits))
+}
+
+/// The parameter set of `--params` (the built-in nmc-pouch without it) in the form of
+/// `--model-form` (the file's own without it).
+pub(crate) fn parameter_set(
+    file: Option<&std::path::Path>,
+    model_form: Option<&str>,
+) -> Result<ParameterSet> {
+    let mut params = match file {
+        Some(p) => ParameterSet::from_any_file(p)?,
+        None => ParameterSet::nmc_pouch(),
+    };
+    if let Some(form) = model_form {
+        params.model_form =
+            ModelForm::preset(form).map_err(|e| anyhow::anyhow!("--model-form: {e}"))?;
+    }
+    Ok(params)
 }
 
 /// The plot of a single cell's run (`--plot`), beside earlier runs (`--compare`).

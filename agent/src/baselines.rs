@@ -99,11 +99,17 @@ fn pack_limits(info: &pb::PackInfo) -> Limits {
     }
 }
 
-/// The model-based governor on an in-process copy of the cell, with the pack's settings.
-pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Result<BaselineRun> {
+/// The model-based governor on `model`, the agent's in-process copy of the pack's cell, with
+/// the pack's settings.
+pub fn governor(
+    env: &PackEnv,
+    model: &Model,
+    soc0: f64,
+    temp0_k: f64,
+    cfg: CellConfig,
+) -> Result<BaselineRun> {
     let info = &env.info;
-    let model = Model::nmc_pouch();
-    let traj = Runner::new(&model, cfg, soc0, temp0_k)
+    let traj = Runner::new(model, cfg, soc0, temp0_k)
         .map_err(anyhow::Error::msg)?
         .run(
             &Protocol::Governor,
@@ -112,7 +118,7 @@ pub fn governor(env: &PackEnv, soc0: f64, temp0_k: f64, cfg: CellConfig) -> Resu
             info.max_steps as f64 * info.control_step_s,
             false,
         );
-    Ok(governor_run(&model, &traj, info, soc0, cfg))
+    Ok(governor_run(model, &traj, info, soc0, cfg))
 }
 
 /// The governor on the very string the plant builds for `req` (string 0: its cells, their

@@ -86,6 +86,14 @@ pub struct TrainFlags {
     /// Half-width of the cells' film-resistance spread (both electrodes), Ohm m^2.
     #[arg(long)]
     film_resistance_spread_ohm_m2: Option<f64>,
+    /// The cell: a BPX JSON file (`.json`) or a parameter TOML, sent with every pack
+    /// request [default: the plant's built-in nmc-pouch].
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// The form of the model's output equations: `paper` or `pybamm-spme` [default: the
+    /// parameter set's own].
+    #[arg(long)]
+    model_form: Option<String>,
 }
 
 fn parse_range_k(s: &str) -> Result<[f64; 2], String> {
@@ -149,6 +157,9 @@ impl TrainFlags {
             .film_resistance_spread_ohm_m2
             .unwrap_or(cfg.film_resistance_spread_ohm_m2);
         cfg.cell_streams |= self.cell_streams;
+        cfg.params = self.params.clone().or(cfg.params);
+        cfg.model_form = self.model_form.clone().or(cfg.model_form);
+        cfg.load_cell()?;
         cfg.validate()?;
         Ok(cfg)
     }

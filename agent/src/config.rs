@@ -122,6 +122,16 @@ pub struct TrainConfig {
     /// Write TensorBoard event files into `RUN/tensorboard/` (the columns of `metrics.csv`
     /// and each evaluation interval's costs; see `run/tensorboard.rs`).
     pub tensorboard: bool,
+    /// The cell's parameter file: BPX JSON (`.json`) or the project's TOML, sent whole with
+    /// every pack request and read by the agent's own copy of the model (the governor, the
+    /// full observation's layout). Unset: the plant's built-in nmc-pouch.
+    pub params: Option<std::path::PathBuf>,
+    /// The form of the model's output equations (`paper` or `pybamm-spme`), for the
+    /// plant's packs and the agent's own model. Unset: the parameter set's own.
+    pub model_form: Option<String>,
+    /// The text of `params`, read when the configuration is loaded ([`TrainConfig::load_cell`]).
+    #[serde(skip)]
+    pub cell_file: Option<String>,
 }
 
 /// The settings of the study's adaptation runs that differ from the fresh runs' (which
@@ -176,8 +186,68 @@ impl TrainConfig {
         })
     }
 
+    /// Reads the `params` file into `cell_file`, so that every pack request carries it.
+    pub fn load_cell(&mut self) -> anyhow::Result<()> {
+        use anyhow::Context as _;
+        self.cell_file = match &self.params {
+            Some(p) => Some(
+                std::fs::read_to_string(p)
+                    .with_context(|| format!("cannot read --params {}", p.display()))?,
+            ),
+            None => None,
+        };
+        Ok(())
+    }
+
+    /// Whether `params` is a BPX file (by its name, as `battery-sim --params` decides).
+    fn params_are_bpx(&self) -> bool {
+        self.params.as_ref().is_some_and(|p| {
+            p.extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+        })
+    }
+
+    /// The parameters a pack request carries: the `params` file whole, or none (the
+    /// plant's built-in set).
+    pub fn pack_parameters(&self) -> Option<pb::create_pack_request::Parameters> {
+        use pb::create_pack_request::Parameters;
+        let text = self.cell_file.clone()?;
+        Some(match self.params_are_bpx() {
+            true => Parameters::ParametersBpxJson(text),
+            false => Parameters::ParametersToml(text),
+        })
+    }
+
+    /// The model form a pack request asks for (unspecified: the set's own).
+    pub fn pack_model_form(&self) -> pb::ModelForm {
+        match self.model_form.as_deref() {
+            Some("paper") => pb::ModelForm::Paper,
+            Some("pybamm-spme") => pb::ModelForm::PybammSpme,
+            _ => pb::ModelForm::Unspecified,
+        }
+    }
+
+    /// The agent's own copy of the cell the plant runs: the `params` file (nmc-pouch
+    /// without one) in `model_form`, on the form's grid, as the plant builds it.
+    pub fn cell_model(&self) -> anyhow::Result<battery_model::Model> {
+        use battery_model::{forms::ModelForm, Grid, Model, ParameterSet};
+        let mut set = match (&self.cell_file, &self.params) {
+            (Some(text), _) if self.params_are_bpx() => ParameterSet::from_bpx_json(text)?,
+            (Some(text), _) => ParameterSet::from_toml(text)?,
+            (None, Some(p)) => anyhow::bail!("--params {}: not read yet", p.display()),
+            (None, None) => ParameterSet::nmc_pouch(),
+        };
+        if let Some(form) = &self.model_form {
+            set.model_form =
+                ModelForm::preset(form).map_err(|e| anyhow::anyhow!("model_form: {e}"))?;
+        }
+        let grid = Grid::for_form(&set.model_form);
+        Model::new(set, grid).map_err(anyhow::Error::msg)
+    }
+
     /// Checks the settings the plant would refuse, so that a run fails before it starts.
     pub fn validate(&self) -> anyhow::Result<()> {
+        self.cell_model()?;
         anyhow::ensure!(
             self.episodes >= 1
                 && self.cells >= 1
@@ -277,6 +347,9 @@ impl Default for TrainConfig {
             init_replay: false,
             adaptation: Adaptation::default(),
             tensorboard: true,
+            params: None,
+            model_form: None,
+            cell_file: None,
         }
     }
 }

@@ -109,7 +109,7 @@ pub async fn baseline(
         BaselineKind::Cccv => baselines::cccv(&mut pack).await?,
         BaselineKind::Governor => {
             let ageing = model_ageing(cfg.cell);
-            let model = battery_model::Model::nmc_pouch();
+            let model = cfg.cell_model()?;
             let soc0 = match start.begin {
                 Begin::OcvV(v) => model.soc_at_ocv(v, &ageing).map_err(anyhow::Error::msg)?,
                 Begin::Soc(s) => s,
@@ -118,7 +118,7 @@ pub async fn baseline(
                 ageing,
                 ambient_temp_k: pack.info.ambient_temp_k,
             };
-            baselines::governor(&pack, soc0, start.temp_k, cell)?
+            baselines::governor(&pack, &model, soc0, start.temp_k, cell)?
         }
     };
     pack.close().await?;

@@ -76,8 +76,14 @@ impl Observer {
 
     /// The observer of a run's packs: its mode, its ambient, and its strings.
     pub fn for_run(cfg: &TrainConfig) -> Self {
+        let layout = match cfg.cell_model() {
+            Ok(model) => FullLayout::of(&model),
+            // TrainConfig::validate builds this model before any run starts.
+            Err(e) => panic!("the run's cell model, validated at load: {e}"),
+        };
         Self {
             strings: cfg.series > 0,
+            layout,
             ..Self::new(cfg.obs, cfg.observe_ambient())
         }
     }

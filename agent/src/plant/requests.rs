@@ -22,6 +22,8 @@ pub fn pack_request(
         Ambient::Random([min, max]) => (None, Some(pb::Range { min, max })),
     };
     pb::CreatePackRequest {
+        parameters: cfg.pack_parameters(),
+        model_form: cfg.pack_model_form() as i32,
         ambient_temp_k,
         ambient_temp_k_range,
         observe_ambient: cfg.observe_ambient(),

@@ -294,7 +294,8 @@ class LockStepStream:
             self._interrupted = True
             call.half_close()
             call.responses.cancel()
-            raise _as_interrupt(e)
+            # from None: the interrupt alone, not grpc's lock error as its context.
+            raise _as_interrupt(e) from None
         return _step_result(data)
 
     def close(self, timeout: float = _STREAM_GRACE_S) -> None:

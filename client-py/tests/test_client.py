@@ -266,3 +266,36 @@ def test_a_bpx_cell_in_pybamms_form(server):
         with pytest.raises(BatterySimError) as e:
             c.create_pack(1, parameters_bpx_json="{}")
         assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
+
+
+def test_an_interrupt_inside_grpcs_wait_is_one_keyboard_interrupt():
+    """CPython can deliver Ctrl-C inside `Condition.wait` after it released its lock; grpc's
+    `with condition:` then fails with 'cannot release un-acquired lock', the interrupt as its
+    context. `LockStepStream.send` must raise the interrupt alone: one traceback, no lock
+    error chained to it."""
+    import traceback
+    from types import SimpleNamespace
+
+    from battery_sim.client import LockStepStream
+
+    class Responses:
+        def __next__(self):
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise RuntimeError("cannot release un-acquired lock")
+
+        def cancel(self):
+            pass
+
+    stream = LockStepStream.__new__(LockStepStream)
+    stream._interrupted = False
+    stream._pack = SimpleNamespace(_request=lambda currents: currents)
+    stream._call = SimpleNamespace(half_closed=False, requests=SimpleNamespace(put=lambda r: None),
+                                   responses=Responses(), half_close=lambda: None)
+    with pytest.raises(KeyboardInterrupt) as caught:
+        stream.send([1.0])
+    text = "".join(traceback.format_exception(caught.value))
+    assert text.count("Traceback (most recent call last)") == 1, text
+    assert "un-acquired" not in text
+    assert stream._interrupted

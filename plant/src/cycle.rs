@@ -1,6 +1,7 @@
 //! Cycling cells through life: charge, rest, discharge, rest, cycle after cycle, with the
 //! cell's degradation carried over, [`LANE_COUNT`] cells at a time in the vector stepper.
 
+use crate::simulate::protocols::profile_segment;
 use battery_model::{CellConfig, Fault, LaneStep, Lanes, Model, Real, LANE_COUNT};
 use rayon::prelude::*;
 
@@ -113,33 +114,24 @@ struct Lane {
     first_capacity_ah: Option<f64>,
 }
 
-/// Cycles `cfgs.len()` cells of `model`, each from a relaxed state at `soc0` and its own
-/// ambient temperature, for `cycles` cycles of `protocol` or until its capacity falls below
-/// `until_capacity` of its first cycle's. Groups of [`LANE_COUNT`] cells run in parallel.
+/// Cycles `cells` of `model` (each its configuration and starting state, as
+/// [`crate::Pack::unit_cells`] gives them) for `cycles` cycles of `protocol`, or until a
+/// cell's capacity falls below `until_capacity` of its first cycle's. Groups of
+/// [`LANE_COUNT`] cells run in parallel.
 pub fn cycle_cells(
     model: &Model,
-    cfgs: &[CellConfig],
-    soc0: f64,
+    cells: &[(CellConfig, Vec<f64>)],
     protocol: &CycleProtocol,
     cycles: u32,
     until_capacity: Option<f64>,
-) -> Result<Vec<CellLife>, String> {
-    let starts = cfgs
-        .iter()
-        .map(|c| model.initial_state(soc0, c.ambient_temp_k, c))
-        .collect::<Result<Vec<_>, _>>()?;
-    let groups: Vec<(usize, &[CellConfig])> = cfgs
-        .chunks(LANE_COUNT)
+) -> Vec<CellLife> {
+    cells
+        .par_chunks(LANE_COUNT)
         .enumerate()
-        .map(|(g, c)| (g * LANE_COUNT, c))
-        .collect();
-    Ok(groups
-        .into_par_iter()
-        .flat_map_iter(|(first, group)| {
-            let g = Group::new(model, &starts[first..first + group.len()], group, first);
-            g.run(protocol, cycles, until_capacity)
+        .flat_map_iter(|(g, group)| {
+            Group::new(model, group, g * LANE_COUNT).run(protocol, cycles, until_capacity)
         })
-        .collect())
+        .collect()
 }
 
 /// Up to [`LANE_COUNT`] cells in the lanes of one vector (idle lanes copy the first cell).
@@ -160,19 +152,14 @@ struct Group<'a> {
 type Probed = (battery_model::Outputs<Lanes>, [Option<Fault>; LANE_COUNT]);
 
 impl<'a> Group<'a> {
-    fn new(
-        model: &'a Model,
-        starts: &[Vec<f64>],
-        cfgs: &'a [CellConfig],
-        first_cell: usize,
-    ) -> Self {
-        let used = cfgs.len();
+    fn new(model: &'a Model, cells: &'a [(CellConfig, Vec<f64>)], first_cell: usize) -> Self {
+        let used = cells.len();
         let states: Vec<Lanes> = (0..model.state_len())
-            .map(|s| Lanes::from_fn(|i| starts[i.min(used - 1)][s]))
+            .map(|s| Lanes::from_fn(|i| cells[i.min(used - 1)].1[s]))
             .collect();
         Self {
             model,
-            cfgs: std::array::from_fn(|i| &cfgs[i.min(used - 1)]),
+            cfgs: std::array::from_fn(|i| &cells[i.min(used - 1)].0),
             used,
             first_cell,
             probe: states.clone(),
@@ -382,7 +369,9 @@ impl<'a> Group<'a> {
                         searching[i] = true;
                         p.charge_current_a
                     }
-                    Charge::Profile(points) => profile_current(points, l.t_phase_s),
+                    Charge::Profile(points) => {
+                        profile_segment(points, l.t_phase_s).map_or(0.0, |(current, _)| current)
+                    }
                 },
                 Phase::Discharge => -p.discharge_current_a,
                 _ => 0.0,
@@ -531,15 +520,5 @@ impl<'a> Group<'a> {
             min_plating_overpotential_v: f64::INFINITY,
             ..CycleRecord::default()
         };
-    }
-}
-
-/// The profile's current at time `t_s` into the charge, A (0 past its end).
-fn profile_current(points: &[(f64, f64)], t_s: f64) -> f64 {
-    let k = points.partition_point(|p| p.0 <= t_s + 1e-9);
-    if k == 0 || k >= points.len() {
-        0.0
-    } else {
-        points[k - 1].1
     }
 }

@@ -157,6 +157,14 @@ pub struct Trajectory {
     pub stop: StopReason,
 }
 
+/// Where a profile `(start time s, charging current A)` stands at `t_s`: the current that
+/// holds then and the time it holds until, or `None` before its first point or from its
+/// last on.
+pub fn profile_segment(points: &[(f64, f64)], t_s: f64) -> Option<(f64, f64)> {
+    let k = points.partition_point(|p| p.0 <= t_s + 1e-9);
+    (k > 0 && k < points.len()).then(|| (points[k - 1].1, points[k].0))
+}
+
 /// The CV phase ends when its current falls below this fraction of 1C (C/20).
 pub const CV_CUTOFF_C: f64 = 0.05;
 
@@ -358,12 +366,10 @@ impl<'a> Runner<'a> {
                     (i, dt_s, bound)
                 }
                 Protocol::Profile(points) => {
-                    let k = points.partition_point(|p| p.0 <= t + 1e-9);
-                    if k == 0 || k >= points.len() {
+                    let Some((current, until)) = profile_segment(points, t) else {
                         break StopReason::ProfileEnd;
-                    }
-                    let until = points[k].0;
-                    (points[k - 1].1, (until - t).min(dt_s), Bound::Current)
+                    };
+                    (current, (until - t).min(dt_s), Bound::Current)
                 }
                 Protocol::Discharge { .. } => (-limits.max_current_a, dt_s, Bound::Current),
             };

@@ -4,14 +4,15 @@
 use super::simulate::{check, parameter_set};
 use anyhow::{bail, Context, Result};
 use battery_model::degradation::{PlatingLaw, PlatingSite, SeiLaw};
-use battery_model::{spmet, Ageing, CellConfig, Grid, Model};
+use battery_model::{spmet, CellConfig, Grid, Model};
 use battery_plant::config::{MAX_CONTROL_STEP_S, PLATING_LIMIT_RANGE_V};
 use battery_plant::cycle::{cycle_cells, CellLife, Charge, CycleProtocol};
 use battery_plant::simulate::{csv_io, cycle_plot};
+use battery_plant::{CellStart, InitialSpec, Pack, PackConfig, Start, Variation};
 use clap::{Args, ValueEnum};
-use rand::{Rng, SeedableRng};
 use std::io::Write;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// How each cycle's charge chooses its current.
@@ -119,7 +120,7 @@ pub struct CycleArgs {
     /// Relative half-width of the cells' solid-diffusivity spread (e.g. 0.05 = +-5 %).
     #[arg(long, default_value_t = 0.0)]
     pub diffusivity_spread: f64,
-    /// Half-width of the cells' anode film-resistance spread, Ohm m^2.
+    /// Half-width of the cells' film-resistance spread (both electrodes), Ohm m^2.
     #[arg(long, default_value_t = 0.0)]
     pub film_resistance_spread_ohm_m2: f64,
     /// Seed of the cells' spread.
@@ -164,12 +165,11 @@ fn parse_site(s: &str) -> Result<PlatingSite, String> {
 /// Runs the cycling, writes the CSV (and plot) and prints its one-line summary.
 pub fn run(a: CycleArgs) -> Result<()> {
     check_args(&a)?;
-    let model = model_of(&a)?;
+    let model = Arc::new(model_of(&a)?);
     let protocol = protocol_of(&a, &model)?;
-    let cfgs = cells_of(&a);
+    let cells = cells_of(&a, &model)?;
     let started = Instant::now();
-    let lives = cycle_cells(&model, &cfgs, a.soc0, &protocol, a.cycles, a.until_capacity)
-        .map_err(anyhow::Error::msg)?;
+    let lives = cycle_cells(&model, &cells, &protocol, a.cycles, a.until_capacity);
     let wall_s = started.elapsed().as_secs_f64();
     let d = &model.params().degradation;
     let acceleration = if d.is_on() { d.acceleration } else { 1.0 };
@@ -415,27 +415,23 @@ fn protocol_of(a: &CycleArgs, model: &Model) -> Result<CycleProtocol> {
     })
 }
 
-/// Each cell's configuration: the ambient, and its draw of the spread.
-fn cells_of(a: &CycleArgs) -> Vec<CellConfig> {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(a.seed);
-    (0..a.cells)
-        .map(|_| {
-            let mut draw = |half: f64| {
-                if half > 0.0 {
-                    rng.gen_range(-half..=half)
-                } else {
-                    0.0
-                }
-            };
-            let ageing = Ageing {
-                diffusivity_scale: 1.0 + draw(a.diffusivity_spread),
-                film_resistance_n_ohm_m2: draw(a.film_resistance_spread_ohm_m2).abs(),
-                ..Ageing::default()
-            };
-            CellConfig {
-                ageing,
-                ambient_temp_k: a.ambient_k,
-            }
-        })
-        .collect()
+/// The cells, drawn as the plant draws a pack's with the same spread and seed (simulate's
+/// strings do the same): each its configuration and relaxed state at --soc0 and the ambient.
+fn cells_of(a: &CycleArgs, model: &Arc<Model>) -> Result<Vec<(CellConfig, Vec<f64>)>> {
+    let mut pack = PackConfig::new(model.clone(), "cycle", a.cells as usize);
+    pack.variation = Variation {
+        diffusivity_scale_spread: a.diffusivity_spread,
+        heat_generation_spread: 0.0,
+        film_resistance_spread_ohm_m2: a.film_resistance_spread_ohm_m2,
+    };
+    pack.ambient_temp_k = a.ambient_k;
+    pack.initial = InitialSpec::Fixed(vec![CellStart {
+        start: Start::Soc(a.soc0),
+        temp_k: Some(a.ambient_k),
+    }]);
+    pack.seed = a.seed;
+    let pack = Pack::new(pack).map_err(|e| anyhow::anyhow!(e.0))?;
+    Ok((0..a.cells as usize)
+        .flat_map(|u| pack.unit_cells(u))
+        .collect())
 }

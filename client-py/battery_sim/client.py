@@ -53,6 +53,40 @@ MODEL_FORMS = {
     "paper": pb.MODEL_FORM_PAPER,
     "pybamm-spme": pb.MODEL_FORM_PYBAMM_SPME,
 }
+# The side reactions' laws and what a reset does to a cell's age (see the proto's Degradation).
+SEI_LAWS = {
+    "none": pb.SEI_LAW_NONE,
+    "reaction-limited": pb.SEI_LAW_REACTION_LIMITED,
+    "solvent-diffusion-limited": pb.SEI_LAW_SOLVENT_DIFFUSION_LIMITED,
+}
+PLATING_LAWS = {
+    "none": pb.PLATING_LAW_NONE,
+    "irreversible": pb.PLATING_LAW_IRREVERSIBLE,
+    "partially-reversible": pb.PLATING_LAW_PARTIALLY_REVERSIBLE,
+}
+PLATING_SITES = {
+    "separator": pb.PLATING_SITE_SEPARATOR,
+    "electrode-average": pb.PLATING_SITE_ELECTRODE_AVERAGE,
+}
+AGES_ON_RESET = {
+    "fresh": pb.AGE_ON_RESET_FRESH,
+    "keep": pb.AGE_ON_RESET_KEEP,
+    "cycle": pb.AGE_ON_RESET_CYCLE,
+}
+_DEGRADATION_ENUMS = {"sei": SEI_LAWS, "plating": PLATING_LAWS, "plating_site": PLATING_SITES, "on_reset": AGES_ON_RESET}
+
+
+def _choice(table: dict, name: str, value: str) -> int:
+    if value not in table:
+        raise ValueError(f"{name} must be one of {sorted(table)}, got {value!r}")
+    return table[value]
+
+
+def _degradation(options: dict) -> "pb.Degradation":
+    """A Degradation message from the proto's field names, its enums named as in `SEI_LAWS`,
+    `PLATING_LAWS`, `PLATING_SITES` and `AGES_ON_RESET`."""
+    fields = {k: _choice(_DEGRADATION_ENUMS[k], k, v) if k in _DEGRADATION_ENUMS else v for k, v in options.items()}
+    return pb.Degradation(**fields)
 
 
 class BatterySimError(RuntimeError):
@@ -179,10 +213,13 @@ class Pack:
         except grpc.RpcError as e:
             raise _raise(e) from None
 
-    def reset(self, cells: Optional[Iterable[int]] = None, **initial) -> tuple:
+    def reset(self, cells: Optional[Iterable[int]] = None, *, age: Optional[str] = None, **initial) -> tuple:
         """Resets `cells` (strings in a series pack; all when None); returns (observations,
-        measurements) for them."""
+        measurements) for them. `age` (`"fresh"`, `"keep"`, `"cycle"`) says what becomes of
+        an ageing cell's age; by default the pack's own."""
         req = pb.ResetCellsRequest(pack_id=self.id, cells=list(cells or []))
+        if age is not None:
+            req.age = _choice(AGES_ON_RESET, "age", age)
         init = _initial(**initial)
         if init is not None:
             req.initial.CopyFrom(init)
@@ -471,6 +508,8 @@ class PlantClient:
         string_observation: str = "bms",
         coupling_conductance_w_per_k: float = 0.0,
         first_cell_index: Optional[int] = None,
+        degradation: Optional[dict] = None,
+        lithium_loss_weight_per_ah: Optional[float] = None,
     ) -> Pack:
         """Creates a pack; every option not given takes the server's default (the paper's).
 
@@ -490,6 +529,10 @@ class PlantClient:
         `first_cell_index=k` makes this pack's cell i the global cell k + i with its own
         random streams keyed by (seed, k + i), so that packs of one seed over consecutive
         ranges (on one server or several) draw what one pack over the whole range draws.
+        `degradation` makes the cells age (keys of the proto's `Degradation`, e.g.
+        `{"sei": "reaction-limited", "plating": "partially-reversible", "acceleration": 100,
+        "on_reset": "cycle"}`); the measurements then carry `capacity_ah`, `lithium_lost_ah`
+        and the rest, and `lithium_loss_weight_per_ah` (<= 0) weighs each step's loss.
         """
         if observation not in OBSERVATION_MODES:
             raise ValueError(f"observation must be one of {sorted(OBSERVATION_MODES)}, got {observation!r}")
@@ -546,6 +589,10 @@ class PlantClient:
             req.constraints.min_plating_overpotential_v = min_plating_overpotential_v
         if plating_weight_per_v is not None:
             req.reward.plating_weight_per_v = plating_weight_per_v
+        if lithium_loss_weight_per_ah is not None:
+            req.reward.lithium_loss_weight_per_ah = lithium_loss_weight_per_ah
+        if degradation is not None:
+            req.degradation.CopyFrom(_degradation(degradation))
         if ambient_temp_k_range is not None:
             req.ambient_temp_k_range.CopyFrom(pb.Range(min=ambient_temp_k_range[0], max=ambient_temp_k_range[1]))
         try:

@@ -77,11 +77,13 @@ def env_pack_options(observation, control_step_s, random_ocv_v, random_temp_k, o
 
 def unit_info(measurements: dict, pack, u: int) -> dict:
     """Unit `u`'s measurements: a cell's values, or arrays over a string's cells (and its
-    terminal voltage)."""
+    terminal voltage). The age columns (`capacity_ah`, `lithium_lost_ah`, ...) come only
+    when the cells age: the server leaves them empty otherwise."""
+    cells = {name: values for name, values in measurements.items() if name != "string_voltage_v" and len(values)}
     if not pack.info.num_strings:
-        return {name: values[u] for name, values in measurements.items() if name != "string_voltage_v"}
+        return {name: values[u] for name, values in cells.items()}
     s = pack.cells_per_unit
-    info = {name: values[u * s : (u + 1) * s] for name, values in measurements.items() if name != "string_voltage_v"}
+    info = {name: values[u * s : (u + 1) * s] for name, values in cells.items()}
     info["string_voltage_v"] = measurements["string_voltage_v"][u]
     return info
 

@@ -299,3 +299,38 @@ def test_an_interrupt_inside_grpcs_wait_is_one_keyboard_interrupt():
     assert text.count("Traceback (most recent call last)") == 1, text
     assert "un-acquired" not in text
     assert stream._interrupted
+
+
+def test_ageing_cells_through_the_client_and_the_envs(server):
+    degradation = {"sei": "reaction-limited", "plating": "partially-reversible", "acceleration": 100.0,
+                   "on_reset": "cycle"}
+    with PlantClient(server) as c:
+        pack = c.create_pack(1, soc=0.3, degradation=degradation, lithium_loss_weight_per_ah=-1e3)
+        assert pack.info.degradation.on_reset == battery_sim.client.AGES_ON_RESET["cycle"]
+        assert pack.info.state_size == 64
+        r = pack.step([pack.info.one_c_current_a])
+        m = r.measurements
+        assert m["lithium_lost_step_ah"][0] > 0 and m["lithium_lost_ah"][0] == m["lithium_lost_step_ah"][0]
+        assert m["capacity_ah"][0] > 50.0
+        _, kept = pack.reset(age="keep")
+        assert kept["lithium_lost_ah"][0] == m["lithium_lost_ah"][0]
+        _, fresh = pack.reset(age="fresh")
+        assert fresh["lithium_lost_ah"].tolist() == [0.0]
+        with pytest.raises(ValueError, match="age must be one of"):
+            pack.reset(age="young")
+        with pytest.raises(ValueError, match="sei must be one of"):
+            c.create_pack(1, degradation={"sei": "fast"})
+        with pytest.raises(BatterySimError, match="degradation.acceleration"):
+            c.create_pack(1, degradation={"sei": "reaction-limited", "acceleration": -1.0})
+    # The environments pass the options through and put the age columns in `info`, only
+    # when the cells age.
+    env = ChargingEnv(server, degradation=degradation)
+    _, info = env.reset(seed=2)
+    _, _, _, _, info = env.step(np.array([50.0], dtype=np.float32))
+    assert info["lithium_lost_ah"] > 0 and "capacity_ah" in info
+    env.close()
+    env = ChargingEnv(server)
+    env.reset(seed=2)
+    _, _, _, _, info = env.step(np.array([50.0], dtype=np.float32))
+    assert "capacity_ah" not in info and "voltage_v" in info
+    env.close()

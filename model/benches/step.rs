@@ -103,6 +103,30 @@ fn bench_degradation(c: &mut Criterion) {
             },
         );
         assert!(batch.faults().iter().all(Option::is_none));
+        if !on {
+            continue;
+        }
+        // What a pack of ageing cells adds to each step: every cell's capacity, searched
+        // from its window at the step before (battery-plant's booking).
+        let mut windows = vec![None; cells];
+        group.bench_function(
+            BenchmarkId::new("vector_on_with_capacity_dt10s", cells),
+            |b| {
+                b.iter(|| {
+                    flip = !flip;
+                    batch.step(if flip { &up } else { &down }, dt_s);
+                    for (i, w) in windows.iter_mut().enumerate() {
+                        let c = model.ocv_capacity(
+                            batch.state(i),
+                            &batch.configs()[i].ageing,
+                            (3.0, 4.2),
+                            *w,
+                        );
+                        *w = Some(c.window);
+                    }
+                })
+            },
+        );
     }
     group.finish();
 }

@@ -86,7 +86,7 @@ impl Batch {
 
     /// Adds a relaxed cell at `soc` and `temp_k`; returns its index.
     pub fn push(&mut self, soc: f64, temp_k: f64, cfg: CellConfig) -> Result<usize, String> {
-        let (state, outputs) = self.relaxed(soc, temp_k, &cfg)?;
+        let (state, outputs) = self.relaxed(soc, temp_k, &cfg, None)?;
         self.states.extend_from_slice(&state);
         self.configs.push(cfg);
         self.outputs.push(outputs);
@@ -101,8 +101,12 @@ impl Batch {
         soc: f64,
         temp_k: f64,
         cfg: &CellConfig,
+        aged: Option<&[f64]>,
     ) -> Result<(Vec<f64>, Outputs), String> {
-        let state = self.model.initial_state(soc, temp_k, cfg)?;
+        let state = match aged {
+            None => self.model.initial_state(soc, temp_k, cfg)?,
+            Some(aged) => self.model.aged_initial_state(soc, temp_k, cfg, aged)?,
+        };
         let mut scratch = self.model.scratch();
         let outputs = self.model.evaluate(&state, cfg, 0.0, &mut scratch);
         match self.model.fault(&state, &outputs) {
@@ -113,21 +117,30 @@ impl Batch {
         }
     }
 
-    /// Puts cell `index` back to a relaxed state at `soc` and `temp_k`, clearing any fault.
+    /// Puts cell `index` back to a relaxed state at `soc` and `temp_k`, clearing any fault:
+    /// a fresh cell, or with `keep_age` the same cell, its side reactions' toll kept (see
+    /// [`Model::aged_initial_state`]).
     pub fn reset(
         &mut self,
         index: usize,
         soc: f64,
         temp_k: f64,
         cfg: CellConfig,
+        keep_age: bool,
     ) -> Result<(), String> {
-        let (state, outputs) = self.relaxed(soc, temp_k, &cfg)?;
+        let aged = keep_age.then(|| self.state(index));
+        let (state, outputs) = self.relaxed(soc, temp_k, &cfg, aged)?;
         let n = self.model.state_len();
         self.states[index * n..(index + 1) * n].copy_from_slice(&state);
         self.configs[index] = cfg;
         self.outputs[index] = outputs;
         self.faults[index] = None;
         Ok(())
+    }
+
+    /// Sets cell `index`'s ambient temperature, K (its state and its age untouched).
+    pub fn set_ambient_temp_k(&mut self, index: usize, ambient_temp_k: f64) {
+        self.configs[index].ambient_temp_k = ambient_temp_k;
     }
 
     /// Steps every cell by `dt_s`, cell `i` at `charge_current_a[i]` (positive = charging).

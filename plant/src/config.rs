@@ -29,6 +29,59 @@ pub const PLATING_LIMIT_RANGE_V: (f64, f64) = (-0.5, 0.5);
 /// voltage weight, so that rewards stay far from overflow and float noise.
 pub const PLATING_WEIGHT_RANGE_PER_V: (f64, f64) = (-1e6, 0.0);
 
+/// Allowed weights on the lithium a step takes, per A h: a penalty (<= 0). A minute at 1C
+/// takes about 6e-6 A h from the built-in cell at O'Kane 2022's rates, so about -2e4 per
+/// A h weighs it like the time penalty; the bound leaves room for finer steps.
+pub const LITHIUM_LOSS_WEIGHT_RANGE_PER_AH: (f64, f64) = (-1e9, 0.0);
+/// Default rest after each charge and each discharge of the plant's cycle between
+/// episodes, s (as `battery-sim cycle`).
+pub const DEFAULT_CYCLE_REST_S: f64 = 600.0;
+/// Default discharge of that cycle, as a C-rate.
+pub const DEFAULT_DISCHARGE_C_RATE: f64 = 1.0;
+/// Default lower cut-off voltage: of the discharge between episodes and of the capacity
+/// measurement, V (as `battery-sim cycle`).
+pub const DEFAULT_CUTOFF_VOLTAGE_V: f64 = 3.0;
+
+/// What a reset does to a cell's age (its side reactions' toll).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum AgeOnReset {
+    /// A fresh cell, as made.
+    Fresh,
+    /// The same cell at the new SOC and temperature: its lost lithium and grown film kept.
+    #[default]
+    Keep,
+    /// The same cell, brought to the next episode's SOC by the plant itself: a rest, a
+    /// discharge to that SOC (or the cut-off voltage), a rest; the episode starts from the
+    /// temperature that leaves. A training run then lives through the cell's cycles.
+    Cycle,
+}
+
+/// How a pack treats cells that age: resets, the cycle between episodes, and the capacity
+/// measurement. The side reactions themselves are the model's (its `[degradation]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LifeOptions {
+    /// What ResetCells and the auto-reset do to a cell's age.
+    pub on_reset: AgeOnReset,
+    /// Discharge current of the cycle between episodes, A (positive).
+    pub discharge_current_a: f64,
+    /// Rest after the charge and after the discharge of that cycle, s.
+    pub rest_s: f64,
+    /// Lower voltage of that discharge and of the capacity measurement, V.
+    pub cutoff_voltage_v: f64,
+}
+
+impl LifeOptions {
+    /// The defaults for a cell whose 1C is `one_c_a`.
+    pub fn new(one_c_a: f64) -> Self {
+        Self {
+            on_reset: AgeOnReset::default(),
+            discharge_current_a: DEFAULT_DISCHARGE_C_RATE * one_c_a,
+            rest_s: DEFAULT_CYCLE_REST_S,
+            cutoff_voltage_v: DEFAULT_CUTOFF_VOLTAGE_V,
+        }
+    }
+}
+
 /// How a cell starts: relaxed at a state of charge or at an open-circuit voltage.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Start {
@@ -95,6 +148,9 @@ pub struct RewardWeights {
     pub fault_reward: f64,
     /// Times the plating-overpotential shortfall below its limit, per V (only with a limit).
     pub plating_weight_per_v: f64,
+    /// Times the cyclable lithium the step took (SEI, plated and dead), per A h (only when
+    /// the model has side reactions).
+    pub lithium_loss_weight_per_ah: f64,
 }
 
 impl Default for RewardWeights {
@@ -106,6 +162,7 @@ impl Default for RewardWeights {
             temp_weight_per_k: -5.0,
             fault_reward: -20.0,
             plating_weight_per_v: 0.0,
+            lithium_loss_weight_per_ah: 0.0,
         }
     }
 }
@@ -186,6 +243,8 @@ pub struct PackConfig {
     pub first_cell_index: Option<u64>,
     /// Series strings, one current per string; `None`: independent cells.
     pub strings: Option<SeriesStrings>,
+    /// Resets, the cycle between episodes and the capacity measurement of cells that age.
+    pub life: LifeOptions,
 }
 
 impl PackConfig {
@@ -217,6 +276,7 @@ impl PackConfig {
             seed: 0,
             first_cell_index: None,
             strings: None,
+            life: LifeOptions::new(one_c),
         }
     }
 
@@ -256,6 +316,7 @@ impl PackConfig {
         self.validate_size_and_finiteness()?;
         self.validate_ambient_and_plating()?;
         self.validate_limits()?;
+        self.validate_life()?;
         self.validate_cells()?;
         validate_initial(&self.initial, self.num_cells, self.num_units())
     }
@@ -354,6 +415,44 @@ impl PackConfig {
         }
         if self.max_steps == 0 {
             return Err("max_steps must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// The lithium-loss weight and the options of cells that age.
+    fn validate_life(&self) -> Result<(), String> {
+        let w = self.reward.lithium_loss_weight_per_ah;
+        let (lo, hi) = LITHIUM_LOSS_WEIGHT_RANGE_PER_AH;
+        if !(w.is_finite() && (lo..=hi).contains(&w)) {
+            return Err(format!(
+                "reward.lithium_loss_weight_per_ah must lie in [{lo:e}, {hi}] per A h (a penalty is negative), got {w}"
+            ));
+        }
+        let l = &self.life;
+        let limit = 20.0 * self.model.one_c_a();
+        if !(l.discharge_current_a.is_finite()
+            && l.discharge_current_a > 0.0
+            && l.discharge_current_a <= limit)
+        {
+            return Err(format!(
+                "degradation.discharge_c_rate must lie in (0, 20], got {}",
+                l.discharge_current_a / self.model.one_c_a()
+            ));
+        }
+        if !(l.rest_s.is_finite() && (0.0..=86_400.0).contains(&l.rest_s)) {
+            return Err(format!(
+                "degradation.rest_s must lie in [0, 86400] s, got {}",
+                l.rest_s
+            ));
+        }
+        if !(l.cutoff_voltage_v.is_finite()
+            && l.cutoff_voltage_v > 0.0
+            && l.cutoff_voltage_v < self.max_voltage_v)
+        {
+            return Err(format!(
+                "degradation.cutoff_voltage_v must lie in (0, constraints.max_voltage_v = {}) V, got {}",
+                self.max_voltage_v, l.cutoff_voltage_v
+            ));
         }
         Ok(())
     }

@@ -1,11 +1,12 @@
 //! Conversions between `battery.v1` messages and plant types, with validation: a message
 //! that cannot become a plant type is an [`InvalidRequest`] that names the field.
 
-use crate::config::{self, MAX_CONTROL_STEP_S};
+use crate::config::{self, AgeOnReset, LifeOptions, MAX_CONTROL_STEP_S};
 use crate::{
     CellStart, InitialSpec, InvalidRequest, Measurements, Noise, ObservationMode, PackConfig,
     SeriesStrings, Start, StepResult, StringObservation, StringTermination, Variation,
 };
+use battery_model::degradation::{PlatingLaw, PlatingSite, SeiLaw};
 use battery_model::forms::ModelForm;
 use battery_model::{Ageing, Grid, Model, ParameterSet};
 use battery_proto::v1 as pb;
@@ -221,15 +222,124 @@ fn model(
             (params.name.clone(), Some(params))
         }
     };
-    if params.is_none() && matches!(form, None | Some(ModelForm::PAPER)) {
+    if params.is_none()
+        && matches!(form, None | Some(ModelForm::PAPER))
+        && req.degradation.is_none()
+    {
         return Ok((name, nmc_pouch.clone()));
     }
     let mut params = params.take().unwrap_or_else(ParameterSet::nmc_pouch);
     if let Some(form) = form {
         params.model_form = form;
     }
+    if let Some(d) = &req.degradation {
+        side_reactions(d, &mut params)?;
+    }
     let grid = Grid::for_form(&params.model_form);
     Ok((name, Arc::new(Model::new(params, grid).map_err(invalid)?)))
+}
+
+/// Applies a request's side reactions (laws, site, acceleration) to `params`.
+fn side_reactions(d: &pb::Degradation, params: &mut ParameterSet) -> Result<(), InvalidRequest> {
+    let p = &mut params.degradation;
+    match pb::SeiLaw::try_from(d.sei) {
+        Ok(pb::SeiLaw::Unspecified) => {}
+        Ok(pb::SeiLaw::None) => p.sei = SeiLaw::None,
+        Ok(pb::SeiLaw::ReactionLimited) => p.sei = SeiLaw::ReactionLimited,
+        Ok(pb::SeiLaw::SolventDiffusionLimited) => p.sei = SeiLaw::SolventDiffusionLimited,
+        Err(_) => return Err(invalid(format!("degradation.sei: unknown value {}", d.sei))),
+    }
+    match pb::PlatingLaw::try_from(d.plating) {
+        Ok(pb::PlatingLaw::Unspecified) => {}
+        Ok(pb::PlatingLaw::None) => p.plating = PlatingLaw::None,
+        Ok(pb::PlatingLaw::Irreversible) => p.plating = PlatingLaw::Irreversible,
+        Ok(pb::PlatingLaw::PartiallyReversible) => p.plating = PlatingLaw::PartiallyReversible,
+        Err(_) => {
+            return Err(invalid(format!(
+                "degradation.plating: unknown value {}",
+                d.plating
+            )))
+        }
+    }
+    match pb::PlatingSite::try_from(d.plating_site) {
+        Ok(pb::PlatingSite::Unspecified) => {}
+        Ok(pb::PlatingSite::Separator) => p.plating_site = PlatingSite::Separator,
+        Ok(pb::PlatingSite::ElectrodeAverage) => p.plating_site = PlatingSite::ElectrodeAverage,
+        Err(_) => {
+            return Err(invalid(format!(
+                "degradation.plating_site: unknown value {}",
+                d.plating_site
+            )))
+        }
+    }
+    if let Some(x) = d.acceleration {
+        if !(x.is_finite() && x > 0.0 && x <= 1e6) {
+            return Err(invalid(format!(
+                "degradation.acceleration must lie in (0, 1e6], got {x}"
+            )));
+        }
+        p.acceleration = x;
+    }
+    Ok(())
+}
+
+/// What a reset does to a cell's age, for a protocol value; `None`: the pack's own.
+pub fn age_on_reset(value: i32, field: &str) -> Result<Option<AgeOnReset>, InvalidRequest> {
+    match pb::AgeOnReset::try_from(value) {
+        Ok(pb::AgeOnReset::Unspecified) => Ok(None),
+        Ok(pb::AgeOnReset::Fresh) => Ok(Some(AgeOnReset::Fresh)),
+        Ok(pb::AgeOnReset::Keep) => Ok(Some(AgeOnReset::Keep)),
+        Ok(pb::AgeOnReset::Cycle) => Ok(Some(AgeOnReset::Cycle)),
+        Err(_) => Err(invalid(format!("{field}: unknown value {value}"))),
+    }
+}
+
+/// The pack's treatment of aged cells from a request's `degradation`.
+fn life_options(d: Option<&pb::Degradation>, one_c_a: f64) -> Result<LifeOptions, InvalidRequest> {
+    let mut life = LifeOptions::new(one_c_a);
+    let Some(d) = d else {
+        return Ok(life);
+    };
+    if let Some(age) = age_on_reset(d.on_reset, "degradation.on_reset")? {
+        life.on_reset = age;
+    }
+    if let Some(c) = d.discharge_c_rate {
+        life.discharge_current_a = c * one_c_a;
+    }
+    life.rest_s = d.rest_s.unwrap_or(life.rest_s);
+    life.cutoff_voltage_v = d.cutoff_voltage_v.unwrap_or(life.cutoff_voltage_v);
+    Ok(life)
+}
+
+/// The side reactions in effect and the pack's treatment of aged cells, to the wire.
+fn degradation_value(cfg: &PackConfig) -> pb::Degradation {
+    let d = &cfg.model.params().degradation;
+    let life = &cfg.life;
+    pb::Degradation {
+        sei: match d.sei {
+            SeiLaw::None => pb::SeiLaw::None,
+            SeiLaw::ReactionLimited => pb::SeiLaw::ReactionLimited,
+            SeiLaw::SolventDiffusionLimited => pb::SeiLaw::SolventDiffusionLimited,
+        } as i32,
+        plating: match d.plating {
+            PlatingLaw::None => pb::PlatingLaw::None,
+            PlatingLaw::Irreversible => pb::PlatingLaw::Irreversible,
+            PlatingLaw::PartiallyReversible => pb::PlatingLaw::PartiallyReversible,
+        } as i32,
+        plating_site: match d.plating_site {
+            PlatingSite::Separator => pb::PlatingSite::Separator,
+            PlatingSite::ElectrodeAverage => pb::PlatingSite::ElectrodeAverage,
+        } as i32,
+        acceleration: Some(d.acceleration),
+        on_reset: match life.on_reset {
+            AgeOnReset::Fresh => pb::AgeOnReset::Fresh,
+            AgeOnReset::Keep => pb::AgeOnReset::Keep,
+            AgeOnReset::Cycle => pb::AgeOnReset::Cycle,
+        } as i32,
+        discharge_c_rate: Some(life.discharge_current_a / cfg.model.one_c_a()),
+        rest_s: Some(life.rest_s),
+        cutoff_voltage_v: Some(life.cutoff_voltage_v),
+    }
 }
 
 /// A validated pack configuration from a create request; `nmc_pouch` is the built-in
@@ -274,7 +384,11 @@ pub fn pack_config(
         r.temp_weight_per_k = w.temp_weight_per_k.unwrap_or(r.temp_weight_per_k);
         r.fault_reward = w.fault_reward.unwrap_or(r.fault_reward);
         r.plating_weight_per_v = w.plating_weight_per_v.unwrap_or(r.plating_weight_per_v);
+        r.lithium_loss_weight_per_ah = w
+            .lithium_loss_weight_per_ah
+            .unwrap_or(r.lithium_loss_weight_per_ah);
     }
+    cfg.life = life_options(req.degradation.as_ref(), cfg.model.one_c_a())?;
     cfg.observation = observation_mode(req.observation)?;
     if let Some(n) = &req.noise {
         cfg.noise = Noise {
@@ -333,6 +447,8 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
         first_cell_index: cfg.first_cell_index.map(|i| i as u32),
         model_form: model_form_value(&cfg.model.params().model_form) as i32,
         state_size: cfg.model.state_len() as u32,
+        degradation: Some(degradation_value(cfg)),
+        lithium_loss_weight_per_ah: cfg.reward.lithium_loss_weight_per_ah,
     }
 }
 
@@ -351,6 +467,13 @@ pub fn measurements(m: Measurements) -> pb::Measurements {
         plating_violation_v: m.plating_violation_v,
         ambient_temp_k: m.ambient_temp_k,
         string_voltage_v: m.string_voltage_v,
+        capacity_ah: m.capacity_ah,
+        lithium_lost_step_ah: m.lithium_lost_step_ah,
+        lithium_lost_ah: m.lithium_lost_ah,
+        sei_lithium_ah: m.sei_lithium_ah,
+        plated_lithium_ah: m.plated_lithium_ah,
+        dead_lithium_ah: m.dead_lithium_ah,
+        film_resistance_ohm_m2: m.film_resistance_ohm_m2,
     }
 }
 

@@ -11,7 +11,8 @@ pub mod simulate;
 pub mod string;
 
 pub use config::{
-    CellStart, InitialSpec, Noise, ObservationMode, PackConfig, RewardWeights, Start, Variation,
+    AgeOnReset, CellStart, InitialSpec, LifeOptions, Noise, ObservationMode, PackConfig,
+    RewardWeights, Start, Variation,
 };
 pub use pack::{InvalidRequest, Measurements, Pack, StepResult};
 pub use string::{SeriesStrings, StringObservation, StringTermination, StringView};

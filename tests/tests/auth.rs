@@ -239,6 +239,7 @@ async fn another_tokens_pack_is_not_found_exactly_like_a_missing_one() {
             pack_id: id.clone(),
             cells: vec![],
             initial: None,
+            ..Default::default()
         })
         .await
         .unwrap_err(),

@@ -97,6 +97,7 @@ async fn a_step_whose_caller_gives_up_stops_burning_cpu() {
         pack_id: id.clone(),
         cells: vec![],
         initial: None,
+        ..Default::default()
     })
     .await
     .unwrap();

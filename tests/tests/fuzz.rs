@@ -143,21 +143,42 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
                 min_plating_overpotential_v: p,
             }),
         ),
-        sometimes((maybe(), maybe(), maybe(), maybe(), maybe()).prop_map(
-            |(step, v, t, fault, plating)| pb::RewardWeights {
-                step_reward: step,
-                voltage_weight_per_v: v,
-                temp_weight_per_k: t,
-                fault_reward: fault,
-                plating_weight_per_v: plating,
-            },
-        )),
+        sometimes(
+            (maybe(), maybe(), maybe(), maybe(), maybe(), maybe()).prop_map(
+                |(step, v, t, fault, plating, lithium)| pb::RewardWeights {
+                    step_reward: step,
+                    voltage_weight_per_v: v,
+                    temp_weight_per_k: t,
+                    fault_reward: fault,
+                    plating_weight_per_v: plating,
+                    lithium_loss_weight_per_ah: lithium,
+                },
+            ),
+        ),
         sometimes(
             (wild(), wild(), wild()).prop_map(|(v, t, s)| pb::MeasurementNoise {
                 voltage_std_v: v,
                 temp_std_k: t,
                 soc_std: s,
             }),
+        ),
+        sometimes(
+            (
+                (enum_value(), enum_value(), enum_value(), enum_value()),
+                (maybe(), maybe(), maybe(), maybe()),
+            )
+                .prop_map(|((sei, plating, site, on_reset), (x, c, rest, cutoff))| {
+                    pb::Degradation {
+                        sei,
+                        plating,
+                        plating_site: site,
+                        acceleration: x,
+                        on_reset,
+                        discharge_c_rate: c,
+                        rest_s: rest,
+                        cutoff_voltage_v: cutoff,
+                    }
+                }),
         ),
     );
     let episode =
@@ -191,7 +212,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
     (size, limits, episode).prop_map(
         |(
             (num_cells, control_step_s, parameters),
-            (current_limits, constraints, reward, noise),
+            (current_limits, constraints, reward, noise, degradation),
             (
                 initial,
                 ageing,
@@ -228,6 +249,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             topology,
             first_cell_index,
             model_form,
+            degradation,
         },
     )
 }
@@ -240,7 +262,7 @@ enum Op {
     /// One current for every unit (the right count).
     StepAll(f64),
     /// Arbitrary cells (none: all) and initial conditions.
-    Reset(Vec<u32>, Option<pb::InitialConditions>),
+    Reset(Vec<u32>, Option<pb::InitialConditions>, i32),
 }
 
 fn ops() -> impl Strategy<Value = Vec<Op>> {
@@ -249,9 +271,10 @@ fn ops() -> impl Strategy<Value = Vec<Op>> {
         prop_oneof![wild(), 0.0..120.0].prop_map(Op::StepAll),
         (
             proptest::collection::vec(prop_oneof![0..10u32, Just(u32::MAX)], 0..4),
-            initial()
+            initial(),
+            enum_value(),
         )
-            .prop_map(|(cells, init)| Op::Reset(cells, init)),
+            .prop_map(|(cells, init, age)| Op::Reset(cells, init, age)),
     ];
     proptest::collection::vec(op, 0..6)
 }
@@ -298,12 +321,13 @@ async fn exercise(
             Op::StepAll(current) => {
                 step(&mut c, &info.pack_id, vec![current; units as usize]).await?
             }
-            Op::Reset(cells, initial) => {
+            Op::Reset(cells, initial, age) => {
                 let r = c
                     .reset_cells(pb::ResetCellsRequest {
                         pack_id: info.pack_id.clone(),
                         cells,
                         initial,
+                        age,
                     })
                     .await
                     .map(|r| r.into_inner());
@@ -504,7 +528,7 @@ fn mutated_parameter_files_get_a_clean_answer() {
             vec![
                 Op::StepAll(current),
                 Op::StepAll(current),
-                Op::Reset(vec![], None),
+                Op::Reset(vec![], None, 0),
             ],
         )
     });
@@ -554,7 +578,11 @@ fn mutated_bpx_files_get_a_clean_answer() {
                 control_step_s: Some(30.0),
                 ..Default::default()
             };
-            exercise(c, req, vec![Op::StepAll(current), Op::Reset(vec![], None)])
+            exercise(
+                c,
+                req,
+                vec![Op::StepAll(current), Op::Reset(vec![], None, 0)],
+            )
         },
     );
 }

@@ -29,6 +29,7 @@ fn reset(pack_id: &str, cells: Vec<u32>) -> pb::ResetCellsRequest {
         pack_id: pack_id.to_string(),
         cells,
         initial: None,
+        ..Default::default()
     }
 }
 

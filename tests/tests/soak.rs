@@ -176,6 +176,7 @@ async fn client(server_endpoint: String, seed: u64, until: Instant) -> Tally {
                         pack_id: id.clone(),
                         cells: vec![],
                         initial: None,
+                        ..Default::default()
                     })
                     .await;
                 match healed {

@@ -316,6 +316,7 @@ impl PackEnv {
                 pack_id: self.info.pack_id.clone(),
                 cells: vec![],
                 initial: None,
+                age: pb::AgeOnReset::Unspecified as i32,
             })
             .await
             .map_err(|s| call_error("ResetCells", s, true))?;

@@ -227,6 +227,13 @@ fn join_measurements(m: &mut pb::Measurements, more: pb::Measurements) {
         plating_violation_v,
         ambient_temp_k,
         string_voltage_v,
+        capacity_ah,
+        lithium_lost_step_ah,
+        lithium_lost_ah,
+        sei_lithium_ah,
+        plated_lithium_ah,
+        dead_lithium_ah,
+        film_resistance_ohm_m2,
     } = more;
     m.voltage_v.extend(voltage_v);
     m.temp_k.extend(temp_k);
@@ -240,6 +247,13 @@ fn join_measurements(m: &mut pb::Measurements, more: pb::Measurements) {
     m.plating_violation_v.extend(plating_violation_v);
     m.ambient_temp_k.extend(ambient_temp_k);
     m.string_voltage_v.extend(string_voltage_v);
+    m.capacity_ah.extend(capacity_ah);
+    m.lithium_lost_step_ah.extend(lithium_lost_step_ah);
+    m.lithium_lost_ah.extend(lithium_lost_ah);
+    m.sei_lithium_ah.extend(sei_lithium_ah);
+    m.plated_lithium_ah.extend(plated_lithium_ah);
+    m.dead_lithium_ah.extend(dead_lithium_ah);
+    m.film_resistance_ohm_m2.extend(film_resistance_ohm_m2);
 }
 #[cfg(test)]
 mod tests {

@@ -194,8 +194,8 @@ pub async fn evaluate_on_plant(
 }
 
 /// Each unit's worst cell, quantity by quantity, as measurements of one entry per unit: the
-/// highest voltage, temperature and excesses, the lowest SOC (the cell that ends the charge)
-/// and the string's current and episode time. Units of one cell are passed through.
+/// highest voltage, temperature, excesses and losses, the lowest SOC (the cell that ends the
+/// charge) and capacity, and the string's current and episode time. Units of one cell are passed through.
 pub fn worst_cells(m: &pb::Measurements, cells_per_unit: usize) -> pb::Measurements {
     if cells_per_unit == 1 {
         return m.clone();
@@ -231,6 +231,13 @@ pub fn worst_cells(m: &pb::Measurements, cells_per_unit: usize) -> pb::Measureme
         plating_violation_v: by_unit(&m.plating_violation_v, true),
         ambient_temp_k: first(&m.ambient_temp_k),
         string_voltage_v: m.string_voltage_v.clone(),
+        capacity_ah: by_unit(&m.capacity_ah, false),
+        lithium_lost_step_ah: by_unit(&m.lithium_lost_step_ah, true),
+        lithium_lost_ah: by_unit(&m.lithium_lost_ah, true),
+        sei_lithium_ah: by_unit(&m.sei_lithium_ah, true),
+        plated_lithium_ah: by_unit(&m.plated_lithium_ah, true),
+        dead_lithium_ah: by_unit(&m.dead_lithium_ah, true),
+        film_resistance_ohm_m2: by_unit(&m.film_resistance_ohm_m2, true),
     }
 }
 

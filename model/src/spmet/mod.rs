@@ -6,6 +6,7 @@
 //! function takes `charge_current_a`, **positive = charging**, and converts once, in
 //! [`Model::step`] and [`Model::evaluate`].
 
+mod capacity;
 mod faults;
 mod grid;
 mod kinetics;
@@ -14,6 +15,7 @@ mod state;
 mod stepper;
 mod voltage;
 
+pub use capacity::{CapacityWindow, OcvCapacity};
 pub use faults::TEMP_RANGE_K;
 pub use grid::Grid;
 pub use side_reactions::DegradationState;

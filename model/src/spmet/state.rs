@@ -14,13 +14,39 @@ impl Model {
 
     /// Uniform cathode stoichiometry that conserves lithium given the anode's.
     fn theta_p_for(&self, theta_n: f64, ageing: &Ageing) -> f64 {
+        self.theta_p_with(theta_n, ageing, self.solid_inventory_mol(ageing, 0.0))
+    }
+
+    /// The lithium a relaxed cell holds in its particles, mol: the set's inventory, less
+    /// the ageing preset's share and `lost_mol` taken by side reactions.
+    fn solid_inventory_mol(&self, ageing: &Ageing, lost_mol: f64) -> f64 {
+        self.params.cell.lithium_inventory_mol * (1.0 - ageing.lithium_inventory_loss) - lost_mol
+    }
+
+    /// Moles of lithium per unit stoichiometry of each electrode's solid (anode, cathode).
+    pub(super) fn solid_capacities_mol(&self, ageing: &Ageing) -> (f64, f64) {
         let p = &self.params;
         let area = p.cell.area_m2;
         let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
         let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
-        let n_li = p.cell.lithium_inventory_mol * (1.0 - ageing.lithium_inventory_loss);
+        (
+            eps_n * p.anode.thickness_m * area * p.anode.max_concentration_mol_m3,
+            eps_p * p.cathode.thickness_m * area * p.cathode.max_concentration_mol_m3,
+        )
+    }
+
+    /// Uniform cathode stoichiometry when the particles hold `n_li_mol` and the anode is at
+    /// `theta_n`.
+    fn theta_p_with(&self, theta_n: f64, ageing: &Ageing, n_li_mol: f64) -> f64 {
+        // Multiplied in this order so that fresh cells start where they always have, to the
+        // bit (the agent's fingerprint test holds every start to it).
+        let p = &self.params;
+        let area = p.cell.area_m2;
+        let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
+        let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
         let li_n = eps_n * p.anode.thickness_m * area * theta_n * p.anode.max_concentration_mol_m3;
-        (n_li - li_n) / (eps_p * p.cathode.thickness_m * area * p.cathode.max_concentration_mol_m3)
+        (n_li_mol - li_n)
+            / (eps_p * p.cathode.thickness_m * area * p.cathode.max_concentration_mol_m3)
     }
 
     /// Open-circuit voltage of a relaxed cell at a state of charge, V.
@@ -57,6 +83,37 @@ impl Model {
         temp_k: f64,
         cfg: &CellConfig,
     ) -> Result<Vec<f64>, String> {
+        self.relaxed_state(soc, temp_k, cfg, 0.0)
+    }
+
+    /// A relaxed cell at `soc` and `temp_k` that keeps the age of `aged` (a state of the same
+    /// cell): its degradation states, and the lithium they hold missing from the cathode, so
+    /// that lithium stays conserved across the reset. Without side reactions, a fresh cell.
+    pub fn aged_initial_state(
+        &self,
+        soc: f64,
+        temp_k: f64,
+        cfg: &CellConfig,
+        aged: &[f64],
+    ) -> Result<Vec<f64>, String> {
+        let Some(d) = self.degradation_state(aged, cfg) else {
+            return self.initial_state(soc, temp_k, cfg);
+        };
+        let mut state = self.relaxed_state(soc, temp_k, cfg, d.lithium_lost_mol())?;
+        let first = self.temp_index() + 1;
+        state[first..].copy_from_slice(&aged[first..]);
+        Ok(state)
+    }
+
+    /// A relaxed state with `lost_mol` of the inventory gone to side reactions (the
+    /// degradation states left at zero).
+    fn relaxed_state(
+        &self,
+        soc: f64,
+        temp_k: f64,
+        cfg: &CellConfig,
+        lost_mol: f64,
+    ) -> Result<Vec<f64>, String> {
         if !(soc.is_finite() && (0.0..=1.0).contains(&soc)) {
             return Err(format!("initial SOC must lie in [0, 1], got {soc}"));
         }
@@ -68,7 +125,11 @@ impl Model {
         }
         cfg.ageing.validate()?;
         let th_n = self.theta_n_at_soc(soc);
-        let th_p = self.theta_p_for(th_n, &cfg.ageing);
+        let th_p = self.theta_p_with(
+            th_n,
+            &cfg.ageing,
+            self.solid_inventory_mol(&cfg.ageing, lost_mol),
+        );
         if !(th_p > 0.0 && th_p < 1.0) {
             return Err(format!(
                 "lithium inventory puts the cathode stoichiometry at {th_p:.4}, outside (0, 1)"

@@ -2,6 +2,9 @@
 //! its life cycle and checks here, observations, stepping and the random draws beside it.
 
 mod draws;
+mod life;
+#[cfg(test)]
+mod life_tests;
 mod observe;
 mod results;
 mod step;
@@ -10,8 +13,8 @@ mod tests;
 
 pub use results::{InvalidRequest, Measurements, StepResult};
 
-use crate::config::{InitialSpec, PackConfig};
-use battery_model::{Ageing, Batch, CellConfig};
+use crate::config::{AgeOnReset, InitialSpec, PackConfig};
+use battery_model::{spmet::OcvCapacity, Ageing, Batch, CellConfig};
 use draws::{cell_ageing, draw_ambient, draw_starts, Draws};
 use std::ops::Range;
 use std::time::Duration;
@@ -34,6 +37,12 @@ pub struct Pack {
     physics_time: Duration,
     /// The step that was cancelled part-way, until every unit is reset.
     interrupted_step: Option<u64>,
+    /// Each cell's lithium lost to side reactions when it was last booked, mol.
+    lost_mol: Vec<f64>,
+    /// What each cell lost in its last step, mol.
+    step_lost_mol: Vec<f64>,
+    /// Each cell's capacity at its last booking (cells that age only).
+    capacity: Vec<Option<OcvCapacity>>,
 }
 
 impl Pack {
@@ -64,7 +73,11 @@ impl Pack {
             }
         }
         let state_len = config.model.state_len();
-        Ok(Self {
+        let cells = batch.len();
+        let mut pack = Self {
+            lost_mol: vec![0.0; cells],
+            step_lost_mol: vec![0.0; cells],
+            capacity: vec![None; cells],
             config,
             batch,
             draws,
@@ -75,7 +88,9 @@ impl Pack {
             physical: vec![0.0; state_len],
             physics_time: Duration::ZERO,
             interrupted_step: None,
-        })
+        };
+        pack.rebook(0..cells);
+        Ok(pack)
     }
 
     /// The configuration.
@@ -128,11 +143,22 @@ impl Pack {
         self.physics_time
     }
 
-    /// Puts `units` back to initial conditions (`spec`, or the pack's own).
+    /// Puts `units` back to initial conditions (`spec`, or the pack's own), their age as
+    /// the pack's `life.on_reset` says.
     pub fn reset(
         &mut self,
         units: &[usize],
         spec: Option<&InitialSpec>,
+    ) -> Result<(), InvalidRequest> {
+        self.reset_with_age(units, spec, self.config.life.on_reset)
+    }
+
+    /// Like [`Pack::reset`], with `age` for what becomes of the cells' age.
+    pub fn reset_with_age(
+        &mut self,
+        units: &[usize],
+        spec: Option<&InitialSpec>,
+        age: AgeOnReset,
     ) -> Result<(), InvalidRequest> {
         let n = self.num_units();
         if let Some(&bad) = units.iter().find(|&&u| u >= n) {
@@ -144,8 +170,8 @@ impl Pack {
         let spec = spec.cloned().unwrap_or_else(|| self.config.initial.clone());
         super::config::validate_initial(&spec, self.len(), n).map_err(InvalidRequest)?;
         let mut covered = vec![false; n];
+        self.reset_units(units, &spec, age)?;
         for &u in units {
-            self.reset_unit(u, &spec)?;
             covered[u] = true;
         }
         if covered.iter().all(|&c| c) {
@@ -175,24 +201,60 @@ impl Pack {
         }
     }
 
-    fn reset_unit(&mut self, u: usize, spec: &InitialSpec) -> Result<(), InvalidRequest> {
+    /// Starts a new episode for each of `units` (see [`AgeOnReset`]).
+    fn reset_units(
+        &mut self,
+        units: &[usize],
+        spec: &InitialSpec,
+        age: AgeOnReset,
+    ) -> Result<(), InvalidRequest> {
+        let mut start_soc = Vec::with_capacity(units.len());
+        for &u in units {
+            let (cfgs, starts) = self.draw_episode(u, spec)?;
+            let cells = self.cells_of(u);
+            if age == AgeOnReset::Cycle {
+                let soc: f64 = starts.iter().map(|s| s.0).sum();
+                start_soc.push(soc / starts.len() as f64);
+                for (i, cfg) in cells.zip(cfgs) {
+                    self.batch.set_ambient_temp_k(i, cfg.ambient_temp_k);
+                }
+                continue;
+            }
+            for ((i, cfg), (soc, temp_k)) in cells.zip(cfgs).zip(starts) {
+                self.batch
+                    .reset(i, soc, temp_k, cfg, age == AgeOnReset::Keep)
+                    .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?;
+            }
+        }
+        if age == AgeOnReset::Cycle {
+            self.cycle_units(units, &start_soc);
+        }
+        for &u in units {
+            self.episode_steps[u] = 0;
+            self.finished[u] = (false, false);
+            self.was_faulted[u] = false;
+            self.rebook(self.cells_of(u));
+        }
+        Ok(())
+    }
+
+    /// Unit `u`'s cells' configurations for a new episode (a new ambient, when the pack
+    /// draws one) and their starts (SOC, temperature).
+    #[allow(clippy::type_complexity)]
+    fn draw_episode(
+        &mut self,
+        u: usize,
+        spec: &InitialSpec,
+    ) -> Result<(Vec<CellConfig>, Vec<(f64, f64)>), InvalidRequest> {
         let cells = self.cells_of(u);
-        let mut cfgs = self.batch.configs()[cells.clone()].to_vec();
+        let mut cfgs = self.batch.configs()[cells].to_vec();
         if self.config.ambient_temp_k_range.is_some() {
             let ambient_temp_k = draw_ambient(&self.config, self.draws.draws(u));
             cfgs.iter_mut()
                 .for_each(|c| c.ambient_temp_k = ambient_temp_k);
         }
         let starts = draw_starts(&self.config, spec, u, &cfgs, self.draws.draws(u))?;
-        for ((i, cfg), (soc, temp_k)) in cells.zip(cfgs).zip(starts) {
-            self.batch
-                .reset(i, soc, temp_k, cfg)
-                .map_err(|e| InvalidRequest(format!("cell {i}: {e}")))?;
-        }
-        self.episode_steps[u] = 0;
-        self.finished[u] = (false, false);
-        self.was_faulted[u] = false;
-        Ok(())
+        Ok((cfgs, starts))
     }
 
     /// Checks the currents: one per unit, finite, within the limits (clamped within tolerance).

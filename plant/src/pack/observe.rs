@@ -106,6 +106,7 @@ impl Pack {
                     .push((o.temp_k - self.config.max_temp_k).max(0.0));
                 m.episode_time_s.push(self.episode_steps[u] as f64 * dt);
                 m.episode_steps.push(self.episode_steps[u]);
+                self.measure_age(i, &mut m);
             }
         }
         m

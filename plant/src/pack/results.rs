@@ -28,10 +28,26 @@ pub struct Measurements {
     pub episode_steps: Vec<u32>,
     /// Terminal voltage of each string listed, V (series packs only; empty otherwise).
     pub string_voltage_v: Vec<f64>,
+    /// The cells' age, when the model has side reactions (empty otherwise): capacity
+    /// between the cut-off and the voltage limit at a vanishing current, A h.
+    pub capacity_ah: Vec<f64>,
+    /// Cyclable lithium the last step took, A h (0 after a reset).
+    pub lithium_lost_step_ah: Vec<f64>,
+    /// Cyclable lithium lost since the cell was made, A h: SEI + plated + dead.
+    pub lithium_lost_ah: Vec<f64>,
+    /// Lithium bound in SEI grown since the cell was made, A h.
+    pub sei_lithium_ah: Vec<f64>,
+    /// Plated lithium that can still strip back, A h.
+    pub plated_lithium_ah: Vec<f64>,
+    /// Dead lithium, A h.
+    pub dead_lithium_ah: Vec<f64>,
+    /// The anode film's resistance, set plus SEI growth, Ohm m^2.
+    pub film_resistance_ohm_m2: Vec<f64>,
 }
 
 impl Measurements {
-    /// Empty, with room for `cells` cells and `strings` string voltages.
+    /// Empty, with room for `cells` cells and `strings` string voltages (the age columns
+    /// grow when they are filled).
     pub(super) fn with_capacity(cells: usize, strings: usize) -> Self {
         let column = || Vec::with_capacity(cells);
         Self {
@@ -47,6 +63,7 @@ impl Measurements {
             episode_time_s: column(),
             episode_steps: Vec::with_capacity(cells),
             string_voltage_v: Vec::with_capacity(strings),
+            ..Self::default()
         }
     }
 }

@@ -37,6 +37,7 @@ impl Pack {
             return Ok(None);
         }
         self.steps += 1;
+        self.book_age();
         let mut r = StepResult {
             step: self.steps,
             rewards: Vec::with_capacity(units),
@@ -112,6 +113,10 @@ impl Pack {
         let v = StringView::of(&self.batch.outputs()[cells.clone()]);
         let soc = v.soc(termination);
         let mut reward = reward::step_reward(cfg, &v, soc);
+        // Only when cells age, so that rewards without side reactions stay bit-identical.
+        if self.ages() {
+            reward += cfg.reward.lithium_loss_weight_per_ah * self.unit_step_loss_ah(u);
+        }
         if faulted {
             if !self.was_faulted[u] {
                 for i in cells {
@@ -140,9 +145,7 @@ impl Pack {
             .collect();
         r.final_observations = self.observations(&done);
         let spec = self.config.initial.clone();
-        for &u in &done {
-            self.reset_unit(u, &spec)?;
-        }
+        self.reset_units(&done, &spec, self.config.life.on_reset)?;
         r.reset_cells = done;
         Ok(())
     }

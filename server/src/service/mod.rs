@@ -11,7 +11,7 @@ pub mod spin;
 pub mod status;
 
 use battery_model::{Cancel, CancelOnDrop};
-use battery_plant::{convert, Pack};
+use battery_plant::{convert, AgeOnReset, Pack};
 use battery_proto::v1 as pb;
 use metrics::Metrics;
 use pb::plant_service_server::PlantService;
@@ -273,13 +273,28 @@ impl PlantService for PlantServer {
         let req = req.into_inner();
         let slot = self.registry.get(&caller.name, &req.pack_id)?;
         let spec = convert::initial_spec(req.initial.as_ref()).map_err(invalid)?;
-        let mut pack = slot.pack.lock().await;
+        let age = convert::age_on_reset(req.age, "age").map_err(invalid)?;
+        let mut pack = slot.pack.clone().lock_owned().await;
         let cells: Vec<usize> = if req.cells.is_empty() {
             (0..pack.num_units()).collect()
         } else {
             req.cells.iter().map(|&c| c as usize).collect()
         };
-        pack.reset(&cells, spec.as_ref()).map_err(invalid)?;
+        let age = age.unwrap_or(pack.config().life.on_reset);
+        if age == AgeOnReset::Cycle {
+            // The plant's cycle steps the cells: off the reactor, as a step is.
+            let units = cells.clone();
+            let (back, result) = on_rayon(move || {
+                let result = pack.reset_with_age(&units, spec.as_ref(), age);
+                (pack, result)
+            })
+            .await?;
+            pack = back;
+            result.map_err(invalid)?;
+        } else {
+            pack.reset_with_age(&cells, spec.as_ref(), age)
+                .map_err(invalid)?;
+        }
         let observations = pack.observations(&cells);
         let measurements = convert::measurements(pack.measurements(&cells));
         Ok(Response::new(pb::ResetCellsResponse {

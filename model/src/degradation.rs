@@ -48,6 +48,31 @@ pub enum PlatingSite {
     ElectrodeAverage,
 }
 
+/// Names of a law or site as files and flags spell them (kebab-case, as `[degradation]`).
+macro_rules! named {
+    ($ty:ident { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl $ty {
+            /// Every value with its name.
+            pub const NAMES: &'static [(Self, &'static str)] = &[$((Self::$variant, $name)),+];
+
+            /// The value of a name, if it is one.
+            pub fn named(name: &str) -> Option<Self> {
+                Self::NAMES.iter().find(|(_, n)| *n == name).map(|(v, _)| *v)
+            }
+
+            /// Its name.
+            pub fn name(self) -> &'static str {
+                Self::NAMES.iter().find(|(v, _)| *v == self).map_or("", |(_, n)| n)
+            }
+        }
+    };
+}
+named!(SeiLaw { None => "none", ReactionLimited => "reaction-limited",
+    SolventDiffusionLimited => "solvent-diffusion-limited" });
+named!(PlatingLaw { None => "none", Irreversible => "irreversible",
+    PartiallyReversible => "partially-reversible" });
+named!(PlatingSite { Separator => "separator", ElectrodeAverage => "electrode-average" });
+
 /// The side reactions' laws and parameters: the optional `[degradation]` section of a
 /// parameter file. Off (both laws `none`) by default; the values default to O'Kane et al.
 /// 2022 as PyBaMM 26 ships them (`OKane2022`).
@@ -122,6 +147,84 @@ impl Default for DegradationParams {
 pub const DEGRADATION_STATES: usize = 3;
 
 impl DegradationParams {
+    /// Every number: its field's name, PyBaMM 26's name for it (a BPX file's `User-defined`
+    /// section holds them so, and PyBaMM reads that section's keys as its own parameters;
+    /// the acceleration, which PyBaMM lacks, under battery-sim's), and the field itself.
+    pub fn named_numbers(&mut self) -> [(&'static str, &'static str, &mut f64); 14] {
+        [
+            (
+                "sei_exchange_current_a_m2",
+                "SEI reaction exchange current density [A.m-2]",
+                &mut self.sei_exchange_current_a_m2,
+            ),
+            (
+                "sei_transfer_coefficient",
+                "SEI growth transfer coefficient",
+                &mut self.sei_transfer_coefficient,
+            ),
+            (
+                "sei_ocp_v",
+                "SEI open-circuit potential [V]",
+                &mut self.sei_ocp_v,
+            ),
+            (
+                "sei_activation_j_mol",
+                "SEI growth activation energy [J.mol-1]",
+                &mut self.sei_activation_j_mol,
+            ),
+            (
+                "sei_solvent_diffusivity_m2_s",
+                "SEI solvent diffusivity [m2.s-1]",
+                &mut self.sei_solvent_diffusivity_m2_s,
+            ),
+            (
+                "sei_solvent_concentration_mol_m3",
+                "Bulk solvent concentration [mol.m-3]",
+                &mut self.sei_solvent_concentration_mol_m3,
+            ),
+            (
+                "sei_molar_volume_m3_mol",
+                "SEI partial molar volume [m3.mol-1]",
+                &mut self.sei_molar_volume_m3_mol,
+            ),
+            (
+                "sei_lithium_per_sei",
+                "Ratio of lithium moles to SEI moles",
+                &mut self.sei_lithium_per_sei,
+            ),
+            (
+                "sei_resistivity_ohm_m",
+                "SEI resistivity [Ohm.m]",
+                &mut self.sei_resistivity_ohm_m,
+            ),
+            (
+                "sei_initial_thickness_m",
+                "Initial SEI thickness [m]",
+                &mut self.sei_initial_thickness_m,
+            ),
+            (
+                "plating_rate_constant_m_s",
+                "Lithium plating kinetic rate constant [m.s-1]",
+                &mut self.plating_rate_constant_m_s,
+            ),
+            (
+                "plating_transfer_coefficient",
+                "Lithium plating transfer coefficient",
+                &mut self.plating_transfer_coefficient,
+            ),
+            (
+                "dead_lithium_decay_1_s",
+                "Dead lithium decay constant [s-1]",
+                &mut self.dead_lithium_decay_1_s,
+            ),
+            (
+                "acceleration",
+                "battery-sim: side reaction acceleration",
+                &mut self.acceleration,
+            ),
+        ]
+    }
+
     /// Whether any law is on (then the cell carries [`DEGRADATION_STATES`] more states).
     pub fn is_on(&self) -> bool {
         self.sei != SeiLaw::None || self.plating != PlatingLaw::None

@@ -3,6 +3,7 @@
 
 use battery_model::bpx::{BpxFile, Expression, MAX_EXPRESSION_DEPTH};
 use battery_model::correlations::{ElectrolyteProperty, Ocp};
+use battery_model::degradation::{DegradationParams, PlatingLaw, PlatingSite, SeiLaw};
 use battery_model::{CellConfig, Grid, Model, Outputs, ParameterSet};
 use proptest::prelude::*;
 use serde_json::{json, Value};
@@ -696,6 +697,73 @@ fn user_defined_fields_other_than_battery_sims_are_refused_naming_them() {
         warnings.iter().any(|w| w.contains("thermodynamic factor")),
         "{warnings:?}"
     );
+}
+
+#[test]
+fn side_reactions_are_read_from_user_defined_under_pybamms_names_and_written_back() {
+    let mut d = chen();
+    d["Parameterisation"]["User-defined"] = json!({
+        "battery-sim: SEI law": "solvent-diffusion-limited",
+        "battery-sim: lithium plating law": "irreversible",
+        "battery-sim: lithium plating site": "electrode-average",
+        "SEI solvent diffusivity [m2.s-1]": 3e-22,
+        "Lithium plating kinetic rate constant [m.s-1]": 2e-9,
+        "battery-sim: side reaction acceleration": 10.0,
+    });
+    let p = ParameterSet::from_bpx_json(&d.to_string()).unwrap();
+    let g = p.degradation;
+    assert_eq!(
+        (g.sei, g.plating, g.plating_site),
+        (
+            SeiLaw::SolventDiffusionLimited,
+            PlatingLaw::Irreversible,
+            PlatingSite::ElectrodeAverage
+        )
+    );
+    assert_eq!(
+        (
+            g.sei_solvent_diffusivity_m2_s,
+            g.plating_rate_constant_m_s,
+            g.acceleration
+        ),
+        (3e-22, 2e-9, 10.0)
+    );
+    // What the file leaves out keeps O'Kane 2022's value.
+    assert_eq!(g.sei_ocp_v, DegradationParams::default().sei_ocp_v);
+    let model = Model::new(p.clone(), Grid::default()).unwrap();
+    assert_eq!(model.state_len(), 64);
+    // Written back: the laws, and every number under PyBaMM's name; read back the same.
+    let (text, warnings) = p.to_bpx_json().unwrap();
+    assert!(
+        text.contains("\"SEI resistivity [Ohm.m]\": 200000.0"),
+        "{text}"
+    );
+    assert_eq!(ParameterSet::from_bpx_json(&text).unwrap().degradation, g);
+    assert!(
+        warnings.iter().any(|w| w.contains("side reactions")),
+        "{warnings:?}"
+    );
+    // A set without side reactions writes none of it.
+    let (plain, _) = ParameterSet::from_bpx_json(CHEN2020)
+        .unwrap()
+        .to_bpx_json()
+        .unwrap();
+    assert!(!plain.contains("SEI"));
+    // A law that is not one, and a number out of range, are named by their keys.
+    d["Parameterisation"]["User-defined"] = json!({ "battery-sim: SEI law": "fast" });
+    let e = refusal(&d);
+    assert!(
+        e.contains("User-defined.battery-sim: SEI law") && e.contains("reaction-limited"),
+        "{e}"
+    );
+    d["Parameterisation"]["User-defined"] = json!({ "SEI open-circuit potential [V]": 7.0 });
+    let e = refusal(&d);
+    assert!(
+        e.contains("User-defined.SEI open-circuit potential [V]"),
+        "{e}"
+    );
+    d["Parameterisation"]["User-defined"] = json!({ "SEI kinetic rate constant [m.s-1]": 1e-12 });
+    assert!(refusal(&d).contains("User-defined.SEI kinetic rate constant"));
 }
 
 #[test]

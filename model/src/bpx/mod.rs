@@ -109,6 +109,15 @@ pub const USER_FILM_RESISTANCE: [&str; 2] = [
     "battery-sim: positive electrode film resistance [Ohm.m2]",
 ];
 
+/// `User-defined` keys of the side reactions' laws (PyBaMM takes laws as model options, not
+/// parameters): `none`, or a name of `SeiLaw`, `PlatingLaw`, `PlatingSite`. The laws' numbers
+/// go under PyBaMM's own names (`DegradationParams::pybamm_numbers`).
+pub const USER_DEGRADATION_LAWS: [&str; 3] = [
+    "battery-sim: SEI law",
+    "battery-sim: lithium plating law",
+    "battery-sim: lithium plating site",
+];
+
 /// What a BPX file says about operating the cell, which a parameter set does not hold.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct BpxConditions {

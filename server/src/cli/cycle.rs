@@ -134,32 +134,33 @@ pub struct CycleArgs {
     pub plot: Option<PathBuf>,
 }
 
+/// A law's value from its name, `none` excluded (that is `--degradation none`).
+fn parse_law<T: Copy + PartialEq>(
+    s: &str,
+    all: &[(T, &'static str)],
+    none: T,
+) -> Result<T, String> {
+    let laws: Vec<&str> = all
+        .iter()
+        .filter(|(v, _)| *v != none)
+        .map(|(_, n)| *n)
+        .collect();
+    all.iter()
+        .find(|(v, n)| *n == s && *v != none)
+        .map(|(v, _)| *v)
+        .ok_or_else(|| format!("'{s}': expected {}", laws.join(" or ")))
+}
+
 fn parse_sei(s: &str) -> Result<SeiLaw, String> {
-    match s {
-        "reaction-limited" => Ok(SeiLaw::ReactionLimited),
-        "solvent-diffusion-limited" => Ok(SeiLaw::SolventDiffusionLimited),
-        _ => Err(format!(
-            "'{s}': expected reaction-limited or solvent-diffusion-limited"
-        )),
-    }
+    parse_law(s, SeiLaw::NAMES, SeiLaw::None)
 }
 
 fn parse_plating(s: &str) -> Result<PlatingLaw, String> {
-    match s {
-        "partially-reversible" => Ok(PlatingLaw::PartiallyReversible),
-        "irreversible" => Ok(PlatingLaw::Irreversible),
-        _ => Err(format!(
-            "'{s}': expected partially-reversible or irreversible"
-        )),
-    }
+    parse_law(s, PlatingLaw::NAMES, PlatingLaw::None)
 }
 
 fn parse_site(s: &str) -> Result<PlatingSite, String> {
-    match s {
-        "separator" => Ok(PlatingSite::Separator),
-        "electrode-average" => Ok(PlatingSite::ElectrodeAverage),
-        _ => Err(format!("'{s}': expected separator or electrode-average")),
-    }
+    PlatingSite::named(s).ok_or_else(|| format!("'{s}': expected separator or electrode-average"))
 }
 
 /// Runs the cycling, writes the CSV (and plot) and prints its one-line summary.

@@ -99,7 +99,7 @@ pub(super) fn read(text: &str) -> Result<Read, ParamError> {
         electrolyte: electrolyte.params(c_e0, bruggeman, user.thermodynamic_factor)?,
         reference_code_defects: ReferenceCodeDefects::default(),
         model_form: ModelForm::default(),
-        degradation: crate::degradation::DegradationParams::default(),
+        degradation: user.degradation,
     };
     set.cell.lithium_inventory_mol = implied_inventory_mol(&set);
     check_set(&set)?;

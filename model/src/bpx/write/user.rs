@@ -1,8 +1,12 @@
 //! The `User-defined` section: what only battery-sim reads.
 
+use super::numbers::num;
 use super::{at, Writer};
-use crate::bpx::{USER_CONTACT_RESISTANCE, USER_FILM_RESISTANCE, USER_THERMODYNAMIC_FACTOR};
+use crate::bpx::{
+    USER_CONTACT_RESISTANCE, USER_DEGRADATION_LAWS, USER_FILM_RESISTANCE, USER_THERMODYNAMIC_FACTOR,
+};
 use crate::correlations::ElectrolyteProperty;
+use crate::degradation::DegradationParams;
 use crate::params::ParamError;
 use serde_json::{Map, Value};
 
@@ -51,7 +55,29 @@ impl Writer<'_> {
             ));
         }
         self.film_resistances(&mut user)?;
+        self.side_reactions(&mut user)?;
         Ok(user)
+    }
+
+    /// The side reactions, when the set differs from the default (off, O'Kane 2022's
+    /// values): the laws under battery-sim's keys, every number under PyBaMM's name.
+    fn side_reactions(&mut self, user: &mut Map<String, Value>) -> Result<(), ParamError> {
+        let mut d = self.set.degradation;
+        if d == DegradationParams::default() {
+            return Ok(());
+        }
+        let laws = [d.sei.name(), d.plating.name(), d.plating_site.name()];
+        for (key, name) in USER_DEGRADATION_LAWS.into_iter().zip(laws) {
+            user.insert(key.into(), Value::String(name.into()));
+        }
+        for (field, key, v) in d.named_numbers() {
+            user.insert(key.into(), num(*v, &format!("degradation.{field}"))?);
+        }
+        self.warn(format!(
+            "side reactions: written in User-defined, their numbers under PyBaMM's names (which              PyBaMM reads) and the laws as `{}` etc. (PyBaMM takes laws as model options: give              them yourself)",
+            USER_DEGRADATION_LAWS[0]
+        ));
+        Ok(())
     }
 
     /// The SEI film resistances that are not 0.

@@ -12,6 +12,16 @@ pub struct CapacityWindow {
     pub theta_n_low: f64,
     /// At the upper cut-off.
     pub theta_n_high: f64,
+    /// The OCV's slope at each, V per unit stoichiometry (0 where a cut-off lies beyond the
+    /// anode's window): the next search's first step.
+    pub slopes_v: [f64; 2],
+}
+
+/// Where the rising `f` crosses zero, and its slope there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Crossing {
+    at: f64,
+    slope: f64,
 }
 
 /// A cell's capacity between two open-circuit voltages, and where its window lies.
@@ -24,9 +34,12 @@ pub struct OcvCapacity {
 }
 
 /// An OCV within this of a cut-off counts as on it, V: with the OCV's slope of 0.1-10 V per
-/// unit stoichiometry, 1e-11 of the window or less (1e-9 A h on the built-in cell, against
+/// unit stoichiometry, 1e-10 of the window or less (6e-9 A h on the built-in cell, 0.1 % of
 /// the 6e-6 A h a minute at 1C takes).
-const ON_CUT_OFF_V: f64 = 1e-12;
+const ON_CUT_OFF_V: f64 = 1e-11;
+
+/// Secant steps tried from a guess before the bracketed search.
+const SECANT_STEPS: usize = 4;
 
 impl Model {
     /// The charge a relaxed cell holding `state`'s lithium takes between the open-circuit
@@ -53,15 +66,25 @@ impl Model {
             let window = CapacityWindow {
                 theta_n_low: lo,
                 theta_n_high: lo,
+                slopes_v: [0.0; 2],
             };
             return OcvCapacity {
                 capacity_ah: 0.0,
                 window,
             };
         }
+        let guess = |k: usize| {
+            near.map(|w| Crossing {
+                at: [w.theta_n_low, w.theta_n_high][k],
+                slope: w.slopes_v[k],
+            })
+        };
+        let low = crossing(|x| ocv(x) - v_lo_v, lo, hi, guess(0));
+        let high = crossing(|x| ocv(x) - v_hi_v, lo, hi, guess(1));
         let window = CapacityWindow {
-            theta_n_low: crossing(|x| ocv(x) - v_lo_v, lo, hi, near.map(|w| w.theta_n_low)),
-            theta_n_high: crossing(|x| ocv(x) - v_hi_v, lo, hi, near.map(|w| w.theta_n_high)),
+            theta_n_low: low.at,
+            theta_n_high: high.at,
+            slopes_v: [low.slope, high.slope],
         };
         OcvCapacity {
             capacity_ah: q_n * (window.theta_n_high - window.theta_n_low) * FARADAY_C_MOL / 3600.0,
@@ -70,16 +93,35 @@ impl Model {
     }
 }
 
-/// Where the rising `f` crosses zero within [lo, hi] (an end when it does not): a bracket
-/// grown from `guess`, then the Illinois form of false position, a few evaluations where
-/// the crossing moved little since the guess.
-fn crossing(f: impl Fn(f64) -> f64, lo: f64, hi: f64, guess: Option<f64>) -> f64 {
+/// Where the rising `f` crosses zero within [lo, hi] (an end, slope 0, when it does not).
+/// From a `guess` (the last crossing and its slope): one Newton step on the old slope, which
+/// lands where the crossing moved little since; otherwise a bracket grown from the guess,
+/// then the Illinois form of false position.
+fn crossing(f: impl Fn(f64) -> f64, lo: f64, hi: f64, guess: Option<Crossing>) -> Crossing {
+    let end = |at: f64| Crossing { at, slope: 0.0 };
     let (mut a, mut fa, mut b, mut fb);
-    match guess.filter(|g| (lo..=hi).contains(g)) {
-        Some(g) => {
+    match guess.filter(|g| (lo..=hi).contains(&g.at)) {
+        Some(Crossing { at: g, slope }) => {
             let fg = f(g);
             if fg.abs() < ON_CUT_OFF_V {
-                return g;
+                return Crossing { at: g, slope };
+            }
+            // Secant steps from the guess on its old slope: a crossing that moved by a
+            // step's fade settles in two or three.
+            let (mut x0, mut f0, mut s) = (g, fg, slope);
+            for _ in 0..SECANT_STEPS {
+                if !(s > 0.0 && s.is_finite()) {
+                    break;
+                }
+                let x = (x0 - f0 / s).clamp(lo, hi);
+                let fx = f(x);
+                if x != x0 {
+                    s = (fx - f0) / (x - x0);
+                }
+                if fx.abs() < ON_CUT_OFF_V {
+                    return Crossing { at: x, slope: s };
+                }
+                (x0, f0) = (x, fx);
             }
             // Steps of 1e-7 of the stoichiometry (a step's fade), sixteenfold each time.
             let mut reach = 1e-7;
@@ -97,7 +139,7 @@ fn crossing(f: impl Fn(f64) -> f64, lo: f64, hi: f64, guess: Option<f64>) -> f64
                         break;
                     }
                     if x >= hi {
-                        return hi;
+                        return end(hi);
                     }
                     (a, fa) = (x, fx);
                 } else {
@@ -106,7 +148,7 @@ fn crossing(f: impl Fn(f64) -> f64, lo: f64, hi: f64, guess: Option<f64>) -> f64
                         break;
                     }
                     if x <= lo {
-                        return lo;
+                        return end(lo);
                     }
                     (b, fb) = (x, fx);
                 }
@@ -116,30 +158,33 @@ fn crossing(f: impl Fn(f64) -> f64, lo: f64, hi: f64, guess: Option<f64>) -> f64
         None => {
             (a, fa) = (lo, f(lo));
             if fa >= 0.0 {
-                return lo;
+                return end(lo);
             }
             (b, fb) = (hi, f(hi));
             if fb <= 0.0 {
-                return hi;
+                return end(hi);
             }
         }
     }
-    let mut last_side = 0;
+    // The slope of the bracket as it closes (the halved ends of Illinois aside).
+    let (mut last_side, mut slope) = (0, (fb - fa) / (b - a));
     for _ in 0..200 {
         let x = (a * fb - b * fa) / (fb - fa);
         let x = if x > a && x < b { x } else { 0.5 * (a + b) };
         let fx = f(x);
         if fx.abs() < ON_CUT_OFF_V || b - a <= 1e-15 {
-            return x;
+            return Crossing { at: x, slope };
         }
         // Illinois: halve the value at the end that stayed twice, so that end moves too.
         if fx < 0.0 {
+            slope = (fb - fx) / (b - x);
             (a, fa) = (x, fx);
             if last_side == -1 {
                 fb *= 0.5;
             }
             last_side = -1;
         } else {
+            slope = (fx - fa) / (x - a);
             (b, fb) = (x, fx);
             if last_side == 1 {
                 fa *= 0.5;
@@ -147,5 +192,8 @@ fn crossing(f: impl Fn(f64) -> f64, lo: f64, hi: f64, guess: Option<f64>) -> f64
             last_side = 1;
         }
     }
-    0.5 * (a + b)
+    Crossing {
+        at: 0.5 * (a + b),
+        slope,
+    }
 }

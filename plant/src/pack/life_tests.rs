@@ -307,6 +307,7 @@ fn the_capacity_searched_from_the_last_window_is_the_one_searched_from_scratch()
     let far = battery_model::spmet::CapacityWindow {
         theta_n_low: 0.2,
         theta_n_high: 0.3,
+        slopes_v: [1.0, 1.0],
     };
     let from_far = model.ocv_capacity(state, ageing, (3.0, 4.2), Some(far));
     assert!((from_far.capacity_ah - scratch.capacity_ah).abs() < 1e-9);

@@ -94,6 +94,22 @@ pub struct TrainFlags {
     /// parameter set's own].
     #[arg(long)]
     model_form: Option<String>,
+    /// Cells that age as they are charged: side reactions, comma-separated (`sei`: the
+    /// reaction-limited SEI law, `plating`: partially reversible plating). Any of the four
+    /// lifetime flags turns ageing on, with the others at their defaults (docs/ageing.md).
+    #[arg(long, value_delimiter = ',', value_parser = ["sei", "plating"])]
+    degradation: Vec<String>,
+    /// Multiplier on the side reactions' rates (ageing faster than physics) [default: 1].
+    #[arg(long)]
+    acceleration: Option<f64>,
+    /// What the training pack's reset does to a cell: `cycle` (the plant rests it,
+    /// discharges it to the next start and rests it, so the run lives through its cycles),
+    /// `keep` (its age kept) or `fresh` [default: cycle].
+    #[arg(long, value_parser = ["cycle", "keep", "fresh"])]
+    age_on_reset: Option<String>,
+    /// Reward per A h of cyclable lithium a step takes (<= 0) [default: 0].
+    #[arg(long, allow_negative_numbers = true)]
+    lithium_loss_weight_per_ah: Option<f64>,
 }
 
 fn parse_range_k(s: &str) -> Result<[f64; 2], String> {
@@ -159,9 +175,43 @@ impl TrainFlags {
         cfg.cell_streams |= self.cell_streams;
         cfg.params = self.params.clone().or(cfg.params);
         cfg.model_form = self.model_form.clone().or(cfg.model_form);
+        self.lifetime_on(&mut cfg);
         cfg.load_cell()?;
         cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// The lifetime flags onto `cfg.lifetime` (turned on by any of them).
+    fn lifetime_on(&self, cfg: &mut TrainConfig) {
+        let any = !self.degradation.is_empty()
+            || self.acceleration.is_some()
+            || self.age_on_reset.is_some()
+            || self.lithium_loss_weight_per_ah.is_some();
+        if !any {
+            return;
+        }
+        let life = cfg.lifetime.get_or_insert_with(Default::default);
+        if !self.degradation.is_empty() {
+            let has = |m: &str| self.degradation.iter().any(|d| d == m);
+            let defaults = crate::config::Lifetime::default();
+            life.sei = if has("sei") {
+                defaults.sei
+            } else {
+                "none".into()
+            };
+            life.plating = if has("plating") {
+                defaults.plating
+            } else {
+                "none".into()
+            };
+        }
+        life.acceleration = self.acceleration.unwrap_or(life.acceleration);
+        if let Some(a) = &self.age_on_reset {
+            life.on_reset = a.clone();
+        }
+        life.lithium_loss_weight_per_ah = self
+            .lithium_loss_weight_per_ah
+            .unwrap_or(life.lithium_loss_weight_per_ah);
     }
 
     /// The configuration for the trained networks of `source`: --config's file, else the

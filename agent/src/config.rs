@@ -132,6 +132,80 @@ pub struct TrainConfig {
     /// The text of `params`, read when the configuration is loaded ([`TrainConfig::load_cell`]).
     #[serde(skip)]
     pub cell_file: Option<String>,
+    /// Cells that age as they are charged, and the reward's price on the lithium each step
+    /// takes. Unset: cells as the parameter set makes them (the built-in set's do not age).
+    pub lifetime: Option<Lifetime>,
+}
+
+/// The plant's side reactions for a run (docs/ageing.md, "In the plant").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Lifetime {
+    /// SEI law: `reaction-limited`, `solvent-diffusion-limited` or `none`.
+    pub sei: String,
+    /// Plating law: `partially-reversible`, `irreversible` or `none`.
+    pub plating: String,
+    /// Multiplier on the side reactions' rates (1: physics).
+    pub acceleration: f64,
+    /// What the training pack's auto-reset does to a cell: `cycle` (the plant rests it,
+    /// discharges it to the next start and rests it: the cell lives through its cycles),
+    /// `keep` (relaxed at the next start, its age kept) or `fresh`.
+    pub on_reset: String,
+    /// Reward per A h of cyclable lithium a step takes (<= 0).
+    pub lithium_loss_weight_per_ah: f64,
+}
+
+impl Default for Lifetime {
+    fn default() -> Self {
+        Self {
+            sei: "reaction-limited".into(),
+            plating: "partially-reversible".into(),
+            acceleration: 1.0,
+            on_reset: "cycle".into(),
+            lithium_loss_weight_per_ah: 0.0,
+        }
+    }
+}
+
+impl Lifetime {
+    /// The pack option, its names checked.
+    pub fn degradation(&self) -> anyhow::Result<pb::Degradation> {
+        use battery_model::degradation::{PlatingLaw, SeiLaw};
+        let unknown = |what: &str, name: &str, all: &[&str]| {
+            anyhow::anyhow!("lifetime.{what} `{name}` is not one of {}", all.join(", "))
+        };
+        let sei = match SeiLaw::named(&self.sei) {
+            Some(SeiLaw::None) => pb::SeiLaw::None,
+            Some(SeiLaw::ReactionLimited) => pb::SeiLaw::ReactionLimited,
+            Some(SeiLaw::SolventDiffusionLimited) => pb::SeiLaw::SolventDiffusionLimited,
+            None => {
+                let all: Vec<&str> = SeiLaw::NAMES.iter().map(|(_, n)| *n).collect();
+                return Err(unknown("sei", &self.sei, &all));
+            }
+        };
+        let plating = match PlatingLaw::named(&self.plating) {
+            Some(PlatingLaw::None) => pb::PlatingLaw::None,
+            Some(PlatingLaw::Irreversible) => pb::PlatingLaw::Irreversible,
+            Some(PlatingLaw::PartiallyReversible) => pb::PlatingLaw::PartiallyReversible,
+            None => {
+                let all: Vec<&str> = PlatingLaw::NAMES.iter().map(|(_, n)| *n).collect();
+                return Err(unknown("plating", &self.plating, &all));
+            }
+        };
+        let on_reset = match self.on_reset.as_str() {
+            "fresh" => pb::AgeOnReset::Fresh,
+            "keep" => pb::AgeOnReset::Keep,
+            "cycle" => pb::AgeOnReset::Cycle,
+            other => return Err(unknown("on_reset", other, &["fresh", "keep", "cycle"])),
+        };
+        Ok(pb::Degradation {
+            sei: sei as i32,
+            plating: plating as i32,
+            acceleration: Some(self.acceleration),
+            on_reset: on_reset as i32,
+            ..Default::default()
+        })
+    }
 }
 
 /// The settings of the study's adaptation runs that differ from the fresh runs' (which
@@ -241,6 +315,14 @@ impl TrainConfig {
             set.model_form =
                 ModelForm::preset(form).map_err(|e| anyhow::anyhow!("model_form: {e}"))?;
         }
+        if let Some(life) = &self.lifetime {
+            use battery_model::degradation::{PlatingLaw, SeiLaw};
+            life.degradation()?;
+            let d = &mut set.degradation;
+            d.sei = SeiLaw::named(&life.sei).expect("checked above");
+            d.plating = PlatingLaw::named(&life.plating).expect("checked above");
+            d.acceleration = life.acceleration;
+        }
         let grid = Grid::for_form(&set.model_form);
         Model::new(set, grid).map_err(anyhow::Error::msg)
     }
@@ -291,6 +373,17 @@ impl TrainConfig {
             f.is_finite() && f >= 0.0,
             "film_resistance_spread_ohm_m2 must be >= 0, got {f}"
         );
+        if let Some(life) = &self.lifetime {
+            let (a, w) = (life.acceleration, life.lithium_loss_weight_per_ah);
+            anyhow::ensure!(
+                a.is_finite() && a > 0.0 && a <= 1e6,
+                "lifetime.acceleration must lie in (0, 1e6], got {a}"
+            );
+            anyhow::ensure!(
+                w.is_finite() && (-1e9..=0.0).contains(&w),
+                "lifetime.lithium_loss_weight_per_ah must lie in [-1e9, 0] per A h, got {w}"
+            );
+        }
         Ok(())
     }
 
@@ -350,6 +443,7 @@ impl Default for TrainConfig {
             params: None,
             model_form: None,
             cell_file: None,
+            lifetime: None,
         }
     }
 }

@@ -136,6 +136,14 @@ pub async fn eval_checkpoint(
     let mut learner = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
     learner.load_actor(checkpoint)?;
     let mut pack = validation_pack(cfg, server, start).await?;
+    let sent = pack.info.observation_size as usize;
+    if sent != observer.raw_dim() {
+        pack.close().await?;
+        anyhow::bail!(
+            "the server sends {sent} values per observation; the agent's cell model expects {}",
+            observer.raw_dim()
+        );
+    }
     let ev = evaluate(&learner, &mut pack, &observer).await?;
     pack.close().await?;
     Ok(ev)

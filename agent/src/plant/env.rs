@@ -2,7 +2,7 @@
 //! `StepStream` stream; observation normalisation and action scaling live here.
 
 use crate::config::{ObsMode, TrainConfig};
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use battery_proto::credentials::Credentials;
 use battery_proto::transport::PlantChannel;
 use battery_proto::v1 as pb;
@@ -26,6 +26,9 @@ pub struct FullLayout {
     pub cathode_max_mol_m3: f64,
     /// Initial salt concentration, mol/m^3.
     pub electrolyte_initial_mol_m3: f64,
+    /// States after the temperature: lithium in SEI, plated and dead (mol per m^3 of
+    /// anode), when the cell ages; else none.
+    pub degradation_states: usize,
 }
 
 impl FullLayout {
@@ -36,7 +39,8 @@ impl FullLayout {
         Self {
             anode_nodes,
             cathode_nodes,
-            electrolyte_nodes: model.state_len() - 1 - anode_nodes - cathode_nodes,
+            electrolyte_nodes: model.temp_index() - anode_nodes - cathode_nodes,
+            degradation_states: model.state_len() - 1 - model.temp_index(),
             anode_max_mol_m3: p.anode.max_concentration_mol_m3,
             cathode_max_mol_m3: p.cathode.max_concentration_mol_m3,
             electrolyte_initial_mol_m3: p.electrolyte.initial_concentration_mol_m3,
@@ -45,7 +49,7 @@ impl FullLayout {
 
     /// Length of a full observation.
     pub fn len(&self) -> usize {
-        self.anode_nodes + self.cathode_nodes + self.electrolyte_nodes + 1
+        self.anode_nodes + self.cathode_nodes + self.electrolyte_nodes + 1 + self.degradation_states
     }
 }
 
@@ -112,7 +116,8 @@ impl Observer {
 
     /// Scales observations (row-major) into roughly [-1, 1], appending to `out`, as the
     /// authors' code does for [SOC, V, T]: `SOC - 0.5`, `(V - 3.5) / 1.2`, `(T - 308) / 22`.
-    /// Full states: solid concentrations `c / c_max - 0.5`, electrolyte `c / c_e0 - 1`, T.
+    /// Full states: solid concentrations `c / c_max - 0.5`, electrolyte `c / c_e0 - 1`, T,
+    /// and an ageing cell's lithium in SEI, plated and dead as `c / c_max` of the anode.
     /// The ambient, when observed, is scaled like the cell temperature. A string's BMS view
     /// is scaled the same way, quantity by quantity.
     pub fn normalise(&self, raw: &[f64], out: &mut Vec<f32>) {
@@ -136,7 +141,8 @@ impl Observer {
                 (ObsMode::Full, _) => {
                     let (anode, rest) = o.split_at(l.anode_nodes);
                     let (cathode, rest) = rest.split_at(l.cathode_nodes);
-                    let (electrolyte, temp) = rest.split_at(l.electrolyte_nodes);
+                    let (electrolyte, rest) = rest.split_at(l.electrolyte_nodes);
+                    let (temp, degradation) = rest.split_at(1);
                     out.extend(anode.iter().map(|c| (c / l.anode_max_mol_m3 - 0.5) as f32));
                     out.extend(
                         cathode
@@ -149,6 +155,9 @@ impl Observer {
                             .map(|c| (c / l.electrolyte_initial_mol_m3 - 1.0) as f32),
                     );
                     out.push(t(temp[0]));
+                    // As shares of the anode's capacity: 0 fresh, a few % over a life.
+                    let ageing = degradation.iter().take(l.degradation_states);
+                    out.extend(ageing.map(|c| (c / l.anode_max_mol_m3) as f32));
                 }
             }
             if self.ambient {
@@ -236,15 +245,6 @@ impl PackEnv {
             .map_err(|s| call_error("CreatePack", s, false))?
             .into_inner();
         let info = created.info.context("CreatePack returned no info")?;
-        let expected = Observer::new(ObsMode::Full, info.observe_ambient).dim();
-        if info.observation == pb::ObservationMode::Full as i32
-            && info.observation_size as usize != expected
-        {
-            bail!(
-                "full observations of {} values: the agent's cell model has {expected} states",
-                info.observation_size
-            );
-        }
         let (requests, rx) = mpsc::channel(1);
         let responses = client
             .step_stream(ReceiverStream::new(rx))

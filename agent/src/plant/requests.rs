@@ -31,10 +31,18 @@ pub fn pack_request(
             min_plating_overpotential_v: Some(v),
             ..Default::default()
         }),
-        reward: cfg.plating_limit_v.map(|_| pb::RewardWeights {
-            plating_weight_per_v: Some(cfg.plating_weight_per_v),
-            ..Default::default()
+        reward: (cfg.plating_limit_v.is_some() || cfg.lifetime.is_some()).then(|| {
+            pb::RewardWeights {
+                plating_weight_per_v: cfg.plating_limit_v.map(|_| cfg.plating_weight_per_v),
+                lithium_loss_weight_per_ah: cfg
+                    .lifetime
+                    .as_ref()
+                    .map(|l| l.lithium_loss_weight_per_ah),
+                ..Default::default()
+            }
         }),
+        // Checked when the configuration was loaded (`TrainConfig::validate`).
+        degradation: cfg.lifetime.as_ref().and_then(|l| l.degradation().ok()),
         num_cells: cells * cfg.cells_per_unit(),
         topology: (cfg.series > 0).then(|| pb::Topology {
             cells_per_string: cfg.series,

@@ -53,8 +53,11 @@ pub enum HeatForm {
     #[default]
     Paper,
     /// Ohmic + irreversible + reversible heat at the particle surfaces, no heat of mixing:
-    /// I (U(surface) - V) - I T dU(surface)/dT, plus I^2 R_contact (PyBaMM's lumped
-    /// thermal model, `thermal/base_thermal.py`).
+    /// I (U(surface) - V) - I T dU(surface)/dT, plus I^2 R_contact, less the films' I^2 R
+    /// (PyBaMM's lumped thermal model, `thermal/base_thermal.py`: its reaction heat takes
+    /// the overpotential from which `base_kinetics.py` has removed the SEI film's drop, so
+    /// that drop heats nothing. Kept, to be PyBaMM's form term by term; the paper's heat
+    /// counts it).
     PybammLumped,
 }
 

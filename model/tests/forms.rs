@@ -135,6 +135,40 @@ fn an_adiabatic_cell_keeps_its_heat_balance() {
 }
 
 #[test]
+fn the_pybamm_heat_leaves_out_the_films_drop_as_pybamm_does_and_the_papers_counts_it() {
+    // A film of 1e-3 Ohm m^2 (O'Kane 2022's fresh SEI) lowers the voltage by its drop; in
+    // the same state the paper's heat |I (V - OCV)| grows by I times it, PyBaMM's lumped heat
+    // does not (its reaction heat takes the overpotential less the film's drop). Both to
+    // round-off of the voltage (1e-12 of a watt-scale heat).
+    for (form, counts_film) in [(ModelForm::PYBAMM_SPME, false), (ModelForm::PAPER, true)] {
+        let mut set = ParameterSet::from_bpx_json(include_str!("data/chen2020_bpx.json")).unwrap();
+        set.model_form = form;
+        let m = Model::new(set, Grid::for_form(&form)).unwrap();
+        let bare = CellConfig::fresh(T_AMB_K);
+        let mut filmed = bare;
+        filmed.ageing.film_resistance_n_ohm_m2 = 1e-3;
+        let s = m.initial_state(0.5, T_AMB_K, &bare).unwrap();
+        let i_a = m.one_c_a();
+        let mut scratch = m.scratch();
+        let (a, b) = (
+            m.evaluate(&s, &bare, i_a, &mut scratch),
+            m.evaluate(&s, &filmed, i_a, &mut scratch),
+        );
+        let drop_v = a.voltage_v - b.voltage_v;
+        assert!(
+            drop_v.abs() > 1e-4,
+            "the film changes the voltage: {drop_v} V"
+        );
+        let expected = if counts_film { i_a * drop_v.abs() } else { 0.0 };
+        let extra_w = b.heat_w - a.heat_w;
+        assert!(
+            (extra_w - expected).abs() < 1e-9,
+            "{form:?}: {extra_w} W, {expected} W expected"
+        );
+    }
+}
+
+#[test]
 fn the_vector_copies_agree_with_the_scalar_stepper_and_each_other() {
     // Eight-lane copies against the scalar stepper: the same equations in the same order,
     // differing only in exp, ln and sin/cos, which the vector path evaluates to a few ulp

@@ -10,7 +10,7 @@ rest, from SOC 0.3; per cycle the discharge capacity and the lithium lost to SEI
 plating.
 
     python tests/pybamm/ageing.py --out DIR [--cycles 100] [--sei reaction-limited]
-        [--plating partially-reversible] [--ambient-k 298.15] [--c-rate 1]
+        [--plating partially-reversible] [--ambient-k 298.15] [--c-rate 1] [--pybamm-model dfn]
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ SEI_OPTION = {"reaction-limited": "reaction limited",
               "solvent-diffusion-limited": "solvent-diffusion limited"}
 PLATING_OPTION = {"partially-reversible": "partially reversible",
                   "irreversible": "irreversible"}
+PYBAMM_MODEL = {"spme": pybamm.lithium_ion.SPMe, "dfn": pybamm.lithium_ion.DFN}
 CELL = make_bpx.Cell(
     "okane2022", "OKane2022",
     "LG M50 21700 with O'Kane et al. 2022's SEI and plating values, 5 Ah")
@@ -54,11 +55,11 @@ def bpx_cell(out_dir: Path) -> Path:
 
 
 def pybamm_cycles(cycles: int, sei: str, plating: str, ambient_k: float, c_rate: float,
-                  soc0: float = 0.3) -> tuple[list[dict], float]:
-    """PyBaMM's SPMe over `cycles` cycles: per cycle its capacity and lithium lost (A h)."""
+                  soc0: float = 0.3, form: str = "spme") -> tuple[list[dict], float]:
+    """PyBaMM's SPMe or DFN over `cycles` cycles: per cycle its capacity and Li lost (A h)."""
     pv = pybamm.ParameterValues("OKane2022")
     pv.update({"Ambient temperature [K]": ambient_k, "Initial temperature [K]": ambient_k})
-    model = pybamm.lithium_ion.SPMe({
+    model = PYBAMM_MODEL[form]({
         "thermal": "lumped", "SEI": SEI_OPTION[sei], "SEI film resistance": "distributed",
         "lithium plating": PLATING_OPTION[plating]})
     step = [f"Charge at {c_rate}C until 4.2 V", "Hold at 4.2 V until C/20",
@@ -71,7 +72,7 @@ def pybamm_cycles(cycles: int, sei: str, plating: str, ambient_k: float, c_rate:
     wall = time.perf_counter() - start
     rows = []
     for k, cyc in enumerate(sol.cycles):
-        if cyc is None:
+        if cyc is None or len(cyc.steps) < len(step):  # a solver failure ends the list
             break
         discharge = cyc.steps[3]
         q = discharge["Discharge capacity [A.h]"].entries
@@ -126,12 +127,15 @@ def compare(ours: list[dict], theirs: list[dict]) -> dict:
 
 
 def run(out_dir: Path, cycles: int, sei: str, plating: str, ambient_k: float,
-        c_rate: float) -> dict:
+        c_rate: float, form: str = "spme") -> dict:
     cell = bpx_cell(out_dir)
-    theirs, wall_pybamm = pybamm_cycles(cycles, sei, plating, ambient_k, c_rate)
+    theirs, wall_pybamm = pybamm_cycles(cycles, sei, plating, ambient_k, c_rate, form=form)
     ours, wall_ours = battery_sim_cycles(
         cell, out_dir / f"cycles-{sei}-{plating}-{ambient_k}-{c_rate}.csv", cycles, sei,
         plating, ambient_k, c_rate)
+    if not ours or not theirs:
+        raise RuntimeError(f"no cycle to compare: battery-sim ran {len(ours)}, PyBaMM's {form} "
+                           f"{len(theirs)} ({theirs[-1] if theirs else ''})")
     result = compare(ours, theirs)
     result["wall_s"] = (wall_ours, wall_pybamm)
     return result
@@ -156,9 +160,11 @@ def main(argv=None):
     ap.add_argument("--plating", default="partially-reversible", choices=PLATING_OPTION)
     ap.add_argument("--ambient-k", type=float, default=298.15)
     ap.add_argument("--c-rate", type=float, default=1.0)
+    ap.add_argument("--pybamm-model", default="spme", choices=PYBAMM_MODEL)
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
-    print(describe(run(a.out, a.cycles, a.sei, a.plating, a.ambient_k, a.c_rate)))
+    print(describe(run(a.out, a.cycles, a.sei, a.plating, a.ambient_k, a.c_rate,
+                       a.pybamm_model)))
 
 
 if __name__ == "__main__":

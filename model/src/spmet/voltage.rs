@@ -136,7 +136,10 @@ impl Model {
             HeatForm::Paper => k.heat_factor * (i_a * (voltage - ocv)).abs(),
             HeatForm::PybammLumped => {
                 let reversible = self.entropic_ocv_slope(th_ss_n, th_ss_p) * temp_k;
-                k.heat_factor * (i_a * (u_p_ss - u_n_ss - voltage) - i_a * reversible)
+                // PyBaMM's reaction heat takes the overpotential less the film's drop, so
+                // the films' I^2 R is no heat there (see HeatForm::PybammLumped).
+                let films = i_a * film_drop;
+                k.heat_factor * (i_a * (u_p_ss - u_n_ss - voltage) - i_a * reversible - films)
             }
         };
 

@@ -10,6 +10,10 @@ the paper's network sizes (actor 20-20, critic 100-75), gamma 0.99, Gaussian exp
 N(0, 0.1), and one gradient step per transition collected. With the defaults it ends
 within 1.2x of the model-based governor (20.0 min from this start at 60 s steps:
 `ddpg-agent baseline governor`); see the README for what was measured.
+
+`--lithium-loss-weight-per-ah=W` (with the `=`: W is negative) trains on cells that age instead: SEI growth and lithium
+plating on, the plant cycling each cell between episodes, and W times each step's lithium
+loss in the reward (docs/ageing.md, "In the plant").
 """
 
 import argparse
@@ -53,12 +57,24 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--target-noise", type=float, default=0.05, help="TD3 target policy smoothing std")
     ap.add_argument("--policy-delay", type=int, default=1, help="critic updates per actor update")
+    ap.add_argument("--lithium-loss-weight-per-ah", type=float, default=None,
+                    help="train on cells that age (SEI and plating; the plant cycles each cell between "
+                         "episodes) with this reward per A h of lithium a step takes (<= 0; docs/ageing.md)")
+    ap.add_argument("--acceleration", type=float, default=1.0,
+                    help="with --lithium-loss-weight-per-ah: multiplier on the side reactions' rates")
     args = ap.parse_args()
 
     import torch
 
     torch.set_num_threads(1)  # tiny networks: more threads only contend with the server
-    env = PackVecEnv(args.cells, args.address, seed=args.seed)
+    lifetime = {}
+    if args.lithium_loss_weight_per_ah is not None:
+        lifetime = dict(
+            degradation={"sei": "reaction-limited", "plating": "partially-reversible",
+                         "acceleration": args.acceleration, "on_reset": "cycle"},
+            lithium_loss_weight_per_ah=args.lithium_loss_weight_per_ah,
+        )
+    env = PackVecEnv(args.cells, args.address, seed=args.seed, **lifetime)
     model = TD3(
         "MlpPolicy",
         env,

@@ -61,3 +61,20 @@ def test_td3_learns_over_it_without_error(server):
     action, _ = model.predict(env.reset(), deterministic=True)
     assert action.shape == (4, 1) and np.all(np.abs(action) <= 1)
     env.close()
+
+
+def test_the_lifetime_reward_reaches_sb3_through_the_vec_env(server):
+    # Cells that age, cycled by the plant between episodes, the lithium each step takes
+    # priced in the reward: SB3's infos carry the age columns and the rewards the price.
+    lifetime = dict(degradation={"sei": "reaction-limited", "plating": "partially-reversible",
+                                 "acceleration": 100.0, "on_reset": "cycle"})
+    rewards = {}
+    for weight in (0.0, -1e3):
+        env = PackVecEnv(2, server, seed=1, lithium_loss_weight_per_ah=weight, **lifetime)
+        env.reset()
+        _, reward, _, info = env.step(np.ones((2, 1)))
+        assert info[0]["lithium_lost_step_ah"] > 0 and "capacity_ah" in info[0]
+        rewards[weight] = (reward, info[0]["lithium_lost_step_ah"])
+        env.close()
+    (plain, _), (priced, lost_ah) = rewards[0.0], rewards[-1e3]
+    assert priced[0] == pytest.approx(plain[0] - 1e3 * lost_ah, rel=1e-6)  # SB3 rewards are float32

@@ -101,7 +101,10 @@ impl PlantServer {
             }
             (result, pack.last_physics_time())
         };
-        let inline = slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS;
+        // A pack that cycles its cells between episodes may run a whole discharge within a
+        // step: never on the reactor.
+        let cycles = cfg.auto_reset && cfg.life.on_reset == AgeOnReset::Cycle;
+        let inline = slot.num_cells * substeps <= INLINE_CELL_SUBSTEPS && !cycles;
         let stepped = async move {
             if inline {
                 Ok(step(guard))

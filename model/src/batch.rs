@@ -47,6 +47,9 @@ pub struct Batch {
     faults: Vec<Option<Fault>>,
     /// Working memory for the steps that run on the calling thread (at most one chunk).
     scratch: WorkerScratch,
+    /// Working memory of each chunk of a parallel step, kept between steps (made afresh
+    /// for every rayon job, it cost about 7 % of a step's instructions in malloc and free).
+    chunk_scratch: Vec<WorkerScratch>,
 }
 
 impl Batch {
@@ -54,6 +57,7 @@ impl Batch {
     pub fn new(model: Arc<Model>) -> Self {
         Self {
             scratch: WorkerScratch::new(&model),
+            chunk_scratch: Vec::new(),
             model,
             stepper: Stepper::default(),
             states: Vec::new(),
@@ -187,16 +191,21 @@ impl Batch {
             chunk.step(stepper, model, &mut self.scratch, dt_s, cancel);
             return;
         }
+        let chunks = self.configs.len().div_ceil(CHUNK);
+        if self.chunk_scratch.len() < chunks {
+            self.chunk_scratch
+                .resize_with(chunks, || WorkerScratch::new(model));
+        }
         self.states
             .par_chunks_mut(n * CHUNK)
             .zip(self.outputs.par_chunks_mut(CHUNK))
             .zip(self.faults.par_chunks_mut(CHUNK))
             .zip(self.configs.par_chunks(CHUNK))
             .zip(charge_current_a.par_chunks(CHUNK))
+            .zip(self.chunk_scratch.par_iter_mut())
             .enumerate()
-            .for_each_init(
-                || WorkerScratch::new(model),
-                |scratch, (k, ((((states, outs), faults), cfgs), currents))| {
+            .for_each(
+                |(k, (((((states, outs), faults), cfgs), currents), scratch))| {
                     let active = match active {
                         Some(a) => &a[k * CHUNK..(k * CHUNK + cfgs.len())],
                         None => &[true; CHUNK][..cfgs.len()],

@@ -112,11 +112,8 @@ impl Pack {
             .map_or_else(Default::default, |st| st.termination);
         let v = StringView::of(&self.batch.outputs()[cells.clone()]);
         let soc = v.soc(termination);
-        let mut reward = reward::step_reward(cfg, &v, soc);
-        // Only when cells age, so that rewards without side reactions stay bit-identical.
-        if self.ages() {
-            reward += cfg.reward.lithium_loss_weight_per_ah * self.unit_step_loss_ah(u);
-        }
+        let lost_ah = self.ages().then(|| self.unit_step_loss_ah(u));
+        let mut reward = reward::step_reward(cfg, &v, soc, lost_ah);
         if faulted {
             if !self.was_faulted[u] {
                 for i in cells {

@@ -171,38 +171,28 @@ impl Lifetime {
     /// The pack option, its names checked.
     pub fn degradation(&self) -> anyhow::Result<pb::Degradation> {
         use battery_model::degradation::{PlatingLaw, SeiLaw};
-        let unknown = |what: &str, name: &str, all: &[&str]| {
+        use battery_plant::{convert, AgeOnReset};
+        let unknown = |what: &str, name: &str, all: Vec<&str>| {
             anyhow::anyhow!("lifetime.{what} `{name}` is not one of {}", all.join(", "))
         };
-        let sei = match SeiLaw::named(&self.sei) {
-            Some(SeiLaw::None) => pb::SeiLaw::None,
-            Some(SeiLaw::ReactionLimited) => pb::SeiLaw::ReactionLimited,
-            Some(SeiLaw::SolventDiffusionLimited) => pb::SeiLaw::SolventDiffusionLimited,
-            None => {
-                let all: Vec<&str> = SeiLaw::NAMES.iter().map(|(_, n)| *n).collect();
-                return Err(unknown("sei", &self.sei, &all));
-            }
-        };
-        let plating = match PlatingLaw::named(&self.plating) {
-            Some(PlatingLaw::None) => pb::PlatingLaw::None,
-            Some(PlatingLaw::Irreversible) => pb::PlatingLaw::Irreversible,
-            Some(PlatingLaw::PartiallyReversible) => pb::PlatingLaw::PartiallyReversible,
-            None => {
-                let all: Vec<&str> = PlatingLaw::NAMES.iter().map(|(_, n)| *n).collect();
-                return Err(unknown("plating", &self.plating, &all));
-            }
-        };
+        fn names<T>(all: &[(T, &'static str)]) -> Vec<&'static str> {
+            all.iter().map(|(_, n)| *n).collect()
+        }
+        let sei = SeiLaw::named(&self.sei)
+            .ok_or_else(|| unknown("sei", &self.sei, names(SeiLaw::NAMES)))?;
+        let plating = PlatingLaw::named(&self.plating)
+            .ok_or_else(|| unknown("plating", &self.plating, names(PlatingLaw::NAMES)))?;
         let on_reset = match self.on_reset.as_str() {
-            "fresh" => pb::AgeOnReset::Fresh,
-            "keep" => pb::AgeOnReset::Keep,
-            "cycle" => pb::AgeOnReset::Cycle,
-            other => return Err(unknown("on_reset", other, &["fresh", "keep", "cycle"])),
+            "fresh" => AgeOnReset::Fresh,
+            "keep" => AgeOnReset::Keep,
+            "cycle" => AgeOnReset::Cycle,
+            other => return Err(unknown("on_reset", other, vec!["fresh", "keep", "cycle"])),
         };
         Ok(pb::Degradation {
-            sei: sei as i32,
-            plating: plating as i32,
+            sei: convert::sei_law_value(sei) as i32,
+            plating: convert::plating_law_value(plating) as i32,
             acceleration: Some(self.acceleration),
-            on_reset: on_reset as i32,
+            on_reset: convert::age_on_reset_value(on_reset) as i32,
             ..Default::default()
         })
     }
@@ -316,12 +306,9 @@ impl TrainConfig {
                 ModelForm::preset(form).map_err(|e| anyhow::anyhow!("model_form: {e}"))?;
         }
         if let Some(life) = &self.lifetime {
-            use battery_model::degradation::{PlatingLaw, SeiLaw};
-            life.degradation()?;
-            let d = &mut set.degradation;
-            d.sei = SeiLaw::named(&life.sei).expect("checked above");
-            d.plating = PlatingLaw::named(&life.plating).expect("checked above");
-            d.acceleration = life.acceleration;
+            // The very message the packs get, applied as the plant applies it.
+            battery_plant::convert::side_reactions(&life.degradation()?, &mut set)
+                .map_err(|e| anyhow::anyhow!("lifetime: {e}"))?;
         }
         let grid = Grid::for_form(&set.model_form);
         Model::new(set, grid).map_err(anyhow::Error::msg)
@@ -373,12 +360,9 @@ impl TrainConfig {
             f.is_finite() && f >= 0.0,
             "film_resistance_spread_ohm_m2 must be >= 0, got {f}"
         );
+        // The acceleration is checked where `cell_model` applies it, above.
         if let Some(life) = &self.lifetime {
-            let (a, w) = (life.acceleration, life.lithium_loss_weight_per_ah);
-            anyhow::ensure!(
-                a.is_finite() && a > 0.0 && a <= 1e6,
-                "lifetime.acceleration must lie in (0, 1e6], got {a}"
-            );
+            let w = life.lithium_loss_weight_per_ah;
             anyhow::ensure!(
                 w.is_finite() && (-1e9..=0.0).contains(&w),
                 "lifetime.lithium_loss_weight_per_ah must lie in [-1e9, 0] per A h, got {w}"

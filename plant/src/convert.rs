@@ -239,8 +239,12 @@ fn model(
     Ok((name, Arc::new(Model::new(params, grid).map_err(invalid)?)))
 }
 
-/// Applies a request's side reactions (laws, site, acceleration) to `params`.
-fn side_reactions(d: &pb::Degradation, params: &mut ParameterSet) -> Result<(), InvalidRequest> {
+/// Applies a request's side reactions (laws, site, acceleration) to `params`: what the
+/// plant's packs run, and what a client builds its own copy of the cell with.
+pub fn side_reactions(
+    d: &pb::Degradation,
+    params: &mut ParameterSet,
+) -> Result<(), InvalidRequest> {
     let p = &mut params.degradation;
     match pb::SeiLaw::try_from(d.sei) {
         Ok(pb::SeiLaw::Unspecified) => {}
@@ -311,31 +315,46 @@ fn life_options(d: Option<&pb::Degradation>, one_c_a: f64) -> Result<LifeOptions
     Ok(life)
 }
 
+/// A SEI law to the wire.
+pub fn sei_law_value(law: SeiLaw) -> pb::SeiLaw {
+    match law {
+        SeiLaw::None => pb::SeiLaw::None,
+        SeiLaw::ReactionLimited => pb::SeiLaw::ReactionLimited,
+        SeiLaw::SolventDiffusionLimited => pb::SeiLaw::SolventDiffusionLimited,
+    }
+}
+
+/// A plating law to the wire.
+pub fn plating_law_value(law: PlatingLaw) -> pb::PlatingLaw {
+    match law {
+        PlatingLaw::None => pb::PlatingLaw::None,
+        PlatingLaw::Irreversible => pb::PlatingLaw::Irreversible,
+        PlatingLaw::PartiallyReversible => pb::PlatingLaw::PartiallyReversible,
+    }
+}
+
+/// What a reset does to a cell's age, to the wire.
+pub fn age_on_reset_value(age: AgeOnReset) -> pb::AgeOnReset {
+    match age {
+        AgeOnReset::Fresh => pb::AgeOnReset::Fresh,
+        AgeOnReset::Keep => pb::AgeOnReset::Keep,
+        AgeOnReset::Cycle => pb::AgeOnReset::Cycle,
+    }
+}
+
 /// The side reactions in effect and the pack's treatment of aged cells, to the wire.
 fn degradation_value(cfg: &PackConfig) -> pb::Degradation {
     let d = &cfg.model.params().degradation;
     let life = &cfg.life;
     pb::Degradation {
-        sei: match d.sei {
-            SeiLaw::None => pb::SeiLaw::None,
-            SeiLaw::ReactionLimited => pb::SeiLaw::ReactionLimited,
-            SeiLaw::SolventDiffusionLimited => pb::SeiLaw::SolventDiffusionLimited,
-        } as i32,
-        plating: match d.plating {
-            PlatingLaw::None => pb::PlatingLaw::None,
-            PlatingLaw::Irreversible => pb::PlatingLaw::Irreversible,
-            PlatingLaw::PartiallyReversible => pb::PlatingLaw::PartiallyReversible,
-        } as i32,
+        sei: sei_law_value(d.sei) as i32,
+        plating: plating_law_value(d.plating) as i32,
         plating_site: match d.plating_site {
             PlatingSite::Separator => pb::PlatingSite::Separator,
             PlatingSite::ElectrodeAverage => pb::PlatingSite::ElectrodeAverage,
         } as i32,
         acceleration: Some(d.acceleration),
-        on_reset: match life.on_reset {
-            AgeOnReset::Fresh => pb::AgeOnReset::Fresh,
-            AgeOnReset::Keep => pb::AgeOnReset::Keep,
-            AgeOnReset::Cycle => pb::AgeOnReset::Cycle,
-        } as i32,
+        on_reset: age_on_reset_value(life.on_reset) as i32,
         discharge_c_rate: Some(life.discharge_current_a / cfg.model.one_c_a()),
         rest_s: Some(life.rest_s),
         cutoff_voltage_v: Some(life.cutoff_voltage_v),

@@ -23,12 +23,21 @@ impl Model {
         self.params.cell.lithium_inventory_mol * (1.0 - ageing.lithium_inventory_loss) - lost_mol
     }
 
+    /// The solid volume fractions of the electrodes (anode, cathode), less the active
+    /// material `ageing` has lost.
+    fn solid_fractions(&self, ageing: &Ageing) -> (f64, f64) {
+        let p = &self.params;
+        (
+            p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n),
+            p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p),
+        )
+    }
+
     /// Moles of lithium per unit stoichiometry of each electrode's solid (anode, cathode).
     pub(super) fn solid_capacities_mol(&self, ageing: &Ageing) -> (f64, f64) {
         let p = &self.params;
         let area = p.cell.area_m2;
-        let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
-        let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
+        let (eps_n, eps_p) = self.solid_fractions(ageing);
         (
             eps_n * p.anode.thickness_m * area * p.anode.max_concentration_mol_m3,
             eps_p * p.cathode.thickness_m * area * p.cathode.max_concentration_mol_m3,
@@ -38,15 +47,17 @@ impl Model {
     /// Uniform cathode stoichiometry when the particles hold `n_li_mol` and the anode is at
     /// `theta_n`.
     fn theta_p_with(&self, theta_n: f64, ageing: &Ageing, n_li_mol: f64) -> f64 {
-        // Multiplied in this order so that fresh cells start where they always have, to the
-        // bit (the agent's fingerprint test holds every start to it).
+        // The anode's share multiplied in this order (not as its capacity times theta_n), so
+        // that fresh cells start where they always have, to the bit (the agent's fingerprint
+        // test holds every start to it).
         let p = &self.params;
-        let area = p.cell.area_m2;
-        let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
-        let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
-        let li_n = eps_n * p.anode.thickness_m * area * theta_n * p.anode.max_concentration_mol_m3;
-        (n_li_mol - li_n)
-            / (eps_p * p.cathode.thickness_m * area * p.cathode.max_concentration_mol_m3)
+        let (eps_n, _) = self.solid_fractions(ageing);
+        let li_n = eps_n
+            * p.anode.thickness_m
+            * p.cell.area_m2
+            * theta_n
+            * p.anode.max_concentration_mol_m3;
+        (n_li_mol - li_n) / self.solid_capacities_mol(ageing).1
     }
 
     /// Open-circuit voltage of a relaxed cell at a state of charge, V.
@@ -150,8 +161,7 @@ impl Model {
     pub fn solid_lithium_mol(&self, state: &[f64], ageing: &Ageing) -> f64 {
         let p = &self.params;
         let (zn, zp, _, _) = self.split(state);
-        let eps_n = p.anode.solid_fraction * (1.0 - ageing.active_material_loss_n);
-        let eps_p = p.cathode.solid_fraction * (1.0 - ageing.active_material_loss_p);
+        let (eps_n, eps_p) = self.solid_fractions(ageing);
         p.cell.area_m2
             * (eps_n * p.anode.thickness_m * self.anode.bulk(zn)
                 + eps_p * p.cathode.thickness_m * self.cathode.bulk(zp))

@@ -2,6 +2,7 @@
 //! age, and the plant's own cycle between episodes (rest, discharge, rest).
 
 use super::{Measurements, Pack};
+use battery_model::spmet::DegradationState;
 use battery_model::{cancel::NEVER, params::FARADAY_C_MOL};
 
 /// A h per mol of lithium.
@@ -17,24 +18,24 @@ impl Pack {
         self.config.model.params().degradation.is_on()
     }
 
-    /// Cyclable lithium cell `i` has lost to side reactions since it was made, mol.
-    fn lithium_lost_mol(&self, i: usize) -> f64 {
+    /// Cell `i`'s degradation read off its state now.
+    fn degradation_now(&self, i: usize) -> Option<DegradationState> {
         self.config
             .model
             .degradation_state(self.batch.state(i), &self.batch.configs()[i])
-            .map_or(0.0, |d| d.lithium_lost_mol())
     }
 
-    /// Books each cell's age after a step: the lithium lost since the last booking as the
-    /// step's loss, and its capacity now.
+    /// Books each cell's age after a step: its degradation, the lithium lost since the last
+    /// booking as the step's loss, and its capacity now.
     pub(super) fn book_age(&mut self) {
         if !self.ages() {
             return;
         }
         for i in 0..self.len() {
-            let now = self.lithium_lost_mol(i);
-            self.step_lost_mol[i] = now - self.lost_mol[i];
-            self.lost_mol[i] = now;
+            let now = self.degradation_now(i);
+            let lost_mol = |d: Option<DegradationState>| d.map_or(0.0, |d| d.lithium_lost_mol());
+            self.step_lost_mol[i] = lost_mol(now) - lost_mol(self.age[i]);
+            self.age[i] = now;
             self.measure_capacity(i);
         }
     }
@@ -45,7 +46,7 @@ impl Pack {
             return;
         }
         for i in cells {
-            self.lost_mol[i] = self.lithium_lost_mol(i);
+            self.age[i] = self.degradation_now(i);
             self.step_lost_mol[i] = 0.0;
             self.measure_capacity(i);
         }
@@ -70,12 +71,10 @@ impl Pack {
             .sum()
     }
 
-    /// Appends cell `i`'s age to `m`: its capacity, the lithium its last step took and all
-    /// it has lost, and where that went.
+    /// Appends cell `i`'s age to `m`, as last booked: its capacity, the lithium its last step
+    /// took and all it has lost, and where that went.
     pub(super) fn measure_age(&self, i: usize, m: &mut Measurements) {
-        let model = &self.config.model;
-        let (state, cfg) = (self.batch.state(i), &self.batch.configs()[i]);
-        let Some(d) = model.degradation_state(state, cfg) else {
+        let Some(d) = self.age[i] else {
             return;
         };
         m.capacity_ah

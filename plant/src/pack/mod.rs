@@ -14,7 +14,8 @@ mod tests;
 pub use results::{InvalidRequest, Measurements, StepResult};
 
 use crate::config::{AgeOnReset, InitialSpec, PackConfig};
-use battery_model::{spmet::OcvCapacity, Ageing, Batch, CellConfig};
+use battery_model::spmet::{DegradationState, OcvCapacity};
+use battery_model::{Ageing, Batch, CellConfig};
 use draws::{cell_ageing, draw_ambient, draw_starts, Draws};
 use std::ops::Range;
 use std::time::Duration;
@@ -37,8 +38,9 @@ pub struct Pack {
     physics_time: Duration,
     /// The step that was cancelled part-way, until every unit is reset.
     interrupted_step: Option<u64>,
-    /// Each cell's lithium lost to side reactions when it was last booked, mol.
-    lost_mol: Vec<f64>,
+    /// Each cell's degradation when it was last booked (after every step and reset; `None`
+    /// when cells do not age).
+    age: Vec<Option<DegradationState>>,
     /// What each cell lost in its last step, mol.
     step_lost_mol: Vec<f64>,
     /// Each cell's capacity at its last booking (cells that age only).
@@ -75,7 +77,7 @@ impl Pack {
         let state_len = config.model.state_len();
         let cells = batch.len();
         let mut pack = Self {
-            lost_mol: vec![0.0; cells],
+            age: vec![None; cells],
             step_lost_mol: vec![0.0; cells],
             capacity: vec![None; cells],
             config,

@@ -246,35 +246,28 @@ pub fn side_reactions(
     params: &mut ParameterSet,
 ) -> Result<(), InvalidRequest> {
     let p = &mut params.degradation;
-    match pb::SeiLaw::try_from(d.sei) {
-        Ok(pb::SeiLaw::Unspecified) => {}
-        Ok(pb::SeiLaw::None) => p.sei = SeiLaw::None,
-        Ok(pb::SeiLaw::ReactionLimited) => p.sei = SeiLaw::ReactionLimited,
-        Ok(pb::SeiLaw::SolventDiffusionLimited) => p.sei = SeiLaw::SolventDiffusionLimited,
-        Err(_) => return Err(invalid(format!("degradation.sei: unknown value {}", d.sei))),
+    fn values<T: Copy>(named: &[(T, &str)]) -> Vec<T> {
+        named.iter().map(|(v, _)| *v).collect()
     }
-    match pb::PlatingLaw::try_from(d.plating) {
-        Ok(pb::PlatingLaw::Unspecified) => {}
-        Ok(pb::PlatingLaw::None) => p.plating = PlatingLaw::None,
-        Ok(pb::PlatingLaw::Irreversible) => p.plating = PlatingLaw::Irreversible,
-        Ok(pb::PlatingLaw::PartiallyReversible) => p.plating = PlatingLaw::PartiallyReversible,
-        Err(_) => {
-            return Err(invalid(format!(
-                "degradation.plating: unknown value {}",
-                d.plating
-            )))
-        }
+    let (seis, platings, sites) = (
+        values(SeiLaw::NAMES),
+        values(PlatingLaw::NAMES),
+        values(PlatingSite::NAMES),
+    );
+    if let Some(law) = from_wire(d.sei, "degradation.sei", &seis, sei_law_value)? {
+        p.sei = law;
     }
-    match pb::PlatingSite::try_from(d.plating_site) {
-        Ok(pb::PlatingSite::Unspecified) => {}
-        Ok(pb::PlatingSite::Separator) => p.plating_site = PlatingSite::Separator,
-        Ok(pb::PlatingSite::ElectrodeAverage) => p.plating_site = PlatingSite::ElectrodeAverage,
-        Err(_) => {
-            return Err(invalid(format!(
-                "degradation.plating_site: unknown value {}",
-                d.plating_site
-            )))
-        }
+    if let Some(law) = from_wire(
+        d.plating,
+        "degradation.plating",
+        &platings,
+        plating_law_value,
+    )? {
+        p.plating = law;
+    }
+    let field = "degradation.plating_site";
+    if let Some(site) = from_wire(d.plating_site, field, &sites, plating_site_value)? {
+        p.plating_site = site;
     }
     if let Some(x) = d.acceleration {
         if !(x.is_finite() && x > 0.0 && x <= 1e6) {
@@ -287,15 +280,28 @@ pub fn side_reactions(
     Ok(())
 }
 
+/// The value among `all` whose wire value (`to_wire`) is `value`; `None` for 0, the
+/// protocol's UNSPECIFIED; refused, naming `field`, when it is none of them.
+fn from_wire<T: Copy, W: Into<i32>>(
+    value: i32,
+    field: &str,
+    all: &[T],
+    to_wire: fn(T) -> W,
+) -> Result<Option<T>, InvalidRequest> {
+    if value == 0 {
+        return Ok(None);
+    }
+    all.iter()
+        .copied()
+        .find(|&v| to_wire(v).into() == value)
+        .map(Some)
+        .ok_or_else(|| invalid(format!("{field}: unknown value {value}")))
+}
+
 /// What a reset does to a cell's age, for a protocol value; `None`: the pack's own.
 pub fn age_on_reset(value: i32, field: &str) -> Result<Option<AgeOnReset>, InvalidRequest> {
-    match pb::AgeOnReset::try_from(value) {
-        Ok(pb::AgeOnReset::Unspecified) => Ok(None),
-        Ok(pb::AgeOnReset::Fresh) => Ok(Some(AgeOnReset::Fresh)),
-        Ok(pb::AgeOnReset::Keep) => Ok(Some(AgeOnReset::Keep)),
-        Ok(pb::AgeOnReset::Cycle) => Ok(Some(AgeOnReset::Cycle)),
-        Err(_) => Err(invalid(format!("{field}: unknown value {value}"))),
-    }
+    let all = [AgeOnReset::Fresh, AgeOnReset::Keep, AgeOnReset::Cycle];
+    from_wire(value, field, &all, age_on_reset_value)
 }
 
 /// The pack's treatment of aged cells from a request's `degradation`.
@@ -333,6 +339,14 @@ pub fn plating_law_value(law: PlatingLaw) -> pb::PlatingLaw {
     }
 }
 
+/// A plating site to the wire.
+pub fn plating_site_value(site: PlatingSite) -> pb::PlatingSite {
+    match site {
+        PlatingSite::Separator => pb::PlatingSite::Separator,
+        PlatingSite::ElectrodeAverage => pb::PlatingSite::ElectrodeAverage,
+    }
+}
+
 /// What a reset does to a cell's age, to the wire.
 pub fn age_on_reset_value(age: AgeOnReset) -> pb::AgeOnReset {
     match age {
@@ -349,10 +363,7 @@ fn degradation_value(cfg: &PackConfig) -> pb::Degradation {
     pb::Degradation {
         sei: sei_law_value(d.sei) as i32,
         plating: plating_law_value(d.plating) as i32,
-        plating_site: match d.plating_site {
-            PlatingSite::Separator => pb::PlatingSite::Separator,
-            PlatingSite::ElectrodeAverage => pb::PlatingSite::ElectrodeAverage,
-        } as i32,
+        plating_site: plating_site_value(d.plating_site) as i32,
         acceleration: Some(d.acceleration),
         on_reset: age_on_reset_value(life.on_reset) as i32,
         discharge_c_rate: Some(life.discharge_current_a / cfg.model.one_c_a()),

@@ -129,8 +129,8 @@ fn named<T: Copy>(
 /// Refuses a key that is not battery-sim's, with the hints of [`Obj::keys`] for one that
 /// looks like battery-sim's.
 fn refuse_foreign_keys(user: &Obj) -> Result<(), ParamError> {
+    let keys = user_keys();
     for key in user.map.keys() {
-        let keys = user_keys();
         if keys.contains(&key.as_str()) {
             continue;
         }
@@ -142,7 +142,7 @@ fn refuse_foreign_keys(user: &Obj) -> Result<(), ParamError> {
             format!(
                 "a user-defined field battery-sim cannot use: it reads only its own ({}); \
                  PyBaMM reads User-defined keys as names of its own parameters",
-                user_keys()[1..]
+                keys[1..]
                     .iter()
                     .map(|k| format!("`{k}`"))
                     .collect::<Vec<_>>()

@@ -110,6 +110,10 @@ pub struct TrainFlags {
     /// Reward per A h of cyclable lithium a step takes (<= 0) [default: 0].
     #[arg(long, allow_negative_numbers = true)]
     lithium_loss_weight_per_ah: Option<f64>,
+    /// The policy observes each cell's capacity (a string's lowest), as a BMS estimates it:
+    /// one more input, after any ambient.
+    #[arg(long)]
+    observe_capacity: bool,
 }
 
 fn parse_range_k(s: &str) -> Result<[f64; 2], String> {
@@ -186,7 +190,8 @@ impl TrainFlags {
         let any = !self.degradation.is_empty()
             || self.acceleration.is_some()
             || self.age_on_reset.is_some()
-            || self.lithium_loss_weight_per_ah.is_some();
+            || self.lithium_loss_weight_per_ah.is_some()
+            || self.observe_capacity;
         if !any {
             return;
         }
@@ -212,6 +217,7 @@ impl TrainFlags {
         life.lithium_loss_weight_per_ah = self
             .lithium_loss_weight_per_ah
             .unwrap_or(life.lithium_loss_weight_per_ah);
+        life.observe_capacity |= self.observe_capacity;
     }
 
     /// The configuration for the trained networks of `source`: --config's file, else the
@@ -227,6 +233,7 @@ impl TrainFlags {
             obs: self.obs.is_some(),
             series: self.series.is_some(),
             ambient: self.ambient_k_range.is_some(),
+            capacity: self.observe_capacity,
             config: self.config.clone(),
         };
         source.check_fits(&cfg, &given)?;

@@ -153,6 +153,9 @@ pub struct Lifetime {
     pub on_reset: String,
     /// Reward per A h of cyclable lithium a step takes (<= 0).
     pub lithium_loss_weight_per_ah: f64,
+    /// The policy observes each cell's capacity (the plant's `observe_capacity`), as a BMS
+    /// estimates it.
+    pub observe_capacity: bool,
 }
 
 impl Default for Lifetime {
@@ -163,6 +166,7 @@ impl Default for Lifetime {
             acceleration: 1.0,
             on_reset: "cycle".into(),
             lithium_loss_weight_per_ah: 0.0,
+            observe_capacity: false,
         }
     }
 }
@@ -388,7 +392,12 @@ impl TrainConfig {
         self.series.max(1)
     }
 
-    /// Whether observations end with the cell's ambient temperature.
+    /// Whether observations end with the cell's capacity.
+    pub fn observe_capacity(&self) -> bool {
+        self.lifetime.as_ref().is_some_and(|l| l.observe_capacity)
+    }
+
+    /// Whether observations end with the cell's ambient temperature (before any capacity).
     pub fn observe_ambient(&self) -> bool {
         self.ambient_k_range.is_some()
     }

@@ -510,6 +510,7 @@ class PlantClient:
         first_cell_index: Optional[int] = None,
         degradation: Optional[dict] = None,
         lithium_loss_weight_per_ah: Optional[float] = None,
+        observe_capacity: bool = False,
     ) -> Pack:
         """Creates a pack; every option not given takes the server's default (the paper's).
 
@@ -532,7 +533,9 @@ class PlantClient:
         `degradation` makes the cells age (keys of the proto's `Degradation`, e.g.
         `{"sei": "reaction-limited", "plating": "partially-reversible", "acceleration": 100,
         "on_reset": "cycle"}`); the measurements then carry `capacity_ah`, `lithium_lost_ah`
-        and the rest, and `lithium_loss_weight_per_ah` (<= 0) weighs each step's loss.
+        and the rest, and `lithium_loss_weight_per_ah` (<= 0) weighs the lithium each step loses
+        for good (to SEI and dead lithium);
+        `observe_capacity` appends each cell's capacity (A h) to its observation, last.
         """
         if observation not in OBSERVATION_MODES:
             raise ValueError(f"observation must be one of {sorted(OBSERVATION_MODES)}, got {observation!r}")
@@ -541,6 +544,7 @@ class PlantClient:
             observation=OBSERVATION_MODES[observation],
             auto_reset=auto_reset,
             observe_ambient=observe_ambient,
+            observe_capacity=observe_capacity,
             seed=seed,
             ageing=[pb.Ageing(**a) for a in ageing],
         )

@@ -57,6 +57,8 @@ def _observation_space(observation: str, info) -> gym.spaces.Box:
             lo, hi = _BMS_BOUNDS
     if observe_ambient:
         lo, hi = np.append(lo, _TEMP_BOUNDS_K[0]), np.append(hi, _TEMP_BOUNDS_K[1])
+    if info.observe_capacity:
+        lo, hi = np.append(lo, 0.0), np.append(hi, np.inf)
     if lo.shape != (size,):
         raise RuntimeError(f"the server's observation size {size} does not fit {observation!r} observations")
     return gym.spaces.Box(low=lo, high=hi, dtype=np.float64)

@@ -1,6 +1,7 @@
 """The authors' observation scaling, x -> (x - offset) / scale per quantity, as the Rust
 agent applies it: `SOC - 0.5`, `(V - 3.5) / 1.2`, `(T - 308) / 22`, an observed ambient
-like T; `full` observations are left unscaled (the Rust agent's scaling of the full states,
+like T, an observed capacity as `(C - C_1C) / (0.1 C_1C)` (0 at the 1C charge, -1 at
+10 % below it); `full` observations are left unscaled (the Rust agent's scaling of the full states,
 `c / c_max - 0.5` and `c_e / c_e0 - 1`, needs the model's layout, which PackInfo does not
 carry).
 
@@ -47,6 +48,8 @@ def authors_scaling(observation: str, info) -> ObservationScaling:
     if observation == "full":
         return ObservationScaling(np.zeros(info.observation_size), np.ones(info.observation_size))
     pairs = list(_BY_MODE[observation]) + ([_TEMP_K] if info.observe_ambient else [])
+    if info.observe_capacity:
+        pairs.append((info.one_c_current_a, 0.1 * info.one_c_current_a))
     if len(pairs) != info.observation_size:
         raise ValueError(
             f"the authors' scaling covers one cell's {observation!r} observation, not the pack's "

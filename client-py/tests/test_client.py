@@ -334,3 +334,17 @@ def test_ageing_cells_through_the_client_and_the_envs(server):
     _, _, _, _, info = env.step(np.array([50.0], dtype=np.float32))
     assert "capacity_ah" not in info and "voltage_v" in info
     env.close()
+    # The capacity as an observation, last, scaled as the Rust agent scales it.
+    env = ChargingEnv(server, degradation=degradation, observe_ambient=True, observe_capacity=True)
+    obs, info = env.reset(seed=2)
+    assert env.observation_space.shape == (4,) and obs[3] > 50.0
+    obs, _, _, _, info = env.step(np.array([50.0], dtype=np.float32))
+    assert obs[3] == info["capacity_ah"]
+    from battery_sim.scaling import authors_scaling
+
+    scaling = authors_scaling("reduced", env.pack.info)
+    one_c = env.pack.info.one_c_current_a
+    assert abs(scaling(obs)[3] - (obs[3] / one_c - 1.0) * 10.0) < 1e-5
+    env.close()
+    with PlantClient(server) as c, pytest.raises(BatterySimError, match="observe_capacity"):
+        c.create_pack(1, observe_capacity=True)

@@ -64,17 +64,23 @@ def test_td3_learns_over_it_without_error(server):
 
 
 def test_the_lifetime_reward_reaches_sb3_through_the_vec_env(server):
-    # Cells that age, cycled by the plant between episodes, the lithium each step takes
-    # priced in the reward: SB3's infos carry the age columns and the rewards the price.
+    # Cells that age, cycled by the plant between episodes, the lithium each step loses for
+    # good (SEI and dead lithium; plated lithium may strip back) priced in the reward: SB3's
+    # infos carry the age columns and the rewards the price.
     lifetime = dict(degradation={"sei": "reaction-limited", "plating": "partially-reversible",
                                  "acceleration": 100.0, "on_reset": "cycle"})
     rewards = {}
     for weight in (0.0, -1e3):
         env = PackVecEnv(2, server, seed=1, lithium_loss_weight_per_ah=weight, **lifetime)
         env.reset()
+        _, _, _, first = env.step(np.ones((2, 1)))
         _, reward, _, info = env.step(np.ones((2, 1)))
         assert info[0]["lithium_lost_step_ah"] > 0 and "capacity_ah" in info[0]
-        rewards[weight] = (reward, info[0]["lithium_lost_step_ah"])
+        # The second step's loss for good: the growth of the running totals over it.
+        totals = [i[0]["sei_lithium_ah"] + i[0]["dead_lithium_ah"] for i in (first, info)]
+        for_good_ah = totals[1] - totals[0]
+        assert 0 < for_good_ah < info[0]["lithium_lost_step_ah"]
+        rewards[weight] = (reward, for_good_ah)
         env.close()
     (plain, _), (priced, lost_ah) = rewards[0.0], rewards[-1e3]
     assert priced[0] == pytest.approx(plain[0] - 1e3 * lost_ah, rel=1e-6)  # SB3 rewards are float32

@@ -230,6 +230,9 @@ pub struct PackConfig {
     pub observation: ObservationMode,
     /// Whether each observation ends with the cell's ambient temperature, K.
     pub observe_ambient: bool,
+    /// Whether each observation ends (after any ambient) with the unit's capacity, A h: a
+    /// cell's, or a string's lowest cell's. Only for cells that age.
+    pub observe_capacity: bool,
     /// Observation noise.
     pub noise: Noise,
     /// Whether finished cells start a new episode within the same step.
@@ -271,6 +274,7 @@ impl PackConfig {
             reward: RewardWeights::default(),
             observation: ObservationMode::Reduced,
             observe_ambient: false,
+            observe_capacity: false,
             noise: Noise::default(),
             auto_reset: false,
             seed: 0,
@@ -308,7 +312,7 @@ impl PackConfig {
                 StringObservation::EveryCell => s.cells_per_string * self.cell_observation_size(),
             },
         };
-        unit + usize::from(self.observe_ambient)
+        unit + usize::from(self.observe_ambient) + usize::from(self.observe_capacity)
     }
 
     /// Checks every setting, naming the first that is out of range.
@@ -421,6 +425,12 @@ impl PackConfig {
 
     /// The lithium-loss weight and the options of cells that age.
     fn validate_life(&self) -> Result<(), String> {
+        if self.observe_capacity && !self.model.params().degradation.is_on() {
+            return Err(
+                "observe_capacity needs cells that age: turn on a side reaction (degradation)"
+                    .into(),
+            );
+        }
         let w = self.reward.lithium_loss_weight_per_ah;
         let (lo, hi) = LITHIUM_LOSS_WEIGHT_RANGE_PER_AH;
         if !(w.is_finite() && (lo..=hi).contains(&w)) {

@@ -386,6 +386,7 @@ pub fn pack_config(
     }
     cfg.ambient_temp_k_range = req.ambient_temp_k_range.as_ref().map(range);
     cfg.observe_ambient = req.observe_ambient;
+    cfg.observe_capacity = req.observe_capacity;
     if let Some(dt) = req.control_step_s {
         let max = MAX_CONTROL_STEP_S;
         if !(dt.is_finite() && dt > 0.0 && dt <= max) {
@@ -479,6 +480,7 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
         state_size: cfg.model.state_len() as u32,
         degradation: Some(degradation_value(cfg)),
         lithium_loss_weight_per_ah: cfg.reward.lithium_loss_weight_per_ah,
+        observe_capacity: cfg.observe_capacity,
     }
 }
 

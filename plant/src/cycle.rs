@@ -5,6 +5,10 @@ use crate::simulate::protocols::profile_segment;
 use battery_model::{CellConfig, Fault, LaneStep, Lanes, Model, Real, LANE_COUNT};
 use rayon::prelude::*;
 
+/// SOC within which a discharge to an SOC counts as arrived: its last step lands on it by
+/// its current, so only rounding separates them (the plant's own cycle uses the same).
+pub(crate) const ARRIVED_SOC: f64 = 1e-9;
+
 /// How a cycle's charge chooses its current.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Charge {
@@ -39,14 +43,48 @@ pub struct CycleProtocol {
     pub cv_cutoff_a: f64,
     /// Discharge current, A (positive).
     pub discharge_current_a: f64,
-    /// Discharge cut-off voltage, V.
+    /// Discharge cut-off voltage, V; also the lower end of each cycle's OCV capacity.
     pub v_min: f64,
+    /// Where the discharge ends: at this SOC, landed on by its last step's current, as the
+    /// plant's own cycle between episodes does (or at the cut-off, if that comes first);
+    /// `None`: at the cut-off.
+    pub discharge_to_soc: Option<f64>,
     /// Rest after each charge and each discharge, s.
     pub rest_s: f64,
     /// Control step, s.
     pub dt_s: f64,
     /// Longest a charge or a discharge may take, s.
     pub max_phase_s: f64,
+}
+
+impl CycleProtocol {
+    /// The cycle a pack of `pack` lives through with auto-reset and `on_reset = cycle`: a
+    /// charge by `charge` (at most `charge_current_a`) to the pack's SOC target within its
+    /// limits, then the plant's own rest, discharge to `start_soc` and rest, at the pack's
+    /// control step. The capacity window is the pack's cut-off to its voltage limit.
+    pub fn between_episodes(
+        pack: &crate::PackConfig,
+        charge: Charge,
+        charge_current_a: f64,
+        start_soc: f64,
+    ) -> Self {
+        let one_c = pack.model.one_c_a();
+        Self {
+            charge,
+            charge_current_a,
+            soc_target: pack.soc_target,
+            v_max: pack.max_voltage_v,
+            t_max_k: pack.max_temp_k,
+            min_plating_overpotential_v: pack.min_plating_overpotential_v,
+            cv_cutoff_a: crate::simulate::protocols::CV_CUTOFF_C * one_c,
+            discharge_current_a: pack.life.discharge_current_a,
+            v_min: pack.life.cutoff_voltage_v,
+            discharge_to_soc: Some(start_soc),
+            rest_s: pack.life.rest_s,
+            dt_s: pack.control_step_s,
+            max_phase_s: pack.max_steps as f64 * pack.control_step_s,
+        }
+    }
 }
 
 /// What one cell did in one cycle.
@@ -58,8 +96,15 @@ pub struct CycleRecord {
     pub cell: u32,
     /// Charge passed in the discharge, A h.
     pub capacity_ah: f64,
-    /// Duration of the charge, s.
+    /// The cell's capacity at a vanishing current between `v_min` and `v_max` at the end
+    /// of the cycle, from the lithium it holds then (what the plant's packs report), A h.
+    pub ocv_capacity_ah: f64,
+    /// Duration of the charge, s; a last step cut short to land on the SOC target counts
+    /// by the share of the protocol's own current it carried (the time that current
+    /// would have taken to the target), so that charge times are no multiple of a step.
     pub charge_time_s: f64,
+    /// Lithium lost for good (to SEI and dead lithium) during the charge, A h.
+    pub charge_lithium_lost_ah: f64,
     /// Lithium lost to SEI since the cell was made, A h.
     pub lli_sei_ah: f64,
     /// Lithium held by plating (reversible and dead) since the cell was made, A h.
@@ -112,6 +157,10 @@ struct Lane {
     /// The SOC at the end of the lane's previous step.
     soc: f64,
     first_capacity_ah: Option<f64>,
+    /// Where the lane's OCV capacity window lay at its last cycle's end.
+    capacity_window: Option<battery_model::spmet::CapacityWindow>,
+    /// The lithium the cell had lost for good when its charge began, mol.
+    lost_at_charge_start_mol: f64,
 }
 
 /// Cycles `cells` of `model` (each its configuration and starting state, as
@@ -317,6 +366,8 @@ impl<'a> Group<'a> {
             prev_v: 0.0,
             soc: 0.0,
             first_capacity_ah: None,
+            capacity_window: None,
+            lost_at_charge_start_mol: 0.0,
         };
         let mut lanes = [fresh; LANE_COUNT];
         let mut lives: Vec<CellLife> = (0..self.used)
@@ -328,9 +379,12 @@ impl<'a> Group<'a> {
         for lane in lanes.iter_mut().skip(self.used) {
             lane.phase = Phase::Done;
         }
+        for (i, lane) in lanes.iter_mut().enumerate().take(self.used) {
+            lane.lost_at_charge_start_mol = self.lost_for_good_mol(i);
+        }
         while lanes.iter().any(|l| l.phase != Phase::Done) {
             self.last = None;
-            let currents = self.currents(&lanes, p);
+            let (currents, chosen) = self.currents(&lanes, p);
             let (out, faults) = match self.last.take() {
                 Some((probed, result)) if probed == currents => result,
                 _ => self.probe(currents, p.dt_s),
@@ -347,14 +401,24 @@ impl<'a> Group<'a> {
                     continue;
                 }
                 let o = out.lane(i);
-                self.advance(i, lane, &o, currents[i], p, cycles, until, &mut lives[i]);
+                let share = match chosen[i] > currents[i] {
+                    true => currents[i] / chosen[i],
+                    false => 1.0,
+                };
+                let step = (currents[i], share);
+                self.advance(i, lane, &o, step, p, cycles, until, &mut lives[i]);
             }
         }
         lives
     }
 
-    /// The current each lane carries this step.
-    fn currents(&mut self, lanes: &[Lane; LANE_COUNT], p: &CycleProtocol) -> [f64; LANE_COUNT] {
+    /// The current each lane carries this step, and the protocol's own choice before a
+    /// phase's last step is cut short to land on its SOC.
+    fn currents(
+        &mut self,
+        lanes: &[Lane; LANE_COUNT],
+        p: &CycleProtocol,
+    ) -> ([f64; LANE_COUNT], [f64; LANE_COUNT]) {
         let mut fixed = [0.0; LANE_COUNT];
         let mut searching = [false; LANE_COUNT];
         for (i, l) in lanes.iter().enumerate() {
@@ -378,15 +442,22 @@ impl<'a> Group<'a> {
             };
         }
         // SOC is coulomb counting in the anode: the charge's last step carries just the
-        // current that lands it on the target, so that no cycle ends a step's worth past it.
+        // current that lands it on the target, so that no cycle ends a step's worth past it;
+        // a discharge to an SOC lands on it the same way.
         let window_as = self.model.params().anode_window_capacity_ah() * 3600.0;
-        let to_target: [f64; LANE_COUNT] = std::array::from_fn(|i| match lanes[i].phase {
-            Phase::Charge => (p.soc_target - lanes[i].soc).max(0.0) * window_as / p.dt_s,
-            _ => f64::INFINITY,
-        });
-        let capped = |c: [f64; LANE_COUNT]| -> [f64; LANE_COUNT] {
-            std::array::from_fn(|i| c[i].min(to_target[i]))
+        let land = |i: usize, current_a: f64| -> f64 {
+            let soc = lanes[i].soc;
+            match (lanes[i].phase, p.discharge_to_soc) {
+                (Phase::Charge, _) => {
+                    current_a.min((p.soc_target - soc).max(0.0) * window_as / p.dt_s)
+                }
+                (Phase::Discharge, Some(to)) => {
+                    current_a.max(-(soc - to).max(0.0) * window_as / p.dt_s)
+                }
+                _ => current_a,
+            }
         };
+        let capped = |c: [f64; LANE_COUNT]| (std::array::from_fn(|i| land(i, c[i])), c);
         if !searching.iter().any(|s| *s) {
             return capped(fixed);
         }
@@ -404,14 +475,15 @@ impl<'a> Group<'a> {
         })
     }
 
-    /// Books lane `i`'s step (outputs `o` at `current_a`) and moves it on in its cycle.
+    /// Books lane `i`'s step (outputs `o` at `current_a`, `share` of the protocol's own
+    /// current) and moves it on in its cycle.
     #[allow(clippy::too_many_arguments)]
     fn advance(
         &self,
         i: usize,
         lane: &mut Lane,
         o: &battery_model::Outputs,
-        current_a: f64,
+        (current_a, share): (f64, f64),
         p: &CycleProtocol,
         cycles: u32,
         until: Option<f64>,
@@ -438,8 +510,15 @@ impl<'a> Group<'a> {
                 lane.in_cv |= p.charge == Charge::Cccv && current_a < p.charge_current_a;
                 // 1e-5 of the window: above what the side reactions take from the anode in a
                 // step (about 3e-7 at 1C and 10 s), below anything a cycle measures.
-                if o.soc >= p.soc_target - 1e-5 || cv_over || cc_over || profile_over || timed_out {
-                    r.charge_time_s = lane.t_phase_s;
+                let landed = o.soc >= p.soc_target - 1e-5;
+                if landed || cv_over || cc_over || profile_over || timed_out {
+                    r.charge_time_s = match landed {
+                        true => lane.t_phase_s - (1.0 - share) * p.dt_s,
+                        false => lane.t_phase_s,
+                    };
+                    let lost_mol = self.lost_for_good_mol(i) - lane.lost_at_charge_start_mol;
+                    r.charge_lithium_lost_ah =
+                        lost_mol * battery_model::params::FARADAY_C_MOL / 3600.0;
                     lane.phase = Phase::RestCharged;
                     lane.t_phase_s = 0.0;
                     lane.in_cv = false;
@@ -454,7 +533,7 @@ impl<'a> Group<'a> {
             }
             Phase::Discharge => {
                 if lane.t_phase_s == p.dt_s {
-                    r.resistance_ohm = (lane.rest_v - o.voltage_v) / p.discharge_current_a;
+                    r.resistance_ohm = (lane.rest_v - o.voltage_v) / current_a.abs();
                 }
                 // The step that crosses the cut-off counts up to the crossing, the voltage
                 // taken as linear within the step: capacity is then no multiple of a step.
@@ -463,15 +542,18 @@ impl<'a> Group<'a> {
                 } else {
                     1.0
                 };
-                r.capacity_ah += p.discharge_current_a * p.dt_s * share / 3600.0;
-                if o.voltage_v <= p.v_min || timed_out {
+                r.capacity_ah += current_a.abs() * p.dt_s * share / 3600.0;
+                let arrived = p
+                    .discharge_to_soc
+                    .is_some_and(|to| o.soc - to <= ARRIVED_SOC);
+                if o.voltage_v <= p.v_min || arrived || timed_out {
                     lane.phase = Phase::RestDischarged;
                     lane.t_phase_s = 0.0;
                 }
             }
             Phase::RestDischarged => {
                 if lane.t_phase_s >= p.rest_s {
-                    self.end_cycle(i, lane, cycles, until, life);
+                    self.end_cycle(i, lane, p, cycles, until, life);
                 }
             }
             Phase::Done => {}
@@ -480,12 +562,21 @@ impl<'a> Group<'a> {
         lane.soc = o.soc;
     }
 
+    /// The lithium lane `i`'s cell has lost for good (to SEI and dead lithium) so far, mol.
+    fn lost_for_good_mol(&self, i: usize) -> f64 {
+        let state: Vec<f64> = self.states.iter().map(|s| s.lane(i)).collect();
+        self.model
+            .degradation_state(&state, self.cfgs[i])
+            .map_or(0.0, |d| d.lithium_lost_for_good_mol())
+    }
+
     /// Closes lane `i`'s cycle: its degradation read off the state, the record kept, and
     /// the next cycle begun unless the cell is done.
     fn end_cycle(
         &self,
         i: usize,
         lane: &mut Lane,
+        p: &CycleProtocol,
         cycles: u32,
         until: Option<f64>,
         life: &mut CellLife,
@@ -493,13 +584,23 @@ impl<'a> Group<'a> {
         let state: Vec<f64> = self.states.iter().map(|s| s.lane(i)).collect();
         let mut r = lane.record;
         r.cell = (self.first_cell + i) as u32;
-        if let Some(d) = self.model.degradation_state(&state, self.cfgs[i]) {
+        let degradation = self.model.degradation_state(&state, self.cfgs[i]);
+        if let Some(d) = degradation {
             let to_ah = battery_model::params::FARADAY_C_MOL / 3600.0;
             r.lli_sei_ah = d.sei_lithium_mol * to_ah;
             r.lli_plating_ah = (d.plated_lithium_mol + d.dead_lithium_mol) * to_ah;
             r.dead_lithium_ah = d.dead_lithium_mol * to_ah;
             r.sei_thickness_m = d.sei_thickness_m;
         }
+        let ageing = &self.cfgs[i].ageing;
+        let window = (p.v_min, p.v_max);
+        let capacity = self
+            .model
+            .ocv_capacity(&state, ageing, window, lane.capacity_window);
+        r.ocv_capacity_ah = capacity.capacity_ah;
+        lane.capacity_window = Some(capacity.window);
+        // The next charge starts from the state this cycle ends in.
+        lane.lost_at_charge_start_mol = degradation.map_or(0.0, |d| d.lithium_lost_for_good_mol());
         life.cycles.push(r);
         let first = *lane.first_capacity_ah.get_or_insert(r.capacity_ah);
         let worn = until.filter(|u| r.capacity_ah < u * first);

@@ -60,6 +60,7 @@ fn cycles_write_one_row_per_cycle_and_cell_and_the_cell_ages() {
             "max_temp_k"
         ]
     );
+    assert_eq!(header[15], "ocv_capacity_ah");
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect();
@@ -71,9 +72,15 @@ fn cycles_write_one_row_per_cycle_and_cell_and_the_cell_ages() {
             assert_eq!(pair[1][0], pair[0][0] + 1.0, "cycles in order");
             assert!(pair[1][4] > pair[0][4], "SEI lithium grows: {pair:?}");
             assert!(pair[1][6] > pair[0][6], "resistance grows: {pair:?}");
+            assert!(
+                pair[1][15] < pair[0][15],
+                "the OCV capacity falls: {pair:?}"
+            );
         }
         assert!(mine.iter().all(|r| r.iter().all(|v| v.is_finite())));
         assert!(mine.iter().all(|r| r[2] > 10.0 && r[7] > 290.0));
+        // A discharge at a current delivers less than the capacity at a vanishing one.
+        assert!(mine.iter().all(|r| r[2] < r[15]), "{mine:?}");
     }
 }
 

@@ -199,7 +199,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             any::<bool>(),
             (any::<u64>(), sometimes(any::<u32>()), enum_value()),
             sometimes(range()),
-            any::<bool>(),
+            (any::<bool>(), any::<bool>()),
             sometimes((0..6u32, enum_value(), enum_value(), wild()).prop_map(
                 |(s, term, obs, k)| pb::Topology {
                     cells_per_string: s,
@@ -224,7 +224,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
                 auto_reset,
                 (seed, first_cell_index, model_form),
                 ambient_temp_k_range,
-                observe_ambient,
+                (observe_ambient, observe_capacity),
                 topology,
             ),
         )| pb::CreatePackRequest {
@@ -250,6 +250,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             first_cell_index,
             model_form,
             degradation,
+            observe_capacity,
         },
     )
 }

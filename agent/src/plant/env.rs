@@ -65,6 +65,9 @@ pub struct Observer {
     /// Whether the pack is of series strings, observed through their BMS view
     /// `[min_soc, mean_soc, max_voltage_v, max_temp_k]`.
     pub strings: bool,
+    /// With the capacity observed (last, after any ambient): the cell's 1C charge, A h,
+    /// that scales it.
+    pub capacity_ah: Option<f64>,
 }
 
 impl Observer {
@@ -75,19 +78,21 @@ impl Observer {
             layout: FullLayout::of(&battery_model::Model::nmc_pouch()),
             ambient,
             strings: false,
+            capacity_ah: None,
         }
     }
 
     /// The observer of a run's packs: its mode, its ambient, and its strings.
     pub fn for_run(cfg: &TrainConfig) -> Self {
-        let layout = match cfg.cell_model() {
-            Ok(model) => FullLayout::of(&model),
+        let model = match cfg.cell_model() {
+            Ok(model) => model,
             // TrainConfig::validate builds this model before any run starts.
             Err(e) => panic!("the run's cell model, validated at load: {e}"),
         };
         Self {
             strings: cfg.series > 0,
-            layout,
+            layout: FullLayout::of(&model),
+            capacity_ah: cfg.observe_capacity().then(|| model.one_c_a()),
             ..Self::new(cfg.obs, cfg.observe_ambient())
         }
     }
@@ -102,13 +107,18 @@ impl Observer {
             (ObsMode::Outputs, true) => battery_plant::string::BMS_VIEW_SIZE,
             (ObsMode::Full, _) => self.layout.len(),
         };
-        cell + usize::from(self.ambient)
+        cell + self.extras()
+    }
+
+    /// Values after a cell's (or string's) own: the ambient and the capacity, if observed.
+    fn extras(&self) -> usize {
+        usize::from(self.ambient) + usize::from(self.capacity_ah.is_some())
     }
 
     /// Length of one observation vector as the server sends it.
     pub fn raw_dim(&self) -> usize {
         if self.strings {
-            battery_plant::string::BMS_VIEW_SIZE + usize::from(self.ambient)
+            battery_plant::string::BMS_VIEW_SIZE + self.extras()
         } else {
             self.dim()
         }
@@ -160,8 +170,13 @@ impl Observer {
                     out.extend(ageing.map(|c| (c / l.anode_max_mol_m3) as f32));
                 }
             }
+            let last = o.len() - 1;
             if self.ambient {
-                out.push(t(o[o.len() - 1]));
+                out.push(t(o[last - usize::from(self.capacity_ah.is_some())]));
+            }
+            if let Some(one_c_ah) = self.capacity_ah {
+                // 0 at the 1C charge, -1 at 10 % below it.
+                out.push(((o[last] / one_c_ah - 1.0) * 10.0) as f32);
             }
         }
     }
@@ -368,6 +383,32 @@ mod tests {
     }
 
     #[test]
+    fn the_capacity_comes_last_after_the_ambient_scaled_by_the_1c_charge() {
+        let observer = Observer {
+            capacity_ah: Some(60.0),
+            ..Observer::new(ObsMode::Reduced, true)
+        };
+        assert_eq!((observer.dim(), observer.raw_dim()), (4, 4));
+        let mut out = Vec::new();
+        observer.normalise(
+            &[0.3, 286.0, 330.0, 57.0, 0.5, 308.0, 264.0, 60.0],
+            &mut out,
+        );
+        let expected = [-0.2f32, -1.0, 1.0, -0.5, 0.0, 0.0, -2.0, 0.0];
+        for (got, want) in out.iter().zip(expected) {
+            assert!((got - want).abs() < 1e-6, "{out:?}");
+        }
+        let on_strings = Observer {
+            strings: true,
+            ..observer
+        };
+        assert_eq!(
+            on_strings.raw_dim(),
+            battery_plant::string::BMS_VIEW_SIZE + 2
+        );
+    }
+
+    #[test]
     fn normalisation_matches_the_authors_scaling() {
         let mut out = Vec::new();
         Observer::new(ObsMode::Outputs, false).normalise(&[0.8, 4.1, 330.0], &mut out);
@@ -431,6 +472,7 @@ mod tests {
             layout: l,
             ambient: false,
             strings: false,
+            capacity_ah: None,
         }
         .normalise(&raw, &mut out);
         assert_eq!(out.len(), 36);

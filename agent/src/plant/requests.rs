@@ -27,6 +27,7 @@ pub fn pack_request(
         ambient_temp_k,
         ambient_temp_k_range,
         observe_ambient: cfg.observe_ambient(),
+        observe_capacity: cfg.observe_capacity(),
         constraints: cfg.plating_limit_v.map(|v| pb::Constraints {
             min_plating_overpotential_v: Some(v),
             ..Default::default()

@@ -38,6 +38,8 @@ pub struct Given {
     pub series: bool,
     /// `--ambient-k-range`.
     pub ambient: bool,
+    /// `--observe-capacity`.
+    pub capacity: bool,
     /// `--config FILE`.
     pub config: Option<PathBuf>,
 }
@@ -221,6 +223,8 @@ fn contradiction(
     if ours != theirs {
         let setter = if cfg.observe_ambient() != run.observe_ambient() {
             given.setter(given.ambient, "--ambient-k-range")
+        } else if cfg.observe_capacity() != run.observe_capacity() {
+            given.setter(given.capacity, "--observe-capacity")
         } else {
             given.setter(given.series, &format!("--series {}", cfg.series))
         };
@@ -262,6 +266,9 @@ fn describe(cfg: &TrainConfig) -> String {
     }
     if cfg.series > 0 {
         out.push_str(&format!(", strings of {} (--series)", cfg.series));
+    }
+    if cfg.observe_capacity() {
+        out.push_str(", the capacity observed (--observe-capacity)");
     }
     out
 }

@@ -27,6 +27,12 @@ impl DegradationState {
     pub fn lithium_lost_mol(&self) -> f64 {
         self.sei_lithium_mol + self.plated_lithium_mol + self.dead_lithium_mol
     }
+
+    /// Cyclable lithium lost for good, to SEI and to dead lithium, mol: without the plated
+    /// lithium that may still strip back.
+    pub fn lithium_lost_for_good_mol(&self) -> f64 {
+        self.sei_lithium_mol + self.dead_lithium_mol
+    }
 }
 
 impl Model {

@@ -2,15 +2,12 @@
 //! age, and the plant's own cycle between episodes (rest, discharge, rest).
 
 use super::{Measurements, Pack};
+use crate::cycle::ARRIVED_SOC;
 use battery_model::spmet::DegradationState;
 use battery_model::{cancel::NEVER, params::FARADAY_C_MOL};
 
 /// A h per mol of lithium.
 const AH_PER_MOL: f64 = FARADAY_C_MOL / 3600.0;
-
-/// SOC within which the cycle's discharge counts as arrived: it lands on the start by its
-/// last step's current, so only rounding separates them.
-const ARRIVED_SOC: f64 = 1e-9;
 
 impl Pack {
     /// Whether the model has side reactions, so that cells age.
@@ -26,7 +23,7 @@ impl Pack {
     }
 
     /// Books each cell's age after a step: its degradation, the lithium lost since the last
-    /// booking as the step's loss, and its capacity now.
+    /// booking as the step's loss (net, and for good), and its capacity now.
     pub(super) fn book_age(&mut self) {
         if !self.ages() {
             return;
@@ -34,7 +31,10 @@ impl Pack {
         for i in 0..self.len() {
             let now = self.degradation_now(i);
             let lost_mol = |d: Option<DegradationState>| d.map_or(0.0, |d| d.lithium_lost_mol());
+            let for_good_mol =
+                |d: Option<DegradationState>| d.map_or(0.0, |d| d.lithium_lost_for_good_mol());
             self.step_lost_mol[i] = lost_mol(now) - lost_mol(self.age[i]);
+            self.step_lost_for_good_mol[i] = for_good_mol(now) - for_good_mol(self.age[i]);
             self.age[i] = now;
             self.measure_capacity(i);
         }
@@ -48,6 +48,7 @@ impl Pack {
         for i in cells {
             self.age[i] = self.degradation_now(i);
             self.step_lost_mol[i] = 0.0;
+            self.step_lost_for_good_mol[i] = 0.0;
             self.measure_capacity(i);
         }
     }
@@ -64,10 +65,13 @@ impl Pack {
         self.capacity[i] = Some(c);
     }
 
-    /// The lithium unit `u`'s cells lost in the last step, A h.
+    /// The lithium unit `u`'s cells lost for good in the last step, A h: what the reward
+    /// prices. Plated lithium is left out until it dies: on this cell a step at 1.8C plates
+    /// about 5 mA h that mostly strips back, ten times the lithium a whole cycle loses for
+    /// good, and a price on it taught DDPG to stop charging (docs/lifetime.md).
     pub(super) fn unit_step_loss_ah(&self, u: usize) -> f64 {
         self.cells_of(u)
-            .map(|i| self.step_lost_mol[i] * AH_PER_MOL)
+            .map(|i| self.step_lost_for_good_mol[i] * AH_PER_MOL)
             .sum()
     }
 

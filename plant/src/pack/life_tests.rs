@@ -185,18 +185,29 @@ fn the_weight_per_ah_lost_adds_exactly_its_term_to_the_reward() {
     let (plain, weighted) = (run(0.0), run(-1e4));
     assert_eq!(plain.len(), weighted.len());
     let mut terms = 0.0;
+    let mut for_good_before_ah = 0.0;
+    let mut plated_more = false;
     for (a, b) in plain.iter().zip(&weighted) {
-        let term = -1e4 * b.measurements.lithium_lost_step_ah[0];
+        // The price is on the lithium lost for good: SEI and dead lithium, not plated
+        // lithium that may strip back.
+        let m = &b.measurements;
+        let for_good_ah = m.sei_lithium_ah[0] + m.dead_lithium_ah[0];
+        let term = -1e4 * (for_good_ah - for_good_before_ah);
+        for_good_before_ah = for_good_ah;
+        plated_more |= m.lithium_lost_step_ah[0] > 2.0 * (term / -1e4);
         assert_eq!(
             a.measurements, b.measurements,
             "the weight changes no physics"
         );
         assert!(term != 0.0);
-        // One addition's rounding.
-        assert!((b.rewards[0] - (a.rewards[0] + term)).abs() <= 1e-15 * b.rewards[0].abs());
+        // One addition's rounding, and the step's loss taken back out of the running totals
+        // in A h (their rounding, 1e-16 of the totals, times the weight).
+        let slack = 1e-15 * b.rewards[0].abs() + 1e4 * 1e-15 * for_good_ah;
+        assert!((b.rewards[0] - (a.rewards[0] + term)).abs() <= slack);
         terms += term;
     }
-    assert!(terms < 0.0, "over a charge the cell loses lithium");
+    assert!(terms < 0.0, "over a charge the cell loses lithium for good");
+    assert!(plated_more, "some steps plate more than they lose for good");
 }
 
 #[test]
@@ -311,4 +322,123 @@ fn the_capacity_searched_from_the_last_window_is_the_one_searched_from_scratch()
     };
     let from_far = model.ocv_capacity(state, ageing, (3.0, 4.2), Some(far));
     assert!((from_far.capacity_ah - scratch.capacity_ah).abs() < 1e-9);
+}
+
+#[test]
+fn the_cycler_lives_through_the_cycles_a_cycling_pack_does() {
+    // The same two cells (a diffusivity spread between them) through three cycles: in a
+    // pack whose auto-reset cycles them, charged at C/2 (below the voltage limit all the
+    // way) by steps that land on the SOC target, and in `cycle_cells` with the pack's own
+    // cycle.
+    const CYCLES: usize = 3;
+    let mut cfg = ageing_config(2, 10.0);
+    cfg.auto_reset = true;
+    cfg.life.on_reset = AgeOnReset::Cycle;
+    cfg.ambient_temp_k = 288.15;
+    cfg.variation.diffusivity_scale_spread = 0.1;
+    let mut pack = Pack::new(cfg.clone()).unwrap();
+    let model = cfg.model.clone();
+    let current_a = 0.5 * model.one_c_a();
+    let cells: Vec<_> = (0..2).flat_map(|u| pack.unit_cells(u)).collect();
+    let protocol = crate::cycle::CycleProtocol::between_episodes(
+        &cfg,
+        crate::cycle::Charge::Cc,
+        current_a,
+        0.3,
+    );
+    let lives = crate::cycle::cycle_cells(&model, &cells, &protocol, CYCLES as u32, None);
+
+    let (dt, window_as) = (
+        cfg.control_step_s,
+        model.params().anode_window_capacity_ah() * 3600.0,
+    );
+    let mut done: [Vec<(f64, f64)>; 2] = Default::default();
+    let mut charge_time_s = [0.0; 2];
+    for _ in 0..10_000 {
+        let m = pack.measurements(&[0, 1]);
+        let mut currents = [0.0; 2];
+        let mut shares = [1.0; 2];
+        for i in 0..2 {
+            if done[i].len() < CYCLES {
+                // Aim 1e-6 past the target: the side reactions take a little of the
+                // anode's lithium in the step, and the pack ends the charge at the target.
+                let landing = (cfg.soc_target + 1e-6 - m.soc[i]) * window_as / dt;
+                currents[i] = current_a.min(landing);
+                shares[i] = currents[i] / current_a;
+            }
+        }
+        let r = pack.step(&currents).unwrap();
+        for i in 0..2 {
+            if done[i].len() < CYCLES {
+                charge_time_s[i] += shares[i] * dt;
+            }
+        }
+        for &i in &r.reset_cells {
+            if done[i].len() < CYCLES {
+                let capacity = pack.measurements(&[i]).capacity_ah[0];
+                done[i].push((charge_time_s[i], capacity));
+                charge_time_s[i] = 0.0;
+            }
+        }
+        if done.iter().all(|d| d.len() == CYCLES) {
+            break;
+        }
+    }
+    for (i, life) in lives.iter().enumerate() {
+        assert_eq!(life.stopped, None);
+        assert_eq!(life.cycles.len(), CYCLES);
+        // A charge loses lithium for good, less than its whole cycle does.
+        let mut before_ah = 0.0;
+        for r in &life.cycles {
+            let after_ah = r.lli_sei_ah + r.dead_lithium_ah;
+            assert!(r.charge_lithium_lost_ah > 0.0, "{r:?}");
+            assert!(r.charge_lithium_lost_ah < after_ah - before_ah, "{r:?}");
+            before_ah = after_ah;
+        }
+        for (c, (r, (t_s, capacity_ah))) in life.cycles.iter().zip(&done[i]).enumerate() {
+            // The charge times differ by the 1e-6 of the window the pack's steps aim past
+            // the target (7.2 ms at C/2); the capacities by the ageing that adds and by the
+            // rests' steps (the pack rests in one step, the cycler in control steps):
+            // 1.7e-9 of the capacity after three cycles at 10x physics.
+            assert!(
+                (r.charge_time_s - t_s).abs() < 0.02,
+                "cell {i} cycle {c}: charge {} s vs the pack's {t_s} s",
+                r.charge_time_s
+            );
+            assert!(
+                (r.ocv_capacity_ah - capacity_ah).abs() < 1e-8 * capacity_ah,
+                "cell {i} cycle {c}: capacity {} A h vs the pack's {capacity_ah} A h",
+                r.ocv_capacity_ah
+            );
+        }
+    }
+}
+
+#[test]
+fn the_observation_can_carry_the_capacity_of_a_cell_that_ages() {
+    let mut cfg = ageing_config(2, 1000.0);
+    cfg.observe_ambient = true;
+    cfg.observe_capacity = true;
+    let mut pack = Pack::new(cfg.clone()).unwrap();
+    assert_eq!(
+        cfg.observation_size(),
+        4,
+        "SOC, T, the ambient and the capacity"
+    );
+    let one_c = pack.config().model.one_c_a();
+    let made = pack.measurements(&[0, 1]).capacity_ah;
+    assert_eq!(pack.observations(&[0])[3], made[0]);
+    let r = pack.step(&[one_c, 0.5 * one_c]).unwrap();
+    for i in 0..2 {
+        let o = &r.observations[4 * i..4 * (i + 1)];
+        assert_eq!(o[2], 298.15);
+        assert_eq!(o[3], r.measurements.capacity_ah[i]);
+    }
+    // It falls as the cell ages (at 1000x physics), the faster charge's cell the more.
+    assert!(r.observations[3] < made[0] && r.observations[7] < made[1]);
+    assert!(made[0] - r.observations[3] > made[1] - r.observations[7]);
+    let mut fresh = PackConfig::new(Arc::new(Model::nmc_pouch()), "nmc-pouch", 1);
+    fresh.observe_capacity = true;
+    let err = Pack::new(fresh).err().unwrap().0;
+    assert!(err.contains("observe_capacity"), "{err}");
 }

@@ -41,8 +41,10 @@ pub struct Pack {
     /// Each cell's degradation when it was last booked (after every step and reset; `None`
     /// when cells do not age).
     age: Vec<Option<DegradationState>>,
-    /// What each cell lost in its last step, mol.
+    /// What each cell lost in its last step, net of plated lithium that stripped back, mol.
     step_lost_mol: Vec<f64>,
+    /// What each cell lost for good in its last step (to SEI and dead lithium), mol.
+    step_lost_for_good_mol: Vec<f64>,
     /// Each cell's capacity at its last booking (cells that age only).
     capacity: Vec<Option<OcvCapacity>>,
 }
@@ -79,6 +81,7 @@ impl Pack {
         let mut pack = Self {
             age: vec![None; cells],
             step_lost_mol: vec![0.0; cells],
+            step_lost_for_good_mol: vec![0.0; cells],
             capacity: vec![None; cells],
             config,
             batch,

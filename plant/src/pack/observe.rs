@@ -43,6 +43,12 @@ impl Pack {
                 self.draws.noise(u),
             ));
         }
+        if self.config.observe_capacity {
+            let lowest = cells
+                .map(|i| self.capacity[i].map_or(f64::NAN, |c| c.capacity_ah))
+                .fold(f64::INFINITY, f64::min);
+            out.push(lowest);
+        }
     }
 
     /// Appends the observation of cell `i` (of unit `u`).

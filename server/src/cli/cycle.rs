@@ -212,7 +212,7 @@ fn summary(lives: &[CellLife], wall_s: f64, accelerated: &str) -> String {
 }
 
 /// The columns of the CSV, the first.
-const COLUMNS: [&str; 15] = [
+const COLUMNS: [&str; 16] = [
     "cycle",
     "cell",
     "capacity_ah",
@@ -228,6 +228,7 @@ const COLUMNS: [&str; 15] = [
     "min_plating_overpotential_v",
     "sei_thickness_m",
     "acceleration",
+    "ocv_capacity_ah",
 ];
 
 fn write_csv(path: &PathBuf, lives: &[CellLife], one_c_a: f64, acceleration: f64) -> Result<()> {
@@ -255,6 +256,7 @@ fn write_csv(path: &PathBuf, lives: &[CellLife], one_c_a: f64, acceleration: f64
                 r.min_plating_overpotential_v,
                 r.sei_thickness_m,
                 acceleration,
+                r.ocv_capacity_ah,
             ];
             let line = values.map(|v| v.to_string()).join(",");
             rows.push((r.cycle, r.cell, line));
@@ -408,6 +410,7 @@ fn protocol_of(a: &CycleArgs, model: &Model) -> Result<CycleProtocol> {
         cv_cutoff_a: battery_plant::simulate::protocols::CV_CUTOFF_C * one_c,
         discharge_current_a: a.discharge_c_rate * one_c,
         v_min: a.v_min,
+        discharge_to_soc: None,
         rest_s: a.rest_s,
         dt_s: a.dt,
         // A charge or discharge longer than 10 h at these rates is a cell that no longer

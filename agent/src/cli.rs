@@ -308,6 +308,24 @@ pub fn eval_start(
     Ok(start)
 }
 
+/// The lifetime benchmark's training configuration: `cfg` with cells that age (SEI and
+/// plating at their defaults unless the lifetime flags say otherwise) whose capacity the
+/// policy observes, and, when no spread is configured, +-10 % diffusivity and heat
+/// generation, so that its cells differ.
+pub fn lifetime_base(mut cfg: TrainConfig) -> TrainConfig {
+    cfg.lifetime
+        .get_or_insert_with(Default::default)
+        .observe_capacity = true;
+    let no_spread = cfg.diffusivity_spread == 0.0
+        && cfg.heat_spread == 0.0
+        && cfg.film_resistance_spread_ohm_m2 == 0.0;
+    if no_spread {
+        cfg.diffusivity_spread = 0.1;
+        cfg.heat_spread = 0.1;
+    }
+    cfg
+}
+
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -424,9 +442,59 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Redraw a study's report.md and figures from its run directories.
+    /// Charge time against capacity over a cell's life: CC-CV at several rates, the governor
+    /// at several plating margins, and policies trained at several prices on the lithium a
+    /// charge takes (`ddpg-w<weight>`, weight 0 the paper's time-only reward), each over
+    /// --cycles cycles of the plant's own cycle (charge 0.3 to 0.8, rest, discharge at the
+    /// plant's cycling rate back to 0.3, rest) on the same spread cells, at each ambient.
+    /// Writes lifetime.csv, pareto.png and lifetime.md to --out, and each policy's run
+    /// directory under it (reused when run again with the same configuration). The cells age
+    /// by the lifetime flags (default: SEI and plating at 1x physics); without spread flags
+    /// they get +-10 % diffusivity and heat generation. The policies observe SOC, T, the
+    /// ambient and the capacity (a BMS's view), and train at the ambient they are tested at.
+    Lifetime {
+        #[command(flatten)]
+        flags: TrainFlags,
+        /// Cycles per protocol and cell.
+        #[arg(long, default_value_t = 500)]
+        cycles: u32,
+        /// Ambients, K, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "298.15,283.15")]
+        ambient_k: Vec<f64>,
+        /// Training seeds per weight (from --seed on).
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        /// Reward weights per A h of lithium lost for good (<= 0), comma-separated: one policy per
+        /// weight, seed and ambient. Write `--weights=0,-100` (with `=`) for negative ones.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            allow_negative_numbers = true,
+            default_value = "0,-1000,-10000"
+        )]
+        weights: Vec<f64>,
+        /// Cells every protocol is cycled on.
+        #[arg(long, default_value_t = 8)]
+        test_cells: u32,
+        /// CC-CV C-rates, comma-separated (the policies and the governor charge at up to
+        /// the pack's largest current, 1.8C by default).
+        #[arg(long, value_delimiter = ',', default_value = "0.75,1,1.25,1.5,1.8")]
+        cccv_c_rates: Vec<f64>,
+        /// The governor's plating margins, V, comma-separated (the minimum-time governor
+        /// always runs).
+        #[arg(long, value_delimiter = ',', default_value = "0,0.02,0.05")]
+        plating_margins_v: Vec<f64>,
+        /// Policies trained and cycled at once.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Benchmark directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Redraw a study's report.md and figures from its run directories, or a lifetime
+    /// benchmark's lifetime.md and pareto.png from its lifetime.csv.
     Report {
-        /// Study directory (written by `experiment`).
+        /// Study directory (written by `experiment`) or benchmark directory (`lifetime`).
         dir: PathBuf,
     },
 }

@@ -6,6 +6,7 @@ mod config;
 mod ddpg;
 mod experiment;
 mod kernels;
+mod lifetime;
 mod plant;
 mod plots;
 mod run;
@@ -127,7 +128,38 @@ async fn run(command: Command) -> Result<()> {
             .await??;
             println!("{}", serde_json::to_string(&done)?);
         }
-        Command::Report { dir } => study::report::write_report(&dir)?,
+        Command::Lifetime {
+            flags,
+            cycles,
+            ambient_k,
+            seeds,
+            weights,
+            test_cells,
+            cccv_c_rates,
+            plating_margins_v,
+            jobs,
+            out,
+        } => {
+            let plan = lifetime::LifetimePlan {
+                base: cli::lifetime_base(flags.config()?),
+                cycles,
+                ambients_k: ambient_k,
+                seeds,
+                weights,
+                cells: test_cells,
+                jobs,
+                cccv_c_rates,
+                plating_margins_v,
+            };
+            plan.validate()?;
+            let server = flags.server()?;
+            tokio::task::spawn_blocking(move || lifetime::run_lifetime(&plan, &server, &out))
+                .await??;
+        }
+        Command::Report { dir } => match dir.join(lifetime::table::LIFETIME_FILE).is_file() {
+            true => lifetime::report::write_report(&dir)?,
+            false => study::report::write_report(&dir)?,
+        },
     }
     Ok(())
 }

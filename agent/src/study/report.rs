@@ -26,6 +26,11 @@ pub fn write_report(out: &Path) -> Result<()> {
     adaptation_targets(&mut md, &study)?;
     adaptation_speed(&mut md, &study)?;
     scenarios::write_sections(&mut md, out)?;
+    if let Some(lifetime) =
+        crate::lifetime::report::study_section(&out.join("lifetime"), "lifetime")?
+    {
+        md.push_str(&lifetime);
+    }
     cost(&mut md, study.timing.as_ref())?;
     configuration(&mut md, &study.base)?;
     std::fs::write(out.join("report.md"), md).context("cannot write report.md")?;

@@ -1,0 +1,139 @@
+//! A trained policy over its cells' lives: one charge per episode on a pack whose auto-reset
+//! is the plant's own cycle, so that the plant rests, discharges and rests each cell between
+//! the policy's charges.
+
+use super::table::CellOutcome;
+use crate::config::TrainConfig;
+use crate::ddpg::learner::Learner;
+use crate::plant::env::{self, Observer, PackEnv, Server};
+use anyhow::{Context, Result};
+use battery_proto::v1 as pb;
+use std::path::Path;
+
+/// How far past the SOC target a charge's last step aims: the side reactions take a little
+/// of the anode's lithium in the step (3e-7 of the window at 1C in 10 s), and the pack ends
+/// the charge at the target, not short of it.
+const AIM_PAST_SOC: f64 = 1e-6;
+
+/// The actor at `actor` (trained as `cfg` says) charging every cell of `req` (a pack with
+/// auto-reset and `on_reset = cycle`) for `cycles` charges each; `capacity_start_ah` are
+/// the cells' capacities before the first, and `start_soc` where each cycle brings them back.
+/// A charge's last step carries just the current that lands on the SOC target, as
+/// [`battery_plant::cycle`] does, and counts by the share of the policy's current it carried.
+pub async fn cycle_policy(
+    cfg: &TrainConfig,
+    server: &Server,
+    actor: &Path,
+    req: pb::CreatePackRequest,
+    capacity_start_ah: &[f64],
+    start_soc: f64,
+    cycles: usize,
+) -> Result<Vec<CellOutcome>> {
+    let observer = Observer::for_run(cfg);
+    let mut learner = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
+    learner.load_actor(actor)?;
+    let window_ah = cfg.cell_model()?.params().anode_window_capacity_ah();
+    let (mut pack, mut raw) = PackEnv::create(env::connect(server).await?, req).await?;
+    let sent = pack.info.observation_size as usize;
+    anyhow::ensure!(
+        sent == observer.raw_dim() && pack.cells_per_unit() == 1,
+        "the lifetime pack sends {sent} values per observation of {} cells per unit; the \
+         policy expects {} of single cells",
+        pack.cells_per_unit(),
+        observer.raw_dim()
+    );
+    let n = pack.num_units();
+    let dt = pack.info.control_step_s;
+    let target = pack.info.soc_target;
+    let mut cells: Vec<CellOutcome> = capacity_start_ah
+        .iter()
+        .map(|&c| CellOutcome {
+            capacity_start_ah: c,
+            capacity_end_ah: c,
+            ..Default::default()
+        })
+        .collect();
+    let mut soc = vec![start_soc; n];
+    let mut charge_s = vec![0.0; n];
+    // Each cell's largest excesses over V, T and plating in its charge so far.
+    let mut charge_excess = vec![[0.0f64; 3]; n];
+    // Cells whose last charge is done, waiting for the next step's measurement of their
+    // capacity after the cycle that followed it.
+    let mut measure_next = vec![false; n];
+    let mut norm = Vec::new();
+    let done = |c: &CellOutcome| c.charge_times_s.len() >= cycles;
+    while cells.iter().any(|c| !done(c)) || measure_next.iter().any(|&m| m) {
+        norm.clear();
+        observer.normalise(&raw, &mut norm);
+        let actions = learner.act_each(&norm);
+        let mut shares = vec![1.0; n];
+        let currents: Vec<f64> = (0..n)
+            .map(|i| {
+                if done(&cells[i]) {
+                    return 0.0;
+                }
+                let wished = pack.current_for(actions[i] as f64);
+                let landing = (target + AIM_PAST_SOC - soc[i]).max(0.0) * window_ah * 3600.0 / dt;
+                let current = wished.min(landing);
+                if wished > 0.0 {
+                    shares[i] = current / wished;
+                }
+                current
+            })
+            .collect();
+        let r = pack.step(currents).await?;
+        let m = r
+            .measurements
+            .as_ref()
+            .context("step without measurements")?;
+        for (i, cell) in cells.iter_mut().enumerate() {
+            if std::mem::take(&mut measure_next[i]) {
+                cell.capacity_end_ah = m.capacity_ah[i];
+                cell.lost_for_good_ah.0 = m.sei_lithium_ah[i] + m.dead_lithium_ah[i];
+            }
+            if done(cell) {
+                continue;
+            }
+            charge_s[i] += shares[i] * dt;
+            let plating = m.plating_violation_v.get(i).copied().unwrap_or(0.0);
+            let excess = &mut charge_excess[i];
+            excess[0] = excess[0].max(m.voltage_violation_v[i]);
+            excess[1] = excess[1].max(m.temp_violation_k[i]);
+            excess[2] = excess[2].max(plating);
+            soc[i] = m.soc[i];
+            if let Some(fault) = r.faults.iter().find(|f| f.cell as usize == i) {
+                cell.stopped = Some(format!(
+                    "cycle {}: {}",
+                    cell.charge_times_s.len() + 1,
+                    fault.reason
+                ));
+                cell.capacity_end_ah = m.capacity_ah[i];
+                cell.lost_for_good_ah.0 = m.sei_lithium_ah[i] + m.dead_lithium_ah[i];
+                let [v, t, p] = charge_excess[i];
+                cell.book_charge(cell.charge_times_s.len() + 1, v, t, p);
+                cell.charge_times_s.resize(cycles, f64::NAN);
+                continue;
+            }
+            if r.terminated[i] || r.truncated[i] {
+                if r.truncated[i] && cell.stopped.is_none() {
+                    cell.stopped = Some(format!(
+                        "cycle {}: the charge did not reach SOC {target} in {} steps",
+                        cell.charge_times_s.len() + 1,
+                        pack.info.max_steps
+                    ));
+                }
+                let [v, t, p] = std::mem::take(&mut charge_excess[i]);
+                cell.book_charge(cell.charge_times_s.len() + 1, v, t, p);
+                cell.charge_times_s.push(std::mem::take(&mut charge_s[i]));
+                soc[i] = start_soc;
+                measure_next[i] = done(cell);
+            }
+        }
+        raw = r.observations;
+    }
+    for c in &mut cells {
+        c.charge_times_s.retain(|t| t.is_finite());
+    }
+    pack.close().await?;
+    Ok(cells)
+}

@@ -499,6 +499,7 @@ class PlantClient:
         observe_ambient: bool = False,
         min_plating_overpotential_v: Optional[float] = None,
         plating_weight_per_v: Optional[float] = None,
+        bms_current_limit: bool = False,
         auto_reset: bool = False,
         seed: int = 0,
         ageing: Sequence[dict] = (),
@@ -522,6 +523,8 @@ class PlantClient:
         cell without a start temperature starts at it; `observe_ambient` appends the
         ambient to each observation. `min_plating_overpotential_v` (V) enforces a plating
         limit; `plating_weight_per_v` (<= 0) weighs its shortfall in the reward.
+        `bms_current_limit` has the server cut each step's charging current to the largest that
+        keeps the cells within the limits, as a BMS does (`measurements.current_a`: applied).
         `variation` (keys of `CellVariation`: `diffusivity_scale_spread`, ...) spreads the
         cells. `cells_per_string=S` wires the cells in series strings of S (one current per
         string, the worst cell decides; see the proto's `Topology`), ending on the lowest
@@ -591,6 +594,8 @@ class PlantClient:
             req.constraints.max_temp_k = max_temp_k
         if min_plating_overpotential_v is not None:
             req.constraints.min_plating_overpotential_v = min_plating_overpotential_v
+        if bms_current_limit:
+            req.constraints.bms_current_limit = True
         if plating_weight_per_v is not None:
             req.reward.plating_weight_per_v = plating_weight_per_v
         if lithium_loss_weight_per_ah is not None:

@@ -165,6 +165,25 @@ def test_envs_pass_the_plating_and_ambient_options_through(server):
     venv.close()
 
 
+def test_the_bms_current_limit_cuts_the_current_that_would_break_a_limit(server):
+    # 1.8C from SOC 0.3 at 25 C takes the cell past 4.2 V before SOC 0.8; with the limit
+    # the server cuts the current instead, so no step breaks it and the cut steps end at it.
+    env = ChargingEnv(server, observation="outputs", bms_current_limit=True)
+    assert env.pack.info.bms_current_limit
+    env.reset(seed=1)
+    top = env.pack.info.max_current_a
+    cut, done = 0, False
+    while not done:
+        _, _, terminated, truncated, info = env.step(np.array([top], dtype=np.float32))
+        done = terminated or truncated
+        assert info["voltage_v"] <= 4.2 and info["voltage_violation_v"] == 0.0
+        if info["current_a"] < top - 1e-3:  # the action travels as float32
+            cut += 1
+            assert info["voltage_v"] > 4.2 - 1e-3  # cut to the largest that keeps it
+    assert cut > 0 and terminated
+    env.close()
+
+
 def test_new_options_unset_change_nothing_and_bad_ones_name_their_field(server):
     import grpc
 

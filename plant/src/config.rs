@@ -220,6 +220,9 @@ pub struct PackConfig {
     pub max_temp_k: f64,
     /// Lower limit on the plating overpotential, V; `None`: not enforced.
     pub min_plating_overpotential_v: Option<f64>,
+    /// Whether the pack cuts each step's charging current to what keeps its cells within
+    /// the limits, as a BMS's current limit does ([`crate::pack`]'s `limit` module).
+    pub bms_current_limit: bool,
     /// SOC at which an episode terminates.
     pub soc_target: f64,
     /// Steps after which an episode is truncated.
@@ -269,6 +272,7 @@ impl PackConfig {
             max_voltage_v: DEFAULT_MAX_VOLTAGE_V,
             max_temp_k: DEFAULT_MAX_TEMP_K,
             min_plating_overpotential_v: None,
+            bms_current_limit: false,
             soc_target: DEFAULT_SOC_TARGET,
             max_steps: (DEFAULT_EPISODE_CAP_S / DEFAULT_CONTROL_STEP_S).ceil() as u32,
             reward: RewardWeights::default(),

@@ -405,6 +405,7 @@ pub fn pack_config(
         cfg.max_voltage_v = c.max_voltage_v.unwrap_or(cfg.max_voltage_v);
         cfg.max_temp_k = c.max_temp_k.unwrap_or(cfg.max_temp_k);
         cfg.min_plating_overpotential_v = c.min_plating_overpotential_v;
+        cfg.bms_current_limit = c.bms_current_limit;
     }
     cfg.soc_target = req.soc_target.unwrap_or(cfg.soc_target);
     cfg.max_steps = req.max_steps.unwrap_or(cfg.max_steps);
@@ -481,6 +482,7 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
         degradation: Some(degradation_value(cfg)),
         lithium_loss_weight_per_ah: cfg.reward.lithium_loss_weight_per_ah,
         observe_capacity: cfg.observe_capacity,
+        bms_current_limit: cfg.bms_current_limit,
     }
 }
 

@@ -137,10 +137,11 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             }),
         ),
         sometimes(
-            (maybe(), maybe(), maybe()).prop_map(|(v, t, p)| pb::Constraints {
+            (maybe(), maybe(), maybe(), any::<bool>()).prop_map(|(v, t, p, bms)| pb::Constraints {
                 max_voltage_v: v,
                 max_temp_k: t,
                 min_plating_overpotential_v: p,
+                bms_current_limit: bms,
             }),
         ),
         sometimes(

@@ -5,6 +5,9 @@ mod draws;
 mod life;
 #[cfg(test)]
 mod life_tests;
+mod limit;
+#[cfg(test)]
+mod limit_tests;
 mod observe;
 mod results;
 mod step;

@@ -29,10 +29,10 @@ impl Pack {
         if let Some(why) = self.interrupted() {
             return Err(InvalidRequest(why));
         }
-        let unit_currents = self.checked_currents(charge_current_a)?;
+        let mut unit_currents = self.checked_currents(charge_current_a)?;
         let units = self.num_units();
         let active: Vec<bool> = self.finished.iter().map(|&(a, b)| !(a || b)).collect();
-        if !self.advance_physics(&unit_currents, &active, cancel) {
+        if !self.advance_physics(&mut unit_currents, &active, cancel) {
             self.interrupted_step = Some(self.steps + 1);
             return Ok(None);
         }
@@ -58,12 +58,21 @@ impl Pack {
         Ok(Some(r))
     }
 
-    /// Steps the active units' cells (each unit's current on every cell of it) and exchanges
-    /// heat within coupled strings; false when `cancel` stopped it part-way.
-    fn advance_physics(&mut self, unit_currents: &[f64], active: &[bool], cancel: &Cancel) -> bool {
+    /// Steps the active units' cells (each unit's current on every cell of it, cut first by
+    /// the BMS's current limit if the pack has one) and exchanges heat within coupled
+    /// strings; false when `cancel` stopped it part-way.
+    fn advance_physics(
+        &mut self,
+        unit_currents: &mut [f64],
+        active: &[bool],
+        cancel: &Cancel,
+    ) -> bool {
         let (units, s) = (self.num_units(), self.config.cells_per_unit());
         let dt = self.config.control_step_s;
         let physics_start = Instant::now();
+        if self.config.bms_current_limit && !self.limit_currents(unit_currents, active, cancel) {
+            return false;
+        }
         if s == 1 {
             self.batch
                 .step_where(unit_currents, dt, Some(active), cancel);
@@ -149,7 +158,7 @@ impl Pack {
 }
 
 /// Each unit's value repeated for its `s` cells.
-fn per_cell<T: Copy>(units: &[T], s: usize) -> Vec<T> {
+pub(super) fn per_cell<T: Copy>(units: &[T], s: usize) -> Vec<T> {
     units
         .iter()
         .flat_map(|&x| std::iter::repeat(x).take(s))

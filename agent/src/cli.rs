@@ -451,7 +451,9 @@ pub enum Command {
     /// directory under it (reused when run again with the same configuration). The cells age
     /// by the lifetime flags (default: SEI and plating at 1x physics); without spread flags
     /// they get +-10 % diffusivity and heat generation. The policies observe SOC, T, the
-    /// ambient and the capacity (a BMS's view), and train at the ambient they are tested at.
+    /// ambient and the capacity (a BMS's view), and train at the ambient they are tested at;
+    /// each is cycled as trained and again under the plant's BMS current limit
+    /// (`ddpg-w<weight>+bms`), which cuts any current that would break a limit.
     Lifetime {
         #[command(flatten)]
         flags: TrainFlags,

@@ -118,7 +118,9 @@ fn the_lifetime_benchmark_writes_its_table_and_the_same_seeds_give_the_same_tabl
             "governor",
             "governor-plating-0.02v",
             "ddpg-w0",
-            "ddpg-w-1000"
+            "ddpg-w0+bms",
+            "ddpg-w-1000",
+            "ddpg-w-1000+bms"
         ]
     );
     for r in &rows {
@@ -133,6 +135,11 @@ fn the_lifetime_benchmark_writes_its_table_and_the_same_seeds_give_the_same_tabl
     // governor with a margin, plating.
     for r in &rows[..3] {
         assert!(r[4].parse::<f64>().unwrap() < 1e-5 && r[5] == "0", "{r:?}");
+    }
+    // Under the BMS's current limit a policy (however briefly trained) breaks neither V
+    // nor T at any step: the limit cuts the current to what keeps both.
+    for r in rows.iter().filter(|r| r[0].ends_with("+bms")) {
+        assert!(r[4] == "0" && r[5] == "0", "{r:?}");
     }
     assert!(std::fs::metadata(a.join("pareto.png")).unwrap().len() > 10_000);
     let report = std::fs::read_to_string(a.join("lifetime.md")).unwrap();

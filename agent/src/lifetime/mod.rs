@@ -189,6 +189,9 @@ impl LifetimePlan {
     }
 }
 
+/// What a learned policy's protocol name gains when it charges under the BMS's current limit.
+pub const BMS_SUFFIX: &str = "+bms";
+
 /// The name of a learned policy's protocol.
 pub fn learned_name(weight: f64) -> String {
     format!("ddpg-w{weight}")
@@ -293,27 +296,42 @@ async fn trained(
 }
 
 /// Trains (or finds) and cycles one learned policy on the cells whose capacities before
-/// the first cycle are `capacity_start_ah`; its row, and whether it was found trained.
+/// the first cycle are `capacity_start_ah`, as trained and again under the BMS's current
+/// limit (`constraints.bms_current_limit`); its two rows, and whether it was found trained.
 async fn learned_row(
     plan: &LifetimePlan,
     server: &Server,
     out: &Path,
     job: Learned,
     capacity_start_ah: &[f64],
-) -> Result<(Row, bool)> {
+) -> Result<(Vec<Row>, bool)> {
     let (actor, reused) = trained(plan, server, out, job).await?;
-    let cells = policy::cycle_policy(
-        &plan.train_config(job),
-        server,
-        &actor,
-        plan.cells_request(job.ambient_k),
-        capacity_start_ah,
-        START_SOC,
-        plan.cycles as usize,
-    )
-    .await?;
-    let row = Row::of(&learned_name(job.weight), job.seed, job.ambient_k, &cells);
-    Ok((row, reused))
+    let cfg = plan.train_config(job);
+    let mut rows = Vec::new();
+    for bms in [false, true] {
+        let mut req = plan.cells_request(job.ambient_k);
+        req.constraints
+            .get_or_insert_with(Default::default)
+            .bms_current_limit = bms;
+        let cells = policy::cycle_policy(
+            &cfg,
+            server,
+            &actor,
+            req,
+            capacity_start_ah,
+            START_SOC,
+            plan.cycles as usize,
+        )
+        .await?;
+        let name = learned_name(job.weight);
+        let name = if bms {
+            format!("{name}{BMS_SUFFIX}")
+        } else {
+            name
+        };
+        rows.push(Row::of(&name, job.seed, job.ambient_k, &cells));
+    }
+    Ok((rows, reused))
 }
 
 /// Trains and cycles every learned policy, `plan.jobs` at a time, each on its own thread,
@@ -332,7 +350,10 @@ fn learned_rows(
     let mut done = run_pool(plan, server, out, &time_only, cells_at, started)?;
     done.extend(run_pool(plan, server, out, &priced, cells_at, started)?);
     let reused = done.iter().filter(|(_, r)| *r).count();
-    Ok((done.into_iter().map(|(row, _)| row).collect(), reused))
+    Ok((
+        done.into_iter().flat_map(|(rows, _)| rows).collect(),
+        reused,
+    ))
 }
 
 /// Trains and cycles `jobs`, `plan.jobs` at a time; their rows in order, each with
@@ -344,7 +365,7 @@ fn run_pool(
     jobs: &[Learned],
     cells_at: &[Cells],
     started: Instant,
-) -> Result<Vec<(Row, bool)>> {
+) -> Result<Vec<(Vec<Row>, bool)>> {
     let next = AtomicUsize::new(0);
     let rows = Mutex::new(Vec::new());
     std::thread::scope(|scope| -> Result<()> {
@@ -361,18 +382,21 @@ fn run_pool(
                         // Ambients are distinct (validated), so the position finds them.
                         let at = plan.ambients_k.iter().position(|&k| k == job.ambient_k);
                         let capacity = &cells_at[at.context("a job at no ambient of the plan")?].2;
-                        let (row, reused) = runtime
+                        let (done, reused) = runtime
                             .block_on(learned_row(plan, server, out, job, capacity))
                             .with_context(|| name.clone())?;
-                        eprintln!(
-                            "lifetime: [{}/{}] {name}: {:.1} min, retention {:.5} ({:.0} s into the training)",
-                            k + 1,
-                            jobs.len(),
-                            row.mean_charge_time_s / 60.0,
-                            row.capacity_retention,
-                            started.elapsed().as_secs_f64()
-                        );
-                        rows.lock().unwrap().push((k, (row, reused)));
+                        for row in &done {
+                            eprintln!(
+                                "lifetime: [{}/{}] {}: {:.1} min, retention {:.5} ({:.0} s into the training)",
+                                k + 1,
+                                jobs.len(),
+                                row.protocol,
+                                row.mean_charge_time_s / 60.0,
+                                row.capacity_retention,
+                                started.elapsed().as_secs_f64()
+                            );
+                        }
+                        rows.lock().unwrap().push((k, (done, reused)));
                     }
                 })
             })

@@ -2,6 +2,7 @@
 //! one panel per ambient, every protocol with its 95 % intervals over cells.
 
 use super::table::Row;
+use super::BMS_SUFFIX;
 use anyhow::Result;
 use battery_plant::simulate::plot::ensure_font;
 use plotters::prelude::*;
@@ -13,10 +14,13 @@ pub const PARETO_FILE: &str = "pareto.png";
 const CCCV: RGBColor = RGBColor(31, 119, 180);
 const GOVERNOR: RGBColor = RGBColor(214, 39, 40);
 const LEARNED: RGBColor = RGBColor(44, 160, 44);
+const LEARNED_BMS: RGBColor = RGBColor(148, 103, 189);
 
 /// Which family a row's protocol belongs to, and its colour.
 fn family(row: &Row) -> (&'static str, RGBColor) {
-    if row.is_learned() {
+    if row.protocol.ends_with(BMS_SUFFIX) {
+        ("DDPG under the BMS's current limit", LEARNED_BMS)
+    } else if row.is_learned() {
         ("DDPG (each seed; label: weight per A h)", LEARNED)
     } else if row.protocol.starts_with("cccv") {
         ("CC-CV", CCCV)
@@ -31,6 +35,7 @@ fn label(row: &Row) -> String {
     p.strip_prefix("cccv-")
         .or_else(|| p.strip_prefix("governor-plating-"))
         .or_else(|| p.strip_prefix("ddpg-w"))
+        .map(|l| l.trim_end_matches(BMS_SUFFIX))
         .unwrap_or("min-time")
         .to_string()
 }

@@ -59,7 +59,10 @@ pub fn write_report(out: &Path) -> Result<()> {
          counts by its share. `broke` marks a row over a limit (V by more than \
          {VOLTAGE_TOLERANCE_V} V, T by {TEMP_TOLERANCE_K} K, plating by \
          {PLATING_TOLERANCE_V} V) or stopped early (left out of the figure). The charges' share of the \
-         lithium lost for good is known for the protocols cycled in-process.\n\n![pareto]({PARETO_FILE})\n"
+         lithium lost for good is known for the protocols cycled in-process. A learned \
+         policy's `+bms` row is the same policy charging under the BMS's current limit \
+         (`constraints.bms_current_limit`), which cuts each step's current to the largest \
+         that keeps the cell within the limits.\n\n![pareto]({PARETO_FILE})\n"
     )?;
     let mut ambients: Vec<f64> = rows.iter().map(|r| r.ambient_k).collect();
     ambients.sort_by(|a, b| b.total_cmp(a));

@@ -99,7 +99,8 @@ pub const COLUMNS: [&str; 18] = [
 /// with 95 % Student-t half-widths over them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {
-    /// `cccv-<C>c`, `governor`, `governor-plating-<V>v` or `ddpg-w<weight>`.
+    /// `cccv-<C>c`, `governor`, `governor-plating-<V>v`, `ddpg-w<weight>` or, charging
+    /// under the BMS's current limit, `ddpg-w<weight>+bms`.
     pub protocol: String,
     /// Training seed of a learned policy; the cells' seed for a model-based protocol.
     pub seed: u64,

@@ -5,7 +5,7 @@ use super::step::per_cell;
 use super::Pack;
 use battery_model::{Batch, Cancel};
 
-/// Bisections of a cut current: 2^-20 of the asked current, 0.1 mA at 108 A.
+/// Bisections of a cut current: 2^-20 of the asked current, 0.1 mA at 1.8C, 112 A.
 const ITERATIONS: usize = 20;
 
 impl Pack {

@@ -69,6 +69,10 @@ pub struct TrainFlags {
     /// the plating penalty (`plating_weight_per_v`, default -100 per V) to the reward.
     #[arg(long)]
     plating_limit_v: Option<f64>,
+    /// Charge every pack under the plant's BMS current limit: each step's current is cut
+    /// to the largest that keeps V, T and plating within their limits (docs/limits.md).
+    #[arg(long)]
+    bms_current_limit: bool,
     /// Train over random ambients: each episode draws every cell's ambient from LO,HI (K),
     /// the cell starts at it, and the policy observes it.
     #[arg(long, value_parser = parse_range_k)]
@@ -169,6 +173,7 @@ impl TrainFlags {
         cfg.control_step_s = self.dt.unwrap_or(cfg.control_step_s);
         cfg.cell = self.cell.unwrap_or(cfg.cell);
         cfg.plating_limit_v = self.plating_limit_v.or(cfg.plating_limit_v);
+        cfg.bms_current_limit |= self.bms_current_limit;
         cfg.ambient_k_range = self.ambient_k_range.or(cfg.ambient_k_range);
         cfg.series = self.series.unwrap_or(cfg.series);
         cfg.diffusivity_spread = self.diffusivity_spread.unwrap_or(cfg.diffusivity_spread);

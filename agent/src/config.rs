@@ -93,6 +93,9 @@ pub struct TrainConfig {
     pub plating_limit_v: Option<f64>,
     /// Reward per volt below the plating limit (the authors' plating variant: -100).
     pub plating_weight_per_v: f64,
+    /// Whether every pack the run charges cuts each step's current to what keeps the
+    /// limits (the plant's BMS current limit), in training and in evaluation.
+    pub bms_current_limit: bool,
     /// Per-episode random ambient range, K: training cells start at their ambient, and
     /// the ambient is observed (as a BMS measures it).
     pub ambient_k_range: Option<[f64; 2]>,
@@ -424,6 +427,7 @@ impl Default for TrainConfig {
             validation_temp_k: 300.15,
             plating_limit_v: None,
             plating_weight_per_v: -100.0,
+            bms_current_limit: false,
             ambient_k_range: None,
             series: 0,
             diffusivity_spread: 0.0,

@@ -297,7 +297,8 @@ async fn trained(
 
 /// Trains (or finds) and cycles one learned policy on the cells whose capacities before
 /// the first cycle are `capacity_start_ah`, as trained and again under the BMS's current
-/// limit (`constraints.bms_current_limit`); its two rows, and whether it was found trained.
+/// limit (`constraints.bms_current_limit`), or only under it when it trained under it; its
+/// rows, and whether it was found trained.
 async fn learned_row(
     plan: &LifetimePlan,
     server: &Server,
@@ -308,7 +309,13 @@ async fn learned_row(
     let (actor, reused) = trained(plan, server, out, job).await?;
     let cfg = plan.train_config(job);
     let mut rows = Vec::new();
-    for bms in [false, true] {
+    // A policy trained under the limit is cycled only under it.
+    let passes: &[bool] = if cfg.bms_current_limit {
+        &[true]
+    } else {
+        &[false, true]
+    };
+    for &bms in passes {
         let mut req = plan.cells_request(job.ambient_k);
         req.constraints
             .get_or_insert_with(Default::default)

@@ -28,9 +28,12 @@ pub fn pack_request(
         ambient_temp_k_range,
         observe_ambient: cfg.observe_ambient(),
         observe_capacity: cfg.observe_capacity(),
-        constraints: cfg.plating_limit_v.map(|v| pb::Constraints {
-            min_plating_overpotential_v: Some(v),
-            ..Default::default()
+        constraints: (cfg.plating_limit_v.is_some() || cfg.bms_current_limit).then(|| {
+            pb::Constraints {
+                min_plating_overpotential_v: cfg.plating_limit_v,
+                bms_current_limit: cfg.bms_current_limit,
+                ..Default::default()
+            }
         }),
         reward: (cfg.plating_limit_v.is_some() || cfg.lifetime.is_some()).then(|| {
             pb::RewardWeights {
@@ -301,5 +304,17 @@ pub(crate) mod tests {
                 "the plating limit holds in every pack"
             );
         }
+    }
+
+    #[test]
+    fn the_bms_current_limit_reaches_every_pack_the_run_charges() {
+        let mut limited = cfg(None);
+        limited.bms_current_limit = true;
+        let packs = std::iter::once(training_pack(&limited)).chain(evaluation_packs(&limited));
+        for pack in packs {
+            let c = pack.constraints.expect("constraints");
+            assert!(c.bms_current_limit && c.min_plating_overpotential_v.is_none());
+        }
+        assert!(training_pack(&cfg(None)).constraints.is_none());
     }
 }

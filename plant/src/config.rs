@@ -536,6 +536,20 @@ pub fn plating_violation_v(
     min_plating_overpotential_v.map_or(0.0, |limit| (limit - plating_overpotential_v).max(0.0))
 }
 
+/// Whether end-of-step outputs `o` keep the voltage and temperature limits and, when one is
+/// set, the plating limit: what the cycler's governor and the BMS's current limit hold.
+pub fn keeps_limits(
+    o: &battery_model::Outputs,
+    max_voltage_v: f64,
+    max_temp_k: f64,
+    min_plating_overpotential_v: Option<f64>,
+) -> bool {
+    o.voltage_v <= max_voltage_v
+        && o.temp_k <= max_temp_k
+        && !matches!(min_plating_overpotential_v,
+            Some(m) if o.plating_overpotential_v < m)
+}
+
 /// Whether `t` is a finite temperature the model accepts, K.
 fn temp_in_range(t: f64) -> bool {
     let (lo, hi) = battery_model::TEMP_RANGE_K;

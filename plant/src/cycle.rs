@@ -1,6 +1,7 @@
 //! Cycling cells through life: charge, rest, discharge, rest, cycle after cycle, with the
 //! cell's degradation carried over, [`LANE_COUNT`] cells at a time in the vector stepper.
 
+use crate::config::keeps_limits;
 use crate::simulate::protocols::profile_segment;
 use battery_model::{CellConfig, Fault, LaneStep, Lanes, Model, Real, LANE_COUNT};
 use rayon::prelude::*;
@@ -463,10 +464,7 @@ impl<'a> Group<'a> {
         }
         capped(match p.charge {
             Charge::Governor => self.search(searching, fixed, p.charge_current_a, p.dt_s, |o| {
-                o.voltage_v <= p.v_max
-                    && o.temp_k <= p.t_max_k
-                    && !matches!(p.min_plating_overpotential_v,
-                        Some(m) if o.plating_overpotential_v < m)
+                keeps_limits(o, p.v_max, p.t_max_k, p.min_plating_overpotential_v)
             }),
             _ => {
                 let guess = std::array::from_fn(|i| lanes[i].last_current_a);

@@ -3,6 +3,7 @@
 
 use super::step::per_cell;
 use super::Pack;
+use crate::config::keeps_limits;
 use battery_model::{Batch, Cancel};
 
 /// Bisections of a cut current: 2^-20 of the asked current, 0.1 mA at 1.8C, 112 A.
@@ -72,12 +73,13 @@ impl Pack {
     fn within_limits(&self, batch: &Batch, u: usize) -> bool {
         let cfg = &self.config;
         self.cells_of(u).all(|i| {
-            let o = &batch.outputs()[i];
             batch.faults()[i].is_none()
-                && o.voltage_v <= cfg.max_voltage_v
-                && o.temp_k <= cfg.max_temp_k
-                && !matches!(cfg.min_plating_overpotential_v,
-                    Some(m) if o.plating_overpotential_v < m)
+                && keeps_limits(
+                    &batch.outputs()[i],
+                    cfg.max_voltage_v,
+                    cfg.max_temp_k,
+                    cfg.min_plating_overpotential_v,
+                )
         })
     }
 }

@@ -500,6 +500,7 @@ class PlantClient:
         min_plating_overpotential_v: Optional[float] = None,
         plating_weight_per_v: Optional[float] = None,
         bms_current_limit: bool = False,
+        land_on_soc_target: bool = False,
         auto_reset: bool = False,
         seed: int = 0,
         ageing: Sequence[dict] = (),
@@ -525,6 +526,9 @@ class PlantClient:
         limit; `plating_weight_per_v` (<= 0) weighs its shortfall in the reward.
         `bms_current_limit` has the server cut each step's charging current to the largest that
         keeps the cells within the limits, as a BMS does (`measurements.current_a`: applied).
+        `land_on_soc_target` has a charge's last step carry just the current that lands it on
+        `soc_target`, as a charger that stops there does; `measurements.charge_time_s` counts
+        that step by its share of the current the server would otherwise have applied.
         `variation` (keys of `CellVariation`: `diffusivity_scale_spread`, ...) spreads the
         cells. `cells_per_string=S` wires the cells in series strings of S (one current per
         string, the worst cell decides; see the proto's `Topology`), ending on the lowest
@@ -548,6 +552,7 @@ class PlantClient:
             auto_reset=auto_reset,
             observe_ambient=observe_ambient,
             observe_capacity=observe_capacity,
+            land_on_soc_target=land_on_soc_target,
             seed=seed,
             ageing=[pb.Ageing(**a) for a in ageing],
         )

@@ -184,6 +184,24 @@ def test_the_bms_current_limit_cuts_the_current_that_would_break_a_limit(server)
     env.close()
 
 
+def test_a_landing_charge_stops_on_the_soc_target_and_counts_its_share_of_the_last_step(server):
+    # Under the BMS limit 1.8C is cut before SOC 0.8 at 25 C; the last step carries just what
+    # is left, and charge_time_s counts it by its share of the cut current, so it ends less
+    # than a step short of the episode's whole steps.
+    env = ChargingEnv(server, soc=0.3, bms_current_limit=True, land_on_soc_target=True)
+    assert env.pack.info.land_on_soc_target
+    env.reset(seed=1)
+    top = env.pack.info.max_current_a
+    done, steps = False, 0
+    while not done:
+        _, _, terminated, truncated, info = env.step(np.array([top], dtype=np.float32))
+        done, steps = terminated or truncated, steps + 1
+    assert terminated and abs(info["soc"] - 0.8) < 1e-5  # not a step's 2e-2 past it
+    assert info["episode_time_s"] == 60.0 * steps
+    assert info["episode_time_s"] - 60.0 < info["charge_time_s"] < info["episode_time_s"]
+    env.close()
+
+
 def test_new_options_unset_change_nothing_and_bad_ones_name_their_field(server):
     import grpc
 

@@ -223,6 +223,10 @@ pub struct PackConfig {
     /// Whether the pack cuts each step's charging current to what keeps its cells within
     /// the limits, as a BMS's current limit does ([`crate::pack`]'s `limit` module).
     pub bms_current_limit: bool,
+    /// Whether a unit's step that would carry it past the SOC target carries just the
+    /// current that lands it there, as a charger that stops on the target does
+    /// ([`crate::pack`]'s `land` module).
+    pub land_on_soc_target: bool,
     /// SOC at which an episode terminates.
     pub soc_target: f64,
     /// Steps after which an episode is truncated.
@@ -273,6 +277,7 @@ impl PackConfig {
             max_temp_k: DEFAULT_MAX_TEMP_K,
             min_plating_overpotential_v: None,
             bms_current_limit: false,
+            land_on_soc_target: false,
             soc_target: DEFAULT_SOC_TARGET,
             max_steps: (DEFAULT_EPISODE_CAP_S / DEFAULT_CONTROL_STEP_S).ceil() as u32,
             reward: RewardWeights::default(),

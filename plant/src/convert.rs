@@ -408,6 +408,7 @@ pub fn pack_config(
         cfg.bms_current_limit = c.bms_current_limit;
     }
     cfg.soc_target = req.soc_target.unwrap_or(cfg.soc_target);
+    cfg.land_on_soc_target = req.land_on_soc_target;
     cfg.max_steps = req.max_steps.unwrap_or(cfg.max_steps);
     if let Some(w) = &req.reward {
         let r = &mut cfg.reward;
@@ -483,6 +484,7 @@ pub fn pack_info(id: &str, cfg: &PackConfig) -> pb::PackInfo {
         lithium_loss_weight_per_ah: cfg.reward.lithium_loss_weight_per_ah,
         observe_capacity: cfg.observe_capacity,
         bms_current_limit: cfg.bms_current_limit,
+        land_on_soc_target: cfg.land_on_soc_target,
     }
 }
 
@@ -497,6 +499,7 @@ pub fn measurements(m: Measurements) -> pb::Measurements {
         voltage_violation_v: m.voltage_violation_v,
         temp_violation_k: m.temp_violation_k,
         episode_time_s: m.episode_time_s,
+        charge_time_s: m.charge_time_s,
         episode_steps: m.episode_steps,
         plating_violation_v: m.plating_violation_v,
         ambient_temp_k: m.ambient_temp_k,

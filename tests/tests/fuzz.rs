@@ -200,7 +200,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             any::<bool>(),
             (any::<u64>(), sometimes(any::<u32>()), enum_value()),
             sometimes(range()),
-            (any::<bool>(), any::<bool>()),
+            (any::<bool>(), any::<bool>(), any::<bool>()),
             sometimes((0..6u32, enum_value(), enum_value(), wild()).prop_map(
                 |(s, term, obs, k)| pb::Topology {
                     cells_per_string: s,
@@ -225,7 +225,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
                 auto_reset,
                 (seed, first_cell_index, model_form),
                 ambient_temp_k_range,
-                (observe_ambient, observe_capacity),
+                (observe_ambient, observe_capacity, land_on_soc_target),
                 topology,
             ),
         )| pb::CreatePackRequest {
@@ -252,6 +252,7 @@ fn create_request() -> impl Strategy<Value = pb::CreatePackRequest> {
             model_form,
             degradation,
             observe_capacity,
+            land_on_soc_target,
         },
     )
 }

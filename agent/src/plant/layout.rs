@@ -223,6 +223,7 @@ fn join_measurements(m: &mut pb::Measurements, more: pb::Measurements) {
         voltage_violation_v,
         temp_violation_k,
         episode_time_s,
+        charge_time_s,
         episode_steps,
         plating_violation_v,
         ambient_temp_k,
@@ -243,6 +244,7 @@ fn join_measurements(m: &mut pb::Measurements, more: pb::Measurements) {
     m.voltage_violation_v.extend(voltage_violation_v);
     m.temp_violation_k.extend(temp_violation_k);
     m.episode_time_s.extend(episode_time_s);
+    m.charge_time_s.extend(charge_time_s);
     m.episode_steps.extend(episode_steps);
     m.plating_violation_v.extend(plating_violation_v);
     m.ambient_temp_k.extend(ambient_temp_k);

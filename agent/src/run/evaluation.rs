@@ -195,7 +195,8 @@ pub async fn evaluate_on_plant(
 
 /// Each unit's worst cell, quantity by quantity, as measurements of one entry per unit: the
 /// highest voltage, temperature, excesses and losses, the lowest SOC (the cell that ends the
-/// charge) and capacity, and the string's current and episode time. Units of one cell are passed through.
+/// charge) and capacity, and the string's current, episode and charge time. Units of one
+/// cell are passed through.
 pub fn worst_cells(m: &pb::Measurements, cells_per_unit: usize) -> pb::Measurements {
     if cells_per_unit == 1 {
         return m.clone();
@@ -222,6 +223,7 @@ pub fn worst_cells(m: &pb::Measurements, cells_per_unit: usize) -> pb::Measureme
         voltage_violation_v: by_unit(&m.voltage_violation_v, true),
         temp_violation_k: by_unit(&m.temp_violation_k, true),
         episode_time_s: first(&m.episode_time_s),
+        charge_time_s: first(&m.charge_time_s),
         episode_steps: m
             .episode_steps
             .iter()

@@ -324,18 +324,51 @@ fn the_capacity_searched_from_the_last_window_is_the_one_searched_from_scratch()
     assert!((from_far.capacity_ah - scratch.capacity_ah).abs() < 1e-9);
 }
 
-#[test]
-fn the_cycler_lives_through_the_cycles_a_cycling_pack_does() {
-    // The same two cells (a diffusivity spread between them) through three cycles: in a
-    // pack whose auto-reset cycles them, charged at C/2 (below the voltage limit all the
-    // way) by steps that land on the SOC target, and in `cycle_cells` with the pack's own
-    // cycle.
-    const CYCLES: usize = 3;
-    let mut cfg = ageing_config(2, 10.0);
+/// Each of a cycling pack's units charged at `current_a` (a step's current, landing on the
+/// SOC target) for `cycles` charges: per unit, each charge's time (the plant's
+/// `charge_time_s`) and the capacity after the cycle that followed it.
+fn cycle_in_pack(pack: &mut Pack, current_a: f64, cycles: usize) -> Vec<Vec<(f64, f64)>> {
+    let units = pack.num_units();
+    let mut done: Vec<Vec<(f64, f64)>> = vec![Vec::new(); units];
+    for _ in 0..10_000 {
+        let currents: Vec<f64> = done
+            .iter()
+            .map(|d| if d.len() < cycles { current_a } else { 0.0 })
+            .collect();
+        let r = pack.step(&currents).unwrap();
+        for &u in &r.reset_cells {
+            if done[u].len() < cycles {
+                // The measurements are the finished episode's; the capacity the cycle's.
+                let capacity = pack.measurements(&[u]).capacity_ah[0];
+                done[u].push((r.measurements.charge_time_s[u], capacity));
+            }
+        }
+        if done.iter().all(|d| d.len() == cycles) {
+            return done;
+        }
+    }
+    panic!("the pack did not finish {cycles} cycles: {done:?}");
+}
+
+/// A pack of two cells that age at `acceleration`x physics (a diffusivity spread between
+/// them) at `ambient_k`, whose auto-reset cycles them and whose charges land on the target.
+fn cycling_config(acceleration: f64, ambient_k: f64) -> PackConfig {
+    let mut cfg = ageing_config(2, acceleration);
     cfg.auto_reset = true;
     cfg.life.on_reset = AgeOnReset::Cycle;
-    cfg.ambient_temp_k = 288.15;
+    cfg.land_on_soc_target = true;
+    cfg.ambient_temp_k = ambient_k;
     cfg.variation.diffusivity_scale_spread = 0.1;
+    cfg
+}
+
+#[test]
+fn the_cycler_lives_through_the_cycles_a_cycling_pack_does() {
+    // The same two cells through three cycles: in a pack whose auto-reset cycles them,
+    // charged at C/2 (below the voltage limit all the way), and in `cycle_cells` with the
+    // pack's own cycle.
+    const CYCLES: usize = 3;
+    let cfg = cycling_config(10.0, 288.15);
     let mut pack = Pack::new(cfg.clone()).unwrap();
     let model = cfg.model.clone();
     let current_a = 0.5 * model.one_c_a();
@@ -347,43 +380,7 @@ fn the_cycler_lives_through_the_cycles_a_cycling_pack_does() {
         0.3,
     );
     let lives = crate::cycle::cycle_cells(&model, &cells, &protocol, CYCLES as u32, None);
-
-    let (dt, window_as) = (
-        cfg.control_step_s,
-        model.params().anode_window_capacity_ah() * 3600.0,
-    );
-    let mut done: [Vec<(f64, f64)>; 2] = Default::default();
-    let mut charge_time_s = [0.0; 2];
-    for _ in 0..10_000 {
-        let m = pack.measurements(&[0, 1]);
-        let mut currents = [0.0; 2];
-        let mut shares = [1.0; 2];
-        for i in 0..2 {
-            if done[i].len() < CYCLES {
-                // Aim 1e-6 past the target: the side reactions take a little of the
-                // anode's lithium in the step, and the pack ends the charge at the target.
-                let landing = (cfg.soc_target + 1e-6 - m.soc[i]) * window_as / dt;
-                currents[i] = current_a.min(landing);
-                shares[i] = currents[i] / current_a;
-            }
-        }
-        let r = pack.step(&currents).unwrap();
-        for i in 0..2 {
-            if done[i].len() < CYCLES {
-                charge_time_s[i] += shares[i] * dt;
-            }
-        }
-        for &i in &r.reset_cells {
-            if done[i].len() < CYCLES {
-                let capacity = pack.measurements(&[i]).capacity_ah[0];
-                done[i].push((charge_time_s[i], capacity));
-                charge_time_s[i] = 0.0;
-            }
-        }
-        if done.iter().all(|d| d.len() == CYCLES) {
-            break;
-        }
-    }
+    let done = cycle_in_pack(&mut pack, current_a, CYCLES);
     for (i, life) in lives.iter().enumerate() {
         assert_eq!(life.stopped, None);
         assert_eq!(life.cycles.len(), CYCLES);
@@ -409,6 +406,38 @@ fn the_cycler_lives_through_the_cycles_a_cycling_pack_does() {
                 (r.ocv_capacity_ah - capacity_ah).abs() < 1e-8 * capacity_ah,
                 "cell {i} cycle {c}: capacity {} A h vs the pack's {capacity_ah} A h",
                 r.ocv_capacity_ah
+            );
+        }
+    }
+}
+
+#[test]
+fn the_bms_limit_at_full_current_charges_as_the_governor_does() {
+    // Both take, every step, the largest current whose step ends within V and T (bisected,
+    // 20 times in the pack and 30 in the governor) and land on the target: over three
+    // cycles of two cells at 25 C (where the voltage limit binds from mid-charge) their
+    // charge times agree to the pack's 2^-20 of 1.8C a step, far under a second.
+    const CYCLES: usize = 3;
+    let mut cfg = cycling_config(10.0, 298.15);
+    cfg.bms_current_limit = true;
+    let mut pack = Pack::new(cfg.clone()).unwrap();
+    let model = cfg.model.clone();
+    let cells: Vec<_> = (0..2).flat_map(|u| pack.unit_cells(u)).collect();
+    let protocol = crate::cycle::CycleProtocol::between_episodes(
+        &cfg,
+        crate::cycle::Charge::Governor,
+        cfg.max_current_a,
+        0.3,
+    );
+    let lives = crate::cycle::cycle_cells(&model, &cells, &protocol, CYCLES as u32, None);
+    let done = cycle_in_pack(&mut pack, cfg.max_current_a, CYCLES);
+    for (i, life) in lives.iter().enumerate() {
+        assert_eq!(life.stopped, None);
+        for (c, (r, (t_s, _))) in life.cycles.iter().zip(&done[i]).enumerate() {
+            assert!(
+                (r.charge_time_s - t_s).abs() < 0.1,
+                "cell {i} cycle {c}: the governor's charge {} s vs the limited pack's {t_s} s",
+                r.charge_time_s
             );
         }
     }

@@ -2,6 +2,9 @@
 //! its life cycle and checks here, observations, stepping and the random draws beside it.
 
 mod draws;
+mod land;
+#[cfg(test)]
+mod land_tests;
 mod life;
 #[cfg(test)]
 mod life_tests;
@@ -35,6 +38,8 @@ pub struct Pack {
     draws: Draws,
     steps: u64,
     episode_steps: Vec<u32>,
+    /// Time each unit's episode has charged, s: its steps, less what landing steps left.
+    charge_time_s: Vec<f64>,
     finished: Vec<(bool, bool)>,
     was_faulted: Vec<bool>,
     physical: Vec<f64>,
@@ -91,6 +96,7 @@ impl Pack {
             draws,
             steps: 0,
             episode_steps: vec![0; units],
+            charge_time_s: vec![0.0; units],
             finished: vec![(false, false); units],
             was_faulted: vec![false; units],
             physical: vec![0.0; state_len],
@@ -239,6 +245,7 @@ impl Pack {
         }
         for &u in units {
             self.episode_steps[u] = 0;
+            self.charge_time_s[u] = 0.0;
             self.finished[u] = (false, false);
             self.was_faulted[u] = false;
             self.rebook(self.cells_of(u));

@@ -111,6 +111,7 @@ impl Pack {
                 m.temp_violation_k
                     .push((o.temp_k - self.config.max_temp_k).max(0.0));
                 m.episode_time_s.push(self.episode_steps[u] as f64 * dt);
+                m.charge_time_s.push(self.charge_time_s[u]);
                 m.episode_steps.push(self.episode_steps[u]);
                 self.measure_age(i, &mut m);
             }

@@ -24,6 +24,10 @@ pub struct Measurements {
     pub temp_violation_k: Vec<f64>,
     /// Time since the episode began, s.
     pub episode_time_s: Vec<f64>,
+    /// Time the episode's charge has taken, s: `episode_time_s`, less what steps cut to
+    /// land on the SOC target left of theirs (see [`crate::config::PackConfig`]'s
+    /// `land_on_soc_target`).
+    pub charge_time_s: Vec<f64>,
     /// Steps since the episode began.
     pub episode_steps: Vec<u32>,
     /// Terminal voltage of each string listed, V (series packs only; empty otherwise).
@@ -61,6 +65,7 @@ impl Measurements {
             voltage_violation_v: column(),
             temp_violation_k: column(),
             episode_time_s: column(),
+            charge_time_s: column(),
             episode_steps: Vec::with_capacity(cells),
             string_voltage_v: Vec::with_capacity(strings),
             ..Self::default()

@@ -32,10 +32,10 @@ impl Pack {
         let mut unit_currents = self.checked_currents(charge_current_a)?;
         let units = self.num_units();
         let active: Vec<bool> = self.finished.iter().map(|&(a, b)| !(a || b)).collect();
-        if !self.advance_physics(&mut unit_currents, &active, cancel) {
+        let Some(charged_s) = self.advance_physics(&mut unit_currents, &active, cancel) else {
             self.interrupted_step = Some(self.steps + 1);
             return Ok(None);
-        }
+        };
         self.steps += 1;
         self.book_age();
         let mut r = StepResult {
@@ -47,6 +47,7 @@ impl Pack {
             ..StepResult::default()
         };
         for (u, &is_active) in active.iter().enumerate() {
+            self.charge_time_s[u] += charged_s[u];
             self.end_unit_step(u, is_active, &mut r);
         }
         let all: Vec<usize> = (0..units).collect();
@@ -59,20 +60,23 @@ impl Pack {
     }
 
     /// Steps the active units' cells (each unit's current on every cell of it, cut first by
-    /// the BMS's current limit if the pack has one) and exchanges heat within coupled
-    /// strings; false when `cancel` stopped it part-way.
+    /// the BMS's current limit if the pack has one, then to land on the SOC target if the
+    /// pack lands there) and exchanges heat within coupled strings. Returns each unit's
+    /// seconds of the step that count toward its charge; `None` when `cancel` stopped it
+    /// part-way.
     fn advance_physics(
         &mut self,
         unit_currents: &mut [f64],
         active: &[bool],
         cancel: &Cancel,
-    ) -> bool {
+    ) -> Option<Vec<f64>> {
         let (units, s) = (self.num_units(), self.config.cells_per_unit());
         let dt = self.config.control_step_s;
         let physics_start = Instant::now();
         if self.config.bms_current_limit && !self.limit_currents(unit_currents, active, cancel) {
-            return false;
+            return None;
         }
+        let charged_s = self.land_currents(unit_currents, active);
         if s == 1 {
             self.batch
                 .step_where(unit_currents, dt, Some(active), cancel);
@@ -82,7 +86,7 @@ impl Pack {
                 .step_where(&currents, dt, Some(&per_cell(active, s)), cancel);
         }
         if cancel.is_cancelled() {
-            return false;
+            return None;
         }
         let coupling = self.config.strings.map_or(0.0, |st| st.coupling_w_per_k);
         if coupling > 0.0 {
@@ -97,7 +101,7 @@ impl Pack {
             }
         }
         self.physics_time = physics_start.elapsed();
-        true
+        Some(charged_s)
     }
 
     /// Unit `u`'s reward, termination and fault after the physics (a unit that had
@@ -116,11 +120,8 @@ impl Pack {
         }
         self.episode_steps[u] += 1;
         let cfg = &self.config;
-        let termination = cfg
-            .strings
-            .map_or_else(Default::default, |st| st.termination);
         let v = StringView::of(&self.batch.outputs()[cells.clone()]);
-        let soc = v.soc(termination);
+        let soc = self.unit_soc(u);
         let lost_ah = self.ages().then(|| self.unit_step_loss_ah(u));
         let mut reward = reward::step_reward(cfg, &v, soc, lost_ah);
         if faulted {

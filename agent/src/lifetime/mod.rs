@@ -326,7 +326,6 @@ async fn learned_row(
             &actor,
             req,
             capacity_start_ah,
-            START_SOC,
             plan.cycles as usize,
         )
         .await?;

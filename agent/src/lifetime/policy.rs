@@ -10,29 +10,24 @@ use anyhow::{Context, Result};
 use battery_proto::v1 as pb;
 use std::path::Path;
 
-/// How far past the SOC target a charge's last step aims: the side reactions take a little
-/// of the anode's lithium in the step (3e-7 of the window at 1C in 10 s), and the pack ends
-/// the charge at the target, not short of it.
-const AIM_PAST_SOC: f64 = 1e-6;
-
 /// The actor at `actor` (trained as `cfg` says) charging every cell of `req` (a pack with
 /// auto-reset and `on_reset = cycle`) for `cycles` charges each; `capacity_start_ah` are
-/// the cells' capacities before the first, and `start_soc` where each cycle brings them back.
-/// A charge's last step carries just the current that lands on the SOC target, as
-/// [`battery_plant::cycle`] does, and counts by the share of the policy's current it carried.
+/// the cells' capacities before the first.
+/// The plant lands each charge on the SOC target (`land_on_soc_target`), as
+/// [`battery_plant::cycle`] does: the last step carries just the current that is left, and
+/// counts by its share of what the policy (cut by any BMS limit) would have carried.
 pub async fn cycle_policy(
     cfg: &TrainConfig,
     server: &Server,
     actor: &Path,
-    req: pb::CreatePackRequest,
+    mut req: pb::CreatePackRequest,
     capacity_start_ah: &[f64],
-    start_soc: f64,
     cycles: usize,
 ) -> Result<Vec<CellOutcome>> {
     let observer = Observer::for_run(cfg);
     let mut learner = Learner::new(cfg.learner, observer.dim(), cfg.seed)?;
     learner.load_actor(actor)?;
-    let window_ah = cfg.cell_model()?.params().anode_window_capacity_ah();
+    req.land_on_soc_target = true;
     let (mut pack, mut raw) = PackEnv::create(env::connect(server).await?, req).await?;
     let sent = pack.info.observation_size as usize;
     anyhow::ensure!(
@@ -43,7 +38,6 @@ pub async fn cycle_policy(
         observer.raw_dim()
     );
     let n = pack.num_units();
-    let dt = pack.info.control_step_s;
     let target = pack.info.soc_target;
     let mut cells: Vec<CellOutcome> = capacity_start_ah
         .iter()
@@ -53,8 +47,6 @@ pub async fn cycle_policy(
             ..Default::default()
         })
         .collect();
-    let mut soc = vec![start_soc; n];
-    let mut charge_s = vec![0.0; n];
     // Each cell's largest excesses over V, T and plating in its charge so far.
     let mut charge_excess = vec![[0.0f64; 3]; n];
     // Cells whose last charge is done, waiting for the next step's measurement of their
@@ -66,19 +58,10 @@ pub async fn cycle_policy(
         norm.clear();
         observer.normalise(&raw, &mut norm);
         let actions = learner.act_each(&norm);
-        let mut shares = vec![1.0; n];
         let currents: Vec<f64> = (0..n)
-            .map(|i| {
-                if done(&cells[i]) {
-                    return 0.0;
-                }
-                let wished = pack.current_for(actions[i] as f64);
-                let landing = (target + AIM_PAST_SOC - soc[i]).max(0.0) * window_ah * 3600.0 / dt;
-                let current = wished.min(landing);
-                if wished > 0.0 {
-                    shares[i] = current / wished;
-                }
-                current
+            .map(|i| match done(&cells[i]) {
+                true => 0.0,
+                false => pack.current_for(actions[i] as f64),
             })
             .collect();
         let r = pack.step(currents).await?;
@@ -94,13 +77,11 @@ pub async fn cycle_policy(
             if done(cell) {
                 continue;
             }
-            charge_s[i] += shares[i] * dt;
             let plating = m.plating_violation_v.get(i).copied().unwrap_or(0.0);
             let excess = &mut charge_excess[i];
             excess[0] = excess[0].max(m.voltage_violation_v[i]);
             excess[1] = excess[1].max(m.temp_violation_k[i]);
             excess[2] = excess[2].max(plating);
-            soc[i] = m.soc[i];
             if let Some(fault) = r.faults.iter().find(|f| f.cell as usize == i) {
                 cell.stopped = Some(format!(
                     "cycle {}: {}",
@@ -124,8 +105,7 @@ pub async fn cycle_policy(
                 }
                 let [v, t, p] = std::mem::take(&mut charge_excess[i]);
                 cell.book_charge(cell.charge_times_s.len() + 1, v, t, p);
-                cell.charge_times_s.push(std::mem::take(&mut charge_s[i]));
-                soc[i] = start_soc;
+                cell.charge_times_s.push(m.charge_time_s[i]);
                 measure_next[i] = done(cell);
             }
         }

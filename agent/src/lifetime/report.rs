@@ -62,9 +62,9 @@ pub fn write_report(out: &Path) -> Result<()> {
          lithium lost for good is known for the protocols cycled in-process. A learned \
          policy's `+bms` row is the same policy charging under the BMS's current limit \
          (`constraints.bms_current_limit`), which cuts each step's current to the largest \
-         that keeps the cell within the limits; its last step's share is of the current \
-         the policy asked for, not of the limit's, so its charge time is a lower bound (by \
-         up to one step a charge).\n\n![pareto]({PARETO_FILE})\n"
+         that keeps the cell within the limits; the plant lands its charges \
+         (`land_on_soc_target`), so its last step counts by its share of the current the \
+         limit allowed.\n\n![pareto]({PARETO_FILE})\n"
     )?;
     let mut ambients: Vec<f64> = rows.iter().map(|r| r.ambient_k).collect();
     ambients.sort_by(|a, b| b.total_cmp(a));

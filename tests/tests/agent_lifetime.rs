@@ -168,6 +168,23 @@ fn the_lifetime_benchmark_writes_its_table_and_the_same_seeds_give_the_same_tabl
         std::fs::read_to_string(a.join("lifetime.csv")).unwrap(),
         table
     );
+    // Trained under the BMS's limit (the committed benchmark's mode), a policy is cycled
+    // only under it, and keeps V and T there too.
+    let bms = dir.join("bms");
+    succeeded(&lifetime(&server.endpoint, &bms, &["--bms-current-limit"]));
+    let bms_table = std::fs::read_to_string(bms.join("lifetime.csv")).unwrap();
+    let bms_rows: Vec<Vec<&str>> = bms_table
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let learned: Vec<&str> = bms_rows[3..].iter().map(|r| r[0]).collect();
+    assert_eq!(learned, ["ddpg-w0+bms", "ddpg-w-1000+bms"]);
+    for r in &bms_rows[3..] {
+        assert!(r[4] == "0" && r[5] == "0", "{r:?}");
+    }
+    // The model-based rows do not depend on how the policies trained.
+    assert_eq!(bms_rows[..3], rows[..3]);
     // A run of another configuration in the way is refused, not overwritten.
     let other = lifetime(&server.endpoint, &a, &["--heat-spread", "0.2"]);
     assert!(!other.status.success());

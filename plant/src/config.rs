@@ -549,10 +549,25 @@ pub fn keeps_limits(
     max_temp_k: f64,
     min_plating_overpotential_v: Option<f64>,
 ) -> bool {
-    o.voltage_v <= max_voltage_v
-        && o.temp_k <= max_temp_k
-        && !matches!(min_plating_overpotential_v,
-            Some(m) if o.plating_overpotential_v < m)
+    limit_margin(o, max_voltage_v, max_temp_k, min_plating_overpotential_v) >= 0.0
+}
+
+/// How far inside its nearest limit end-of-step outputs `o` are, V or K (negative: over
+/// it by that much): the smallest of V_max - V, T_max - T and, with a plating limit, the
+/// overpotential less the limit. NaN when an output is.
+pub fn limit_margin(
+    o: &battery_model::Outputs,
+    max_voltage_v: f64,
+    max_temp_k: f64,
+    min_plating_overpotential_v: Option<f64>,
+) -> f64 {
+    let plating =
+        min_plating_overpotential_v.map_or(f64::INFINITY, |m| o.plating_overpotential_v - m);
+    let margins = [max_voltage_v - o.voltage_v, max_temp_k - o.temp_k, plating];
+    match margins.iter().any(|m| m.is_nan()) {
+        true => f64::NAN,
+        false => margins.into_iter().fold(f64::INFINITY, f64::min),
+    }
 }
 
 /// Whether `t` is a finite temperature the model accepts, K.

@@ -30,10 +30,11 @@ fn config(ambient_k: f64, plating_v: Option<f64>, bms_current_limit: bool) -> Pa
     cfg
 }
 
-/// A cut step's bound on how far it may end inside the limit that binds: the bisection
-/// leaves 2^-20 of 1.8C (112 A), 0.1 mA, which moves the voltage by well under a microvolt (the
-/// cell's slope is a few mV per A over a minute); 1 mV still fails a cut 1 % too deep.
-const CUT_TIGHT: f64 = 1e-3;
+/// A cut step's bound on how far it may end inside the limit that binds: the search stops
+/// within a microvolt of it or at 2^-20 of 1.8C (112 A), 0.1 mA, which moves the voltage by
+/// well under a microvolt (the cell's slope is a few mV per A over a minute); 10 uV still
+/// fails a cut 0.01 % too deep.
+const CUT_TIGHT: f64 = 1e-5;
 
 #[test]
 fn at_25_c_the_limit_holds_the_voltage_where_the_asked_current_would_break_it() {

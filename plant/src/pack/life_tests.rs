@@ -413,10 +413,10 @@ fn the_cycler_lives_through_the_cycles_a_cycling_pack_does() {
 
 #[test]
 fn the_bms_limit_at_full_current_charges_as_the_governor_does() {
-    // Both take, every step, the largest current whose step ends within V and T (bisected,
-    // 20 times in the pack and 30 in the governor) and land on the target: over three
-    // cycles of two cells at 25 C (where the voltage limit binds from mid-charge) their
-    // charge times agree to the pack's 2^-20 of 1.8C a step, far under a second.
+    // Both take, every step, the largest current whose step ends within V and T (searched
+    // to 2^-20 of 1.8C or 1 uV in the pack, bisected 30 times in the governor) and land on
+    // the target: over three cycles of two cells at 25 C (where the voltage limit binds
+    // from mid-charge) their charge times agree to far under a second.
     const CYCLES: usize = 3;
     let mut cfg = cycling_config(10.0, 298.15);
     cfg.bms_current_limit = true;

@@ -14,8 +14,8 @@ const RESOLUTION: f64 = 1.0 / 1_048_576.0;
 /// is already resolved: a microvolt, what the resolution above moves the voltage by.
 const MARGIN_TOLERANCE: f64 = 1e-6;
 
-/// Probes after the one at the asked current, at most: the bisection that bounds the
-/// search needs 20 to reach the resolution; false position (Illinois) a handful.
+/// Probes after the one at the asked current, at most: midpoints alone (the fallback)
+/// reach the resolution in 20; the secant and false position take about five.
 const MAX_PROBES: usize = 40;
 
 /// One unit's search for its cut current: a bracket [lo, hi] with lo within the limits

@@ -73,7 +73,7 @@ fn interleaved(packs: &mut [(Pack, Vec<f64>)], rounds: usize) -> Vec<Duration> {
 
 fn bench_bms_limit(c: &mut Criterion) {
     // The lifetime benchmark's training pack: 16 cells from SOC 0.3-0.7 at 1.8C, 60 s steps,
-    // so that about half the steps end at 4.2 V and the limit bisects.
+    // so that about half the steps end at 4.2 V and the limit searches their current.
     let model = Arc::new(Model::nmc_pouch());
     let (cells, dt_s) = (16, 60.0);
     let mut group = c.benchmark_group("bms_limit");

@@ -3,7 +3,7 @@
 //! have carried.
 
 use super::Pack;
-use crate::string::StringView;
+use crate::string::{StringTermination, StringView};
 
 /// How far past the SOC target a landing step aims: the side reactions take a little of the
 /// anode's lithium in the step (3e-7 of the window at 1C in 10 s), and the unit should end
@@ -11,14 +11,17 @@ use crate::string::StringView;
 const AIM_PAST_SOC: f64 = 1e-6;
 
 impl Pack {
-    /// The SOC of unit `u` that its episode compares with the target (a string's as its
-    /// termination says).
-    pub(super) fn unit_soc(&self, u: usize) -> f64 {
-        let termination = self
-            .config
+    /// Which SOC of a unit its episode compares with the target (a string's as its
+    /// termination says; a cell's own).
+    pub(super) fn termination(&self) -> StringTermination {
+        self.config
             .strings
-            .map_or_else(Default::default, |st| st.termination);
-        StringView::of(&self.batch.outputs()[self.cells_of(u)]).soc(termination)
+            .map_or_else(Default::default, |st| st.termination)
+    }
+
+    /// The SOC of unit `u` that its episode compares with the target.
+    fn unit_soc(&self, u: usize) -> f64 {
+        StringView::of(&self.batch.outputs()[self.cells_of(u)]).soc(self.termination())
     }
 
     /// Cuts each active unit's charging current (after any BMS limit) to the one that lands

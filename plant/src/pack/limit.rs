@@ -33,9 +33,9 @@ struct Search {
     /// The upper end before it last moved, with its margin: with `hi` a secant while no
     /// probe has been within.
     prev_hi: Option<(f64, f64)>,
-    /// The end the last probe moved: +1 lo, -1 hi (Illinois halves the other end's margin
-    /// when the same end moves twice).
-    last_moved: i8,
+    /// Whether the last probe moved the lower end (else the upper): Illinois halves the
+    /// other end's margin when the same end moves twice.
+    lo_moved_last: bool,
     /// The last step's current, tried first when it lies in the bracket.
     warm_a: Option<f64>,
     resolution_a: f64,
@@ -52,7 +52,7 @@ impl Search {
             hi_a: asked_a,
             hi_margin: margin,
             prev_hi: None,
-            last_moved: -1,
+            lo_moved_last: false,
             warm_a: (last_a > 0.0 && last_a < asked_a).then_some(last_a),
             resolution_a: RESOLUTION * asked_a,
         }
@@ -91,8 +91,7 @@ impl Search {
     /// Books the probe at `current_a`, whose margin is `margin` (`None`: a fault).
     fn book(&mut self, current_a: f64, margin: Option<f64>) {
         let within = margin.is_some_and(|m| m >= 0.0);
-        let moved = if within { 1 } else { -1 };
-        if moved == self.last_moved {
+        if within == self.lo_moved_last {
             // Illinois: the end that stayed twice counts half, so the next guess moves it.
             let stale = if within {
                 &mut self.hi_margin
@@ -101,7 +100,7 @@ impl Search {
             };
             *stale = stale.map(|m| 0.5 * m);
         }
-        self.last_moved = moved;
+        self.lo_moved_last = within;
         if within {
             (self.lo_a, self.lo_margin) = (current_a, margin);
             self.lo_slack = margin.unwrap_or(f64::INFINITY);

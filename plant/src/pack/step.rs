@@ -121,7 +121,7 @@ impl Pack {
         self.episode_steps[u] += 1;
         let cfg = &self.config;
         let v = StringView::of(&self.batch.outputs()[cells.clone()]);
-        let soc = self.unit_soc(u);
+        let soc = v.soc(self.termination());
         let lost_ah = self.ages().then(|| self.unit_step_loss_ah(u));
         let mut reward = reward::step_reward(cfg, &v, soc, lost_ah);
         if faulted {
